@@ -1,0 +1,411 @@
+"""``InspectionEnv``: N UAVs inspect a power plant in wind, on a battery (PettingZoo parallel)."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from fleet.scenario import Scenario, as_scenario
+
+from . import battery as bat
+from . import kinematics as kin
+from . import wind as wnd
+from .collision import CollisionWorld
+from .layout import Layout, generate_layout
+from .sensing import ObsLayout, OccupancySensor, Sensed, observe
+
+OUTCOMES = ("reached", "crashed", "battery", "timeout")
+OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}
+OUTCOMES_OR_NONE = (None, *OUTCOMES)
+CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds")
+CRASH_OR_NONE = (None, *CRASH_KINDS[1:])
+NO_CRASH = 0
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Row norms of (N, 3), faster than np.linalg.norm for small arrays."""
+    return np.sqrt(np.einsum("nc,nc->n", v, v))
+
+
+@dataclass
+class _State:
+    """The mutable state of one episode (all agents at once)."""
+
+    layout: Layout
+    collisions: CollisionWorld
+    wind: wnd.WindState
+    pos: np.ndarray  # (N, 3)
+    alive: np.ndarray  # (N,) bool
+    battery: np.ndarray  # (N,)
+    energy: np.ndarray  # (N,) used so far
+    last_offsets: np.ndarray  # (N, 3)
+    inspected: np.ndarray  # (K,) bool
+    inspected_by: np.ndarray  # (N,) int, targets each UAV inspected
+    clearance: np.ndarray  # (N,)
+    clearance_dir: np.ndarray  # (N, 3)
+    wind_now: np.ndarray  # (N, 3) km/h at the current positions
+    outcome: np.ndarray  # (N,) int code, see OUTCOME_CODE (0 = still flying)
+    crash: np.ndarray  # (N,) int code, index into CRASH_KINDS (0 = none)
+    goal: np.ndarray  # (N, 3) each UAV's current target
+    occupancy: OccupancySensor
+    paths: list[list[np.ndarray]] = field(default_factory=list)
+    t: int = 0
+
+
+class InspectionEnv(ParallelEnv):
+    """N UAVs fly a power plant to inspection targets (PettingZoo ``ParallelEnv``).
+
+    **Agents** ``uav_0 … uav_{N-1}``; an agent leaves ``agents`` when its flight ends.
+
+    **Action space** ``Discrete(27)``: move ``(a // 9 - 1, a // 3 % 3 - 1, a % 3 - 1)`` times
+    ``uavs.step`` cells; action 13 hovers. The wind then drifts the UAV by
+    ``wind.drift_gain × wind (km/h)`` cells.
+
+    **Observation space** ``Box(-1, 1, (D,), float32)`` with named slices, see
+    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 52 + 4k, where k =
+    min(sensing.neighbors, N - 1).
+
+    **Rewards** (the paper's Algorithm 2, constants from ``rewards:``) per step:
+    ``climb_weight·|z − z_target| + target_weight·(d_prev − d)`` (× ``d0/d`` with
+    ``proximity_scaling``) ``+ idle`` when hovering; plus ``reach`` on reaching a target,
+    ``crash`` on a crash, ``timeout`` at the step limit, ``battery_empty`` when the battery is
+    empty. ``team: true`` gives every acting UAV the mean of their rewards.
+
+    **Start state** a freshly generated, certified-solvable layout each episode
+    (:mod:`fleet.envs.layout`); starts and targets at cell centres with clearance.
+
+    **Episode end** per UAV: *reached* (``common`` mode: its target; ``shared`` mode: every
+    target inspected by the fleet) → terminated; *crashed* (obstacle, other UAV, ground,
+    leaving the world; exact FCL geometry on the swept volume) → terminated; *battery* empty →
+    terminated; *timeout* at ``episode.max_steps`` → truncated. The episode ends when every
+    UAV is done or every target is inspected. ``infos[agent]`` holds ``outcome`` (None while
+    flying), ``crash`` (obstacle / uav / ground / out_of_bounds), ``battery`` (fraction),
+    ``energy`` (used), ``clearance`` (cells), ``inspected`` (targets this UAV inspected).
+
+    **Arguments** ``scenario``: a path to a YAML file or a loaded
+    :class:`fleet.scenario.Scenario`; ``render_mode``: None, ``"rgb_array"`` or ``"human"``;
+    ``stage``: a curriculum stage to play (default: the scenario as written).
+    """
+
+    metadata = {"name": "fleet_inspection_v0", "render_modes": ["rgb_array", "human"],
+                "render_fps": 10, "is_parallelizable": True}
+
+    def __init__(self, scenario: Scenario | str | Path, render_mode: str | None = None,
+                 stage: int | None = None) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
+        self.base_scenario = as_scenario(scenario)
+        self.render_mode = render_mode
+        self.stage = stage
+        self.scenario = self._resolve(stage)
+        n = self.scenario.n_agents
+        self.possible_agents = [f"uav_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self.obs_layout = ObsLayout(min(self.scenario.sensing.neighbors, n - 1))
+        self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_layout.dim,), dtype=np.float32)
+        self._act_space = spaces.Discrete(kin.N_ACTIONS)
+        self._rng = np.random.default_rng()
+        self._state: _State | None = None
+        self._figure = None
+
+    # ---------------------------------------------------------------- spaces
+    @functools.cache  # noqa: B019 - one env, a handful of agents: the same object every call
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._act_space
+
+    # ---------------------------------------------------------------- curriculum
+    def _resolve(self, stage: int | None) -> Scenario:
+        scn = self.base_scenario if stage is None else self.base_scenario.at_stage(stage)
+        rw = scn.rewards
+        # bonus added when a flight ends, indexed by outcome code
+        self._end_bonus = np.array([0.0, 0.0, rw.crash, rw.battery_empty, rw.timeout])
+        self._idle = np.where(np.arange(kin.N_ACTIONS) == kin.HOVER, rw.idle, 0.0)
+        self._bounds = np.asarray(scn.world.bounds, dtype=float)
+        self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
+        return scn
+
+    def set_stage(self, stage: int | None) -> None:
+        """Play curriculum ``stage`` from the next ``reset`` on (same N, same spaces)."""
+        scn = self._resolve(stage)
+        if scn.n_agents != self.scenario.n_agents:
+            raise ValueError(f"stage {stage} changes the number of UAVs")
+        self.stage, self.scenario = stage, scn
+
+    # ---------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        scn, n = self.scenario, self.scenario.n_agents
+        layout = generate_layout(scn, self._rng)
+        wind = wnd.reset_wind(scn.wind, self._rng)
+        st = _State(
+            layout=layout, collisions=CollisionWorld(layout.obstacles, n, scn.uavs.radius),
+            wind=wind, pos=layout.starts.copy(), alive=np.ones(n, dtype=bool),
+            battery=np.full(n, scn.battery.capacity), energy=np.zeros(n),
+            last_offsets=np.zeros((n, 3)), inspected=np.zeros(len(layout.targets), dtype=bool),
+            inspected_by=np.zeros(n, dtype=np.int64), clearance=np.zeros(n),
+            clearance_dir=np.zeros((n, 3)), wind_now=np.zeros((n, 3)),
+            outcome=np.zeros(n, dtype=np.int64), crash=np.zeros(n, dtype=np.int64),
+            goal=np.zeros((n, 3)),
+            occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step),
+        )
+        st.paths = [[p.copy()] for p in st.pos]
+        self._state = st
+        self.agents = list(self.possible_agents)
+        self._sense()
+        obs = self._observations()
+        infos = self._infos(np.ones(n, dtype=bool))
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}, infos
+
+    # ---------------------------------------------------------------- step
+    def step(self, actions: dict[str, int]):
+        st, scn = self._require_state(), self.scenario
+        acting = st.alive.copy()
+        everyone = bool(acting.all())
+        idx = self._action_indices(actions, acting)
+        old, goal = st.pos, st.goal
+        shift = kin.commanded_moves(idx, scn.uavs.step) + wnd.drift(st.wind_now, scn.wind)
+        used = self._energy(idx, st.wind_now)
+        if not everyone:
+            shift[~acting] = 0.0
+            used[~acting] = 0.0
+        new = kin.move(old, shift, 0.0)
+        st.battery, empty = bat.drain(st.battery, used)
+        st.energy += used
+        st.pos = new
+        st.last_offsets[acting] = kin.ACTION_OFFSETS[idx[acting]]
+        st.t += 1
+        crash = self._crashes(old, new, acting)
+        reward = self._shaping(old, new, goal, idx, acting)
+        reward += self._arrivals(acting & (crash == NO_CRASH))
+        ended = self._episode_ends(acting, crash, empty)
+        if ended.any():
+            reward[ended] += self._end_bonus[st.outcome[ended]]
+        if scn.rewards.team and acting.any():
+            reward = np.where(acting, reward[acting].mean(), 0.0)
+        wnd.step_gust(st.wind, scn.wind, self._rng)
+        for i in np.flatnonzero(acting).tolist():
+            st.paths[i].append(new[i].copy())
+        self._sense()
+        return self._pack(acting, reward, ended)
+
+    def _action_indices(self, actions: dict[str, int], acting: np.ndarray) -> np.ndarray:
+        """(N,) action of each acting UAV (hover for missing ones; finished ones are ignored)."""
+        idx = np.full(len(acting), kin.HOVER, dtype=np.int64)
+        names = self.possible_agents
+        for i in np.flatnonzero(acting):
+            a = actions.get(names[i], kin.HOVER)
+            if not 0 <= a < kin.N_ACTIONS:
+                raise ValueError(f"{names[i]}: action {a} is not in [0, {kin.N_ACTIONS})")
+            idx[i] = a
+        return idx
+
+    def _require_state(self) -> _State:
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        return self._state
+
+    def _crashes(self, old: np.ndarray, new: np.ndarray, acting: np.ndarray) -> np.ndarray:
+        """(N,) crash code per UAV (index into CRASH_KINDS; NO_CRASH = none)."""
+        st, scn = self._require_state(), self.scenario
+        r = scn.uavs.radius
+        kind = np.zeros(len(new), dtype=np.int64)
+        low, high = new < r, new > self._bounds - r
+        if low.any() or high.any():
+            kind[acting & (low | high).any(axis=1)] = CRASH_KINDS.index("out_of_bounds")
+            kind[acting & low[:, 2]] = CRASH_KINDS.index("ground")
+        st.collisions.sweep(old, new, acting)
+        free = acting & (kind == NO_CRASH)
+        if scn.uavs.mutual_collisions and free.any():
+            kind[free & st.collisions.hits_uavs()] = CRASH_KINDS.index("uav")
+        free = acting & (kind == NO_CRASH)
+        if free.any():
+            kind[free & st.collisions.hits_obstacles()] = CRASH_KINDS.index("obstacle")
+        return kind
+
+    def _shaping(self, old, new, goal, idx, acting) -> np.ndarray:
+        """Per-step reward (N,): climb term + progress towards the goal + idle penalty."""
+        rw = self.scenario.rewards
+        d_old, d_new = _norm(goal - old), _norm(goal - new)
+        progress = rw.target_weight * (d_old - d_new)
+        if rw.proximity_scaling:
+            d0 = _norm(goal - self._require_state().layout.starts)
+            radius = self.scenario.targets.radius
+            progress *= np.minimum(d0 / np.maximum(d_new, radius), rw.proximity_cap)
+        reward = rw.climb_weight * np.abs(new[:, 2] - goal[:, 2]) + progress
+        reward += self._idle[idx]
+        reward[~acting] = 0.0
+        return reward
+
+    def _arrivals(self, flying: np.ndarray) -> np.ndarray:
+        """Mark targets reached this step; reward (N,) for the UAVs that reached them."""
+        st, scn = self._require_state(), self.scenario
+        reward = np.zeros(len(flying))
+        targets = st.layout.targets
+        diff = st.pos[:, None, :] - targets[None]
+        d2 = np.einsum("nkc,nkc->nk", diff, diff)  # (N, K)
+        d2[~flying] = np.inf
+        within = d2 <= scn.targets.radius**2
+        if not within.any():
+            return reward
+        if scn.targets.mode == "common":
+            hit = within[:, 0]
+            reward[hit] = scn.rewards.reach
+            st.inspected_by[hit] += 1
+            st.inspected[0] = True
+            st.outcome[hit] = OUTCOME_CODE["reached"]
+            return reward
+        for k in np.flatnonzero(~st.inspected & within.any(axis=0)):
+            i = int(d2[:, k].argmin())  # the nearest UAV gets it first
+            st.inspected[k] = True
+            st.inspected_by[i] += 1
+            reward[i] += scn.rewards.reach
+        return reward
+
+    def _episode_ends(self, acting, crash, empty) -> np.ndarray:
+        """Set outcomes of UAVs whose flight ended this step; (N,) bool of those UAVs."""
+        st, scn = self._require_state(), self.scenario
+        out = st.outcome
+        open_ = acting & (out == 0)
+        out[open_ & (crash != NO_CRASH)] = OUTCOME_CODE["crashed"]
+        st.crash[open_] = crash[open_]
+        if scn.targets.mode == "shared" and st.inspected.all():
+            out[acting & (out == 0)] = OUTCOME_CODE["reached"]
+        out[acting & (out == 0) & empty] = OUTCOME_CODE["battery"]
+        if st.t >= scn.episode.max_steps:
+            out[acting & (out == 0)] = OUTCOME_CODE["timeout"]
+        ended = acting & (out != 0)
+        st.alive = acting & ~ended
+        return ended
+
+    # ---------------------------------------------------------------- sensing
+    def _sense(self) -> None:
+        """Wind, clearance and current goal at the new positions (used by obs and next step)."""
+        st, scn = self._require_state(), self.scenario
+        st.wind_now = wnd.wind_at(st.pos, st.wind, scn.wind)
+        st.clearance, st.clearance_dir = st.collisions.clearance(
+            st.pos, st.alive, scn.sensing.clearance_range)
+        st.goal = self._current_targets()
+
+    def _current_targets(self) -> np.ndarray:
+        """(N, 3) the target each UAV is flying to: the nearest one not yet inspected."""
+        st = self._require_state()
+        targets = st.layout.targets
+        if len(targets) == 1:
+            if st.goal[0, 0] != targets[0, 0] or st.t == 0:
+                st.goal = np.repeat(targets, len(st.pos), axis=0)
+            return st.goal
+        left = np.flatnonzero(~st.inspected)
+        if len(left) == 0:
+            left = np.arange(len(targets))
+        diff = st.pos[:, None, :] - targets[None, left, :]
+        d2 = np.einsum("nkc,nkc->nk", diff, diff)
+        return targets[left[d2.argmin(axis=1)]]
+
+    def _observations(self) -> np.ndarray:
+        st, scn = self._require_state(), self.scenario
+        sensed = Sensed(
+            positions=st.pos, last_offsets=st.last_offsets, targets=st.goal,
+            battery_frac=st.battery / scn.battery.capacity, wind_kmh=st.wind_now,
+            clearance=st.clearance, clearance_dir=st.clearance_dir, alive=st.alive,
+            targets_left=float(1.0 - st.inspected.mean()),
+            time_frac=min(st.t / scn.episode.max_steps, 1.0),
+        )
+        return observe(sensed, self.obs_layout, st.occupancy, self._bounds,
+                       scn.sensing.clearance_range, scn.sensing.neighbor_range)
+
+    def _infos(self, which: np.ndarray) -> dict[str, dict[str, Any]]:
+        st = self._require_state()
+        battery = (st.battery / self.scenario.battery.capacity).tolist()
+        energy, clearance = st.energy.tolist(), st.clearance.tolist()
+        outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
+        return {
+            self.possible_agents[i]: {
+                "outcome": OUTCOMES_OR_NONE[outcome[i]], "crash": CRASH_OR_NONE[crash[i]],
+                "battery": battery[i], "energy": energy[i], "clearance": clearance[i],
+                "inspected": inspected[i], "step": st.t,
+            }
+            for i in np.flatnonzero(which)
+        }
+
+    def _pack(self, acting, reward, ended):
+        st = self._require_state()
+        obs = self._observations()
+        names = self.possible_agents
+        rows = np.flatnonzero(acting).tolist()
+        rew, out = reward.tolist(), st.outcome.tolist()
+        terminal = OUTCOME_CODE["timeout"]
+        result = (
+            {names[i]: obs[i] for i in rows},
+            {names[i]: rew[i] for i in rows},
+            {names[i]: out[i] != 0 and out[i] != terminal for i in rows},
+            {names[i]: out[i] == terminal for i in rows},
+            self._infos(acting),
+        )
+        self.agents = [names[i] for i in np.flatnonzero(st.alive)]
+        return result
+
+    # ---------------------------------------------------------------- views
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 3) current UAV positions (a copy)."""
+        return self._require_state().pos.copy()
+
+    @property
+    def targets(self) -> np.ndarray:
+        """(K, 3) target positions of this episode (a copy)."""
+        return self._require_state().layout.targets.copy()
+
+    @property
+    def inspected(self) -> np.ndarray:
+        return self._require_state().inspected.copy()
+
+    @property
+    def layout(self) -> Layout:
+        return self._require_state().layout
+
+    def paths(self) -> list[np.ndarray]:
+        """Each UAV's positions so far, (T_i, 3) arrays."""
+        return [np.array(p) for p in self._require_state().paths]
+
+    def scene(self) -> dict[str, Any]:
+        """The current episode as a plain JSON-ready dict (shapes as in trajectory export)."""
+        st, scn = self._require_state(), self.scenario
+        return {
+            "scenario": scn.name,
+            "bounds": [float(b) for b in scn.world.bounds],
+            "obstacles": [o.to_dict() for o in st.layout.obstacles],
+            "targets": [{"position": [float(v) for v in p], "inspected": bool(done)}
+                        for p, done in zip(st.layout.targets, st.inspected, strict=True)],
+            "target_radius": float(scn.targets.radius),
+            "target_mode": scn.targets.mode,
+            "uavs": {"radius": float(scn.uavs.radius),
+                     "starts": st.layout.starts.tolist(), "positions": st.pos.tolist(),
+                     "alive": st.alive.tolist()},
+            "wind_kmh": st.wind.base.tolist(),
+            "step": st.t,
+        }
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from .render import render_env
+
+        return render_env(self, self.render_mode)
+
+    def close(self) -> None:
+        if self._figure is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._figure)
+            self._figure = None

@@ -1,0 +1,477 @@
+"""Scenario files: one YAML file describes a whole plant and task.
+
+A scenario is parsed into :class:`Scenario`, a strict, typed and validated object
+(pydantic, ``extra="forbid"``). Anything wrong in the file raises
+:class:`ScenarioError` whose message is one line naming the file, the key and what
+is wrong, for example::
+
+    scenarios/bad.yaml: targets.count: must be >= 1 (got 0)
+
+Units: lengths are grid cells (one cell = one metre of the plant model), angles in
+degrees, wind speeds in km/h, time in environment steps.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+Vec3 = tuple[float, float, float]
+Range = tuple[float, float]
+IntRange = tuple[int, int]
+
+
+class ScenarioError(ValueError):
+    """A scenario file (or dict) is invalid. ``str(err)`` is one line: ``file: key: problem``."""
+
+    def __init__(self, source: str, key: str, problem: str) -> None:
+        self.source, self.key, self.problem = source, key, problem
+        where = f"{key}: " if key else ""
+        super().__init__(f"{source}: {where}{problem}")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _ordered(value: tuple[float, float], what: str = "range") -> tuple[float, float]:
+    if value[0] > value[1]:
+        raise ValueError(f"{what} must be [low, high] with low <= high (got {list(value)})")
+    return value
+
+
+class Region(_Strict):
+    """An axis-aligned box ``low``..``high`` (inclusive); a flat side (low == high) is allowed."""
+
+    low: Vec3
+    high: Vec3
+
+    @model_validator(mode="after")
+    def _check(self) -> Region:
+        if any(lo > hi for lo, hi in zip(self.low, self.high, strict=True)):
+            raise ValueError(f"empty region: low {list(self.low)} > high {list(self.high)}")
+        return self
+
+    def contains(self, point: Vec3, margin: float = 0.0) -> bool:
+        return all(
+            lo - margin <= p <= hi + margin
+            for p, lo, hi in zip(point, self.low, self.high, strict=True)
+        )
+
+
+class World(_Strict):
+    """The flight volume ``[0, bounds]``; the paper's plant is 100 × 100 × 22."""
+
+    bounds: Vec3 = (100.0, 100.0, 22.0)
+
+    @field_validator("bounds")
+    @classmethod
+    def _positive(cls, v: Vec3) -> Vec3:
+        if min(v) <= 0:
+            raise ValueError(f"every extent must be > 0 (got {list(v)})")
+        return v
+
+
+# ---------------------------------------------------------------- obstacles
+class BoxSpec(_Strict):
+    """A box: ``center``, full side lengths ``size``, rotated by ``yaw`` degrees about z."""
+
+    shape: Literal["box"]
+    center: Vec3
+    size: Vec3
+    yaw: float = 0.0
+
+
+class CylinderSpec(_Strict):
+    """An upright cylinder (chimney, tower): base centre ``base`` (x, y, z0), ``radius``, ``height``."""
+
+    shape: Literal["cylinder"]
+    base: Vec3
+    radius: float = Field(gt=0)
+    height: float = Field(gt=0)
+
+
+class CapsuleSpec(_Strict):
+    """A capsule (power line) from ``start`` to ``end`` with ``radius``."""
+
+    shape: Literal["capsule"]
+    start: Vec3
+    end: Vec3
+    radius: float = Field(gt=0)
+
+
+class SphereSpec(_Strict):
+    shape: Literal["sphere"]
+    center: Vec3
+    radius: float = Field(gt=0)
+
+
+ObstacleSpec = Annotated[
+    BoxSpec | CylinderSpec | CapsuleSpec | SphereSpec, Field(discriminator="shape")
+]
+
+
+class Region2D(_Strict):
+    """A rectangle in the ground plane: ``low`` = (x, y), ``high`` = (x, y)."""
+
+    low: tuple[float, float]
+    high: tuple[float, float]
+
+    @model_validator(mode="after")
+    def _check(self) -> Region2D:
+        if any(lo > hi for lo, hi in zip(self.low, self.high, strict=True)):
+            raise ValueError(f"empty region: low {list(self.low)} > high {list(self.high)}")
+        return self
+
+
+class BuildingsGen(_Strict):
+    """Random box buildings standing on the ground: ``count`` in [lo, hi], side lengths
+    ``footprint`` [lo, hi], ``height`` [lo, hi], centres in ``region``, yaw in ``yaw`` [lo, hi]."""
+
+    kind: Literal["buildings"]
+    count: IntRange
+    footprint: Range = (2.0, 20.0)
+    height: Range = (9.0, 13.0)
+    region: Region2D = Region2D(low=(10.0, 10.0), high=(90.0, 90.0))
+    yaw: Range = (0.0, 0.0)
+
+    _r = field_validator("count", "footprint", "height", "yaw")(_ordered)
+
+
+class ChimneysGen(_Strict):
+    """Random chimneys (upright cylinders on the ground)."""
+
+    kind: Literal["chimneys"]
+    count: IntRange
+    radius: Range = (1.0, 2.5)
+    height: Range = (14.0, 20.0)
+    region: Region2D = Region2D(low=(10.0, 10.0), high=(90.0, 90.0))
+
+    _r = field_validator("count", "radius", "height")(_ordered)
+
+
+class PowerLinesGen(_Strict):
+    """Random power-line spans: two towers (cylinders) joined by a line (capsule) at
+    ``line_height``; spans ``span`` [lo, hi] long, in ``region``."""
+
+    kind: Literal["power_lines"]
+    count: IntRange
+    span: Range = (15.0, 35.0)
+    tower_radius: float = Field(0.6, gt=0)
+    line_height: Range = (8.0, 14.0)
+    line_radius: float = Field(0.15, gt=0)
+    region: Region2D = Region2D(low=(10.0, 10.0), high=(90.0, 90.0))
+
+    _r = field_validator("count", "span", "line_height")(_ordered)
+
+
+GeneratorSpec = Annotated[
+    BuildingsGen | ChimneysGen | PowerLinesGen, Field(discriminator="kind")
+]
+
+
+class Obstacles(_Strict):
+    """Fixed obstacles (``fixed``) plus random ones drawn each episode (``random``)."""
+
+    fixed: list[ObstacleSpec] = []
+    random: list[GeneratorSpec] = []
+
+
+# ---------------------------------------------------------------- agents, targets
+class Uavs(_Strict):
+    """The fleet: ``count`` UAVs of ``radius`` moving ``step`` cells per axis per step,
+    starting in ``start`` (or at fixed ``positions``) at least ``separation`` apart.
+    ``mutual_collisions: false`` lets UAVs pass through each other (the paper's code)."""
+
+    count: int = Field(1, ge=1)
+    radius: float = Field(0.4, gt=0)
+    step: float = Field(1.0, gt=0)
+    start: Region = Region(low=(15.0, 10.0, 3.0), high=(30.0, 90.0, 7.0))
+    positions: list[Vec3] | None = None
+    separation: float = Field(3.0, ge=0)
+    mutual_collisions: bool = True
+
+
+class Targets(_Strict):
+    """Inspection targets. ``mode: common``: every UAV must reach the same target;
+    ``mode: shared``: the fleet covers ``count`` points together, each counts once."""
+
+    mode: Literal["common", "shared"] = "common"
+    count: int = Field(1, ge=1)
+    region: Region = Region(low=(60.0, 10.0, 3.0), high=(90.0, 90.0, 15.0))
+    points: list[Vec3] | None = None
+    radius: float = Field(1.5, gt=0)
+    clearance: float = Field(2.0, ge=0)
+    near_structures: float | None = Field(None, gt=0)
+    min_start_distance: float = Field(20.0, ge=0)
+
+
+class Gusts(_Strict):
+    """Gusts: an Ornstein–Uhlenbeck process on the wind vector, std ``sigma_kmh``,
+    correlation time ``tau_steps``."""
+
+    sigma_kmh: float = Field(5.0, ge=0)
+    tau_steps: float = Field(20.0, gt=0)
+
+
+class Wind(_Strict):
+    """Wind: ``speed_kmh`` at ``reference_height`` blowing toward ``direction_deg`` (from +x,
+    counter-clockwise; ``null`` = random each episode), scaled with height by the power law
+    ``(z / reference_height) ** shear_exponent``, plus ``vertical_kmh`` (updraft) and gusts.
+    ``speed_jitter_kmh`` redraws the base speed each episode. ``drift_gain`` turns km/h into
+    cells of drift per step."""
+
+    speed_kmh: float = Field(30.0, ge=0)
+    speed_jitter_kmh: float = Field(0.0, ge=0)
+    direction_deg: float | None = None
+    reference_height: float = Field(10.0, gt=0)
+    shear_exponent: float = Field(0.14, ge=0)
+    vertical_kmh: float = 0.0
+    gusts: Gusts = Gusts()
+    drift_gain: float = Field(0.01, ge=0)
+
+
+class Battery(_Strict):
+    """Battery: ``capacity`` energy units; each step costs ``hover`` plus ``horizontal`` per
+    cell flown horizontally, ``climb`` per cell up, ``descend`` per cell down and
+    ``headwind`` per (km/h of wind against the motion × cell flown) plus ``wind_hover`` per km/h
+    of wind the UAV holds against."""
+
+    capacity: float = Field(300.0, gt=0)
+    hover: float = Field(0.5, ge=0)
+    horizontal: float = Field(0.6, ge=0)
+    climb: float = Field(1.2, ge=0)
+    descend: float = Field(0.2, ge=0)
+    headwind: float = Field(0.01, ge=0)
+    wind_hover: float = Field(0.01, ge=0)
+
+
+class Rewards(_Strict):
+    """Rewards of the paper's Algorithm 2. Each step: ``climb_weight * |z - z_target|``
+    (a penalty when negative) + ``target_weight * (d_prev - d)`` (times ``d0 / d``, capped at
+    ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move; then
+    ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
+    UAV the fleet's mean reward."""
+
+    climb_weight: float = -0.07
+    target_weight: float = 2.0
+    proximity_scaling: bool = False
+    proximity_cap: float = Field(5.0, ge=1)
+    reach: float = 500.0
+    crash: float = -500.0
+    timeout: float = -30.0
+    battery_empty: float = -30.0
+    idle: float = -1.0
+    team: bool = False
+
+
+class Episode(_Strict):
+    max_steps: int = Field(200, ge=1)
+
+
+class Sensing(_Strict):
+    """``neighbors``: how many nearest other UAVs each observation lists; ``clearance_range``:
+    the clearance sensor saturates at this distance; ``neighbor_range`` scales their offsets."""
+
+    neighbors: int = Field(3, ge=0)
+    clearance_range: float = Field(8.0, gt=0)
+    neighbor_range: float = Field(20.0, gt=0)
+
+
+class Stage(_Strict):
+    """One curriculum stage: the scenario with ``overrides`` merged in (nested keys merge,
+    lists are replaced; each stage starts from the file's own values, so a stage without
+    overrides is the scenario as written). Training promotes to the next stage when the
+    success rate over the curriculum window reaches ``promote_at``."""
+
+    name: str
+    promote_at: float = Field(0.8, gt=0, le=1)
+    overrides: dict[str, Any] = {}
+
+
+class Curriculum(_Strict):
+    window: int = Field(100, ge=1)
+    stages: list[Stage] = []
+
+
+class Scenario(_Strict):
+    """A whole plant and task. See README "Scenario format" for every key."""
+
+    name: str
+    description: str = ""
+    world: World = World()
+    obstacles: Obstacles = Obstacles()
+    uavs: Uavs = Uavs()
+    targets: Targets = Targets()
+    wind: Wind = Wind()
+    battery: Battery = Battery()
+    rewards: Rewards = Rewards()
+    episode: Episode = Episode()
+    sensing: Sensing = Sensing()
+    curriculum: Curriculum = Curriculum()
+    training: dict[str, Any] = {}
+    source: str = Field("<dict>", exclude=True)
+
+    @property
+    def n_agents(self) -> int:
+        return self.uavs.count
+
+    @property
+    def n_stages(self) -> int:
+        return max(1, len(self.curriculum.stages))
+
+    def at_stage(self, stage: int) -> Scenario:
+        """This scenario with the overrides of curriculum stage ``stage`` merged in."""
+        if not self.curriculum.stages:
+            return self
+        if not 0 <= stage < len(self.curriculum.stages):
+            raise ScenarioError(self.source, "curriculum.stages", f"no stage {stage}")
+        overrides = self.curriculum.stages[stage].overrides
+        if not overrides:
+            return self
+        data = _deep_merge(self.model_dump(exclude={"source"}), overrides)
+        try:
+            return scenario_from_dict(data, source=self.source)
+        except ScenarioError as err:
+            key = f"curriculum.stages[{stage}].overrides.{err.key}"
+            raise ScenarioError(self.source, key, err.problem) from None
+
+    @property
+    def final(self) -> Scenario:
+        """The scenario at its last curriculum stage (the full difficulty)."""
+        return self.at_stage(len(self.curriculum.stages) - 1) if self.curriculum.stages else self
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+# ---------------------------------------------------------------- loading
+def _format_loc(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        elif item in ("box", "cylinder", "capsule", "sphere", "buildings", "chimneys", "power_lines"):
+            continue  # discriminator tags pydantic inserts into the path
+        else:
+            parts.append(("." if parts else "") + str(item))
+    return "".join(parts)
+
+
+def _format_error(err: dict[str, Any]) -> tuple[str, str]:
+    key = _format_loc(tuple(err["loc"]))
+    kind, msg = err["type"], err["msg"]
+    if kind == "extra_forbidden":
+        return key, "unknown key"
+    if kind == "missing":
+        return key, "required key is missing"
+    if kind == "union_tag_invalid":
+        return key, msg.replace("Input tag", "unknown value").split(" found using")[0] + \
+            f" (expected one of {err.get('ctx', {}).get('expected_tags', '?')})"
+    msg = msg.removeprefix("Value error, ")
+    if "input" in err and kind not in ("model_type",):
+        msg = f"{msg} (got {err['input']!r})"
+    return key, msg
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
+    """Validate a dict into a :class:`Scenario`; raises :class:`ScenarioError`."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, "", "a scenario must be a mapping of keys")
+    try:
+        scn = Scenario.model_validate({**data, "source": source})
+    except ValidationError as exc:
+        key, problem = _format_error(exc.errors()[0])
+        raise ScenarioError(source, key, problem) from None
+    _cross_check(scn)
+    return scn
+
+
+def scenario_errors(data: dict[str, Any], source: str = "<dict>") -> list[ScenarioError]:
+    """Every error in ``data`` (not only the first), each as a :class:`ScenarioError`."""
+    try:
+        scn = Scenario.model_validate({**data, "source": source})
+    except ValidationError as exc:
+        return [ScenarioError(source, *_format_error(e)) for e in exc.errors()]
+    try:
+        _cross_check(scn)
+    except ScenarioError as err:
+        return [err]
+    return []
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file; every problem is a one-line :class:`ScenarioError`."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read file ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise ScenarioError(source, "", f"not valid YAML{where}") from None
+    if data is None:
+        raise ScenarioError(source, "", "the file is empty")
+    if isinstance(data, dict) and "name" not in data:
+        data = {**data, "name": path.stem}
+    scn = scenario_from_dict(data, source=source)
+    for i in range(len(scn.curriculum.stages)):
+        scn.at_stage(i)  # every stage must be a valid scenario too
+    return scn
+
+
+def as_scenario(scenario: Scenario | str | Path) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
+# ---------------------------------------------------------------- cross checks
+def _inside_world(scn: Scenario, point: Vec3) -> bool:
+    return all(0.0 <= p <= b for p, b in zip(point, scn.world.bounds, strict=True))
+
+
+def _cross_check(scn: Scenario) -> None:
+    src, bounds = scn.source, scn.world.bounds
+    fail = lambda key, msg: ScenarioError(src, key, msg)  # noqa: E731
+    u, t = scn.uavs, scn.targets
+    for name, region in (("uavs.start", u.start), ("targets.region", t.region)):
+        if not (_inside_world(scn, region.low) and _inside_world(scn, region.high)):
+            raise fail(name, f"region {list(region.low)}..{list(region.high)} is outside the "
+                             f"world {list(bounds)}")
+    if u.positions is not None:
+        if len(u.positions) != u.count:
+            raise fail("uavs.positions", f"{len(u.positions)} positions for {u.count} UAVs")
+        for i, p in enumerate(u.positions):
+            if not _inside_world(scn, p):
+                raise fail(f"uavs.positions[{i}]", f"{list(p)} is outside the world {list(bounds)}")
+    if t.points is not None:
+        if len(t.points) != t.count:
+            raise fail("targets.points", f"{len(t.points)} points for count {t.count}")
+        for i, p in enumerate(t.points):
+            if not _inside_world(scn, p):
+                raise fail(f"targets.points[{i}]", f"{list(p)} is outside the world {list(bounds)}")
+    if t.mode == "common" and t.count != 1:
+        raise fail("targets.count", "mode 'common' has exactly one target (count: 1)")
+    if u.step * 2 > min(bounds):
+        raise fail("uavs.step", f"step {u.step} is too large for the world {list(bounds)}")
+    if u.radius * 2 >= u.step * 4:
+        raise fail("uavs.radius", "radius must be below twice the step length")
+    for i, st in enumerate(scn.curriculum.stages):
+        bad = set(st.overrides) - set(Scenario.model_fields) - {"source"}
+        if bad or "curriculum" in st.overrides:
+            key = sorted(bad)[0] if bad else "curriculum"
+            raise fail(f"curriculum.stages[{i}].overrides.{key}", "unknown or not overridable key")

@@ -1,0 +1,46 @@
+# fleet_inspection: 4 UAVs share 12 inspection points on the plant's structures.
+# A point counts once, for whoever reaches it first; the episode ends when all are inspected.
+name: fleet_inspection
+description: 4 UAVs cover 12 shared inspection points next to buildings, chimneys and lines.
+
+world: {bounds: [100, 100, 22]}
+obstacles:
+  fixed:
+    - {shape: box, center: [50, 50, 6], size: [24, 14, 12], yaw: 0}       # turbine hall
+    - {shape: box, center: [72, 30, 8], size: [10, 10, 16], yaw: 30}      # boiler house
+    - {shape: cylinder, base: [30, 70, 0], radius: 2.5, height: 20}       # chimney
+    - {shape: cylinder, base: [70, 72, 0], radius: 6.0, height: 14}       # cooling tower
+    - {shape: cylinder, base: [20, 30, 0], radius: 0.6, height: 13}       # line tower
+    - {shape: cylinder, base: [45, 15, 0], radius: 0.6, height: 13}       # line tower
+    - {shape: capsule, start: [20, 30, 12.5], end: [45, 15, 12.5], radius: 0.15}  # power line
+  random:
+    - kind: buildings
+      count: [3, 6]
+      footprint: [3, 8]
+      height: [5, 10]
+      region: {low: [15, 15], high: [85, 85]}
+      yaw: [0, 90]
+uavs:
+  count: 4
+  radius: 0.4
+  step: 1.0
+  start: {low: [5, 5, 2], high: [15, 95, 4]}
+  separation: 4.0
+targets:
+  mode: shared                    # the fleet covers the points together
+  count: 12
+  region: {low: [10, 10, 2], high: [90, 90, 18]}
+  radius: 1.5
+  clearance: 2.0
+  near_structures: 3.0            # points lie 2..5 cells from a structure's surface
+  min_start_distance: 0.0
+wind:
+  speed_kmh: 30.0
+  direction_deg: null
+  gusts: {sigma_kmh: 4.0, tau_steps: 20.0}
+  drift_gain: 0.01
+battery: {capacity: 500.0}
+rewards:
+  team: false
+episode: {max_steps: 400}
+sensing: {neighbors: 3}

@@ -1,0 +1,93 @@
+# single_uav: the paper's plant, one UAV.
+# A 100 x 100 x 22 space (one cell = one unit), box buildings drawn anew each episode,
+# one target, wind of 30 km/h that grows with height and gusts, a battery that can run out.
+# Every key is described in README.md ("Scenario format"); units: cells, degrees, km/h, steps.
+name: single_uav
+description: The paper's power plant with one UAV, box buildings, wind and a battery.
+
+world:
+  bounds: [100, 100, 22]          # x, y, z extent of the flight volume (paper: 100 x 100 x 22)
+
+obstacles:
+  fixed: []                       # obstacles present in every episode (box, cylinder, capsule, sphere)
+  random:                         # generators drawn each episode
+    - kind: buildings
+      count: [8, 16]              # how many, inclusive range (paper's code: randint(level, 2 level))
+      footprint: [3, 16]          # side lengths range
+      height: [9, 13]             # heights range (paper's code: 9..13)
+      region: {low: [35, 10], high: [75, 90]}   # where building centres may lie (x, y)
+      yaw: [0, 0]                 # rotation about z, degrees
+
+uavs:
+  count: 1                        # N
+  radius: 0.4                     # collision sphere radius
+  step: 1.0                       # cells per axis per step
+  start: {low: [15, 10, 3], high: [30, 90, 7]}  # start region (paper's code)
+  separation: 3.0                 # minimum distance between starts
+  mutual_collisions: true         # UAVs crash into each other
+
+targets:
+  mode: common                    # common: every UAV flies to the same target; shared: the fleet covers them
+  count: 1                        # K (common mode: 1)
+  region: {low: [60, 10, 3], high: [90, 90, 15]}  # target region (paper's code)
+  radius: 1.5                     # a UAV within this distance inspects the target
+  clearance: 2.0                  # minimum distance from a target to any obstacle
+  min_start_distance: 30.0        # minimum distance from every start
+
+wind:
+  speed_kmh: 30.0                 # base speed at reference_height (paper: 30 km/h)
+  speed_jitter_kmh: 5.0           # std of the per-episode change of the base speed
+  direction_deg: null             # direction the wind blows towards (from +x, ccw); null = random per episode
+  reference_height: 10.0          # height of the base speed
+  shear_exponent: 0.14            # power-law growth with height: (z / reference_height) ** exponent
+  vertical_kmh: 0.0               # constant updraft (+) or downdraft (-)
+  gusts: {sigma_kmh: 4.0, tau_steps: 20.0}   # Ornstein-Uhlenbeck gusts: std and correlation time
+  drift_gain: 0.01                # cells of drift per step per km/h (30 km/h -> 0.3 cells/step)
+
+battery:
+  capacity: 250.0                 # energy units at start
+  hover: 0.5                      # per step
+  horizontal: 0.6                 # per cell flown horizontally
+  climb: 1.2                      # per cell up
+  descend: 0.2                    # per cell down
+  headwind: 0.01                  # per km/h of wind against the motion, per cell flown
+  wind_hover: 0.01                # per km/h of horizontal wind held against, per step
+
+rewards:                          # the paper's Algorithm 2
+  climb_weight: -0.07             # x |z - z_target| each step
+  target_weight: 2.0              # x distance gained towards the target each step
+  proximity_scaling: false        # multiply the target term by d0 / d (the paper's code), capped
+  proximity_cap: 5.0
+  reach: 500.0
+  crash: -500.0
+  timeout: -30.0
+  battery_empty: -30.0
+  idle: -1.0                      # penalty for a step without a commanded move
+  team: false                     # true: every UAV gets the fleet's mean reward
+
+episode:
+  max_steps: 200
+
+sensing:
+  neighbors: 3                    # nearest other UAVs in each observation
+  clearance_range: 8.0            # the clearance sensor saturates here
+  neighbor_range: 20.0            # scale of neighbour offsets
+
+curriculum:                       # each stage = this file + its overrides; the last stage is the file itself
+  window: 100                     # episodes over which the success rate is measured
+  stages:
+    - name: calm-open
+      promote_at: 0.8             # success rate that promotes to the next stage (paper's code: 80%)
+      overrides:
+        obstacles: {random: [{kind: buildings, count: [3, 6], footprint: [3, 12], height: [9, 13], region: {low: [35, 10], high: [75, 90]}}]}
+        wind: {speed_kmh: 10.0, gusts: {sigma_kmh: 1.0, tau_steps: 20.0}}
+    - name: breeze
+      promote_at: 0.8
+      overrides:
+        obstacles: {random: [{kind: buildings, count: [6, 12], footprint: [3, 14], height: [9, 13], region: {low: [35, 10], high: [75, 90]}}]}
+        wind: {speed_kmh: 20.0}
+    - name: plant
+      promote_at: 1.0
+      overrides: {}
+
+training: {}                      # settings for `fleet train` (see README "Training")
