@@ -136,10 +136,10 @@ class InspectionEnv(ParallelEnv):
 
     def set_stage(self, stage: int | None) -> None:
         """Play curriculum ``stage`` from the next ``reset`` on (same N, same spaces)."""
-        scn = self._resolve(stage)
-        if scn.n_agents != self.scenario.n_agents:
+        staged = self.base_scenario if stage is None else self.base_scenario.at_stage(stage)
+        if staged.n_agents != self.scenario.n_agents:  # check before _resolve sets constants
             raise ValueError(f"stage {stage} changes the number of UAVs")
-        self.stage, self.scenario = stage, scn
+        self.stage, self.scenario = stage, self._resolve(stage)
 
     # ---------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -356,6 +356,22 @@ class InspectionEnv(ParallelEnv):
         return result
 
     # ---------------------------------------------------------------- views
+    def agent_info(self, agent: str) -> dict[str, Any]:
+        """The info dict of ``agent`` now (also after its flight ended)."""
+        which = np.array([a == agent for a in self.possible_agents])
+        if not which.any():
+            raise KeyError(agent)
+        return self._infos(which)[agent]
+
+    @property
+    def rng_state(self) -> dict[str, Any]:
+        """State of the env's random generator (layouts, wind); settable, to replay episodes."""
+        return self._rng.bit_generator.state
+
+    @rng_state.setter
+    def rng_state(self, state: dict[str, Any]) -> None:
+        self._rng.bit_generator.state = state
+
     @property
     def positions(self) -> np.ndarray:
         """(N, 3) current UAV positions (a copy)."""

@@ -1,0 +1,167 @@
+"""Stepping E copies of the PettingZoo env directly, all agents batched into arrays.
+
+TorchRL's ``PettingZooWrapper`` costs 0.7–2.5 ms a step (see STACK.md) against tens of µs for
+the env itself, so collection talks to :class:`fleet.envs.InspectionEnv` directly and turns its
+per-agent dicts into ``(E, N, D)`` arrays for one batched forward pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fleet.envs import InspectionEnv
+from fleet.scenario import Scenario
+
+
+@dataclass
+class EpisodeRecord:
+    """What one finished episode of one env copy reports (one line of metrics.jsonl)."""
+
+    returns: list[float]
+    outcomes: list[str]
+    crashes: list[str | None]
+    energy: list[float]
+    inspected: int
+    targets: int
+    steps: int
+    stage: int
+
+    @property
+    def success(self) -> float:
+        """Fraction of UAVs that reached their goal (common mode) / of targets inspected (shared)."""
+        if self.targets > 1:
+            return self.inspected / self.targets
+        return float(np.mean([o == "reached" for o in self.outcomes]))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "return": [round(r, 4) for r in self.returns],
+            "return_sum": round(float(sum(self.returns)), 4),
+            "outcome": self.outcomes,
+            "crash": self.crashes,
+            "energy": [round(e, 3) for e in self.energy],
+            "inspected": self.inspected,
+            "targets": self.targets,
+            "success": round(self.success, 4),
+            "steps": self.steps,
+            "stage": self.stage,
+        }
+
+
+@dataclass
+class _Running:
+    returns: np.ndarray
+    steps: int = 0
+
+
+@dataclass
+class Collector:
+    """E env copies of one scenario; env ``e`` is seeded ``seeds[e]`` at its first reset and
+    keeps its own RNG afterwards."""
+
+    scenario: Scenario
+    seeds: list[int]
+    stage: int | None = None
+    envs: list[InspectionEnv] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.envs = [InspectionEnv(self.scenario, stage=self.stage) for _ in self.seeds]
+        env = self.envs[0]
+        self.agents = env.possible_agents
+        self.n_envs, self.n_agents = len(self.envs), len(self.agents)
+        self.obs_dim = env.obs_layout.dim
+        self.obs = np.zeros((self.n_envs, self.n_agents, self.obs_dim), dtype=np.float32)
+        self.mask = np.zeros((self.n_envs, self.n_agents), dtype=bool)
+        self._running = [_Running(np.zeros(self.n_agents)) for _ in self.envs]
+        self._rng_at_reset: list[dict] = [{} for _ in self.envs]
+        self._seeded = [False] * self.n_envs
+
+    # ------------------------------------------------------------------ reset
+    def reset_all(self) -> None:
+        for e in range(self.n_envs):
+            self._reset(e)
+
+    def _reset(self, e: int) -> None:
+        env = self.envs[e]
+        if not self._seeded[e]:  # the same generator reset(seed=...) would make, once
+            env.rng_state = np.random.default_rng(self.seeds[e]).bit_generator.state
+            self._seeded[e] = True
+        self._rng_at_reset[e] = env.rng_state  # to replay this episode on resume
+        obs, _ = env.reset()
+        self.obs[e] = 0.0
+        for i, a in enumerate(self.agents):
+            self.obs[e, i] = obs[a]
+        self.mask[e] = True
+        self._running[e] = _Running(np.zeros(self.n_agents))
+
+    def set_stage(self, stage: int | None) -> None:
+        """Curriculum: play ``stage`` from each copy's next episode on."""
+        self.stage = stage
+        for env in self.envs:
+            env.set_stage(stage)
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray):
+        """Step every copy with ``actions`` (E, N); finished UAVs' actions are ignored.
+
+        Returns ``(obs, reward, next_obs, terminated, truncated, mask, finished)`` where
+        ``obs``/``mask`` are those the actions were chosen from, ``next_obs`` the observations
+        after the step (final ones for copies whose episode ended), and ``finished`` a list of
+        :class:`EpisodeRecord` for the episodes that ended. Ended copies are reset, so
+        ``self.obs``/``self.mask`` already hold the next episode's first observations.
+        """
+        obs, mask = self.obs.copy(), self.mask.copy()
+        shape = (self.n_envs, self.n_agents)
+        reward, term, trunc = np.zeros(shape), np.zeros(shape, bool), np.zeros(shape, bool)
+        finished: list[EpisodeRecord] = []
+        acts = actions.tolist()
+        for e, env in enumerate(self.envs):
+            live = env.agents
+            index = {a: self.agents.index(a) for a in live} if self.n_agents > 1 else {live[0]: 0}
+            o, r, te, tr, info = env.step({a: acts[e][i] for a, i in index.items()})
+            for a, i in index.items():
+                self.obs[e, i] = o[a]
+                reward[e, i], term[e, i], trunc[e, i] = r[a], te[a], tr[a]
+            run = self._running[e]
+            run.returns += reward[e]
+            run.steps += 1
+            self.mask[e] = [a in env.agents for a in self.agents] if self.n_agents > 1 else [
+                bool(env.agents)]
+            if not env.agents:
+                finished.append(self._record(e, info))
+        next_obs = self.obs.copy()
+        for e, env in enumerate(self.envs):
+            if not env.agents:
+                self._reset(e)
+        return obs, reward, next_obs, term, trunc, mask, finished
+
+    def _record(self, e: int, last_info: dict[str, dict]) -> EpisodeRecord:
+        env, run = self.envs[e], self._running[e]
+        infos = self._final_infos(e, last_info)
+        return EpisodeRecord(
+            returns=run.returns.tolist(),
+            outcomes=[infos[a]["outcome"] or "timeout" for a in self.agents],
+            crashes=[infos[a]["crash"] for a in self.agents],
+            energy=[infos[a]["energy"] for a in self.agents],
+            inspected=int(env.inspected.sum()), targets=len(env.targets), steps=run.steps,
+            stage=env.stage or 0,
+        )
+
+    def _final_infos(self, e: int, last_info: dict[str, dict]) -> dict[str, dict]:
+        env = self.envs[e]
+        return {a: last_info.get(a) or env.agent_info(a) for a in self.agents}
+
+    # ------------------------------------------------------------------ resume
+    def rng_states(self) -> list[dict]:
+        """Each copy's RNG state at the start of its current episode."""
+        return [dict(s) for s in self._rng_at_reset]
+
+    def restore(self, states: list[dict]) -> None:
+        """Replay each copy's current episode from its start (same layout) after a resume."""
+        for e, state in enumerate(states):
+            self._seeded[e] = True
+            self.envs[e].rng_state = state
+            self._reset(e)

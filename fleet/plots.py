@@ -1,0 +1,76 @@
+"""Run pictures: the learning curve (paper's figures 4 and 5) and greedy flights (figures 6, 7)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fleet.envs.render import draw_scene  # noqa: E402
+
+
+def moving_average(x: Sequence[float], window: int) -> np.ndarray:
+    """Trailing mean over up to ``window`` values (same length as ``x``)."""
+    x = np.asarray(x, dtype=float)
+    if len(x) == 0:
+        return x
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    idx = np.arange(1, len(x) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window: int = 100) -> None:
+    """Score per episode with its moving average, and the success rate, against episodes."""
+    ep = np.arange(1, len(metrics) + 1)
+    score = [m["return_sum"] for m in metrics]
+    success = [m["success"] for m in metrics]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(ep, score, color="#9ecae1", linewidth=0.6, label="score (episode)")
+    ax.plot(ep, moving_average(score, window), color="#08519c", linewidth=1.8,
+            label=f"score, mean of last {window}")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("score (sum of UAV returns)")
+    ax2 = ax.twinx()
+    ax2.plot(ep, moving_average(success, window), color="#31a354", linewidth=1.6,
+             label=f"success rate (last {window})")
+    ax2.set_ylim(0, 1.02)
+    ax2.set_ylabel("success rate")
+    stages = [m.get("stage", 0) for m in metrics]
+    for i in range(1, len(stages)):
+        if stages[i] != stages[i - 1]:
+            ax.axvline(ep[i], color="#999999", linestyle="--", linewidth=0.8)
+            ax.text(ep[i], ax.get_ylim()[1], f" stage {stages[i]}", fontsize=7, va="top",
+                    color="#666666")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], loc="lower right", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def flight_grid(flights: list[tuple[dict[str, Any], list[np.ndarray], str]], out: Path,
+                title: str) -> None:
+    """Up to four greedy flights (scene, paths, caption) in 3D, side by side."""
+    flights = flights[:4]
+    if not flights:
+        return
+    cols = 2 if len(flights) > 1 else 1
+    rows = int(np.ceil(len(flights) / cols))
+    fig = plt.figure(figsize=(6.2 * cols, 4.8 * rows))
+    for i, (scene, paths, caption) in enumerate(flights):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        draw_scene(ax, scene, paths, caption)
+        ax.view_init(elev=35, azim=-60)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,491 @@
+"""``fleet train``: DQN on the plant, with curriculum, checkpoints and a run folder.
+
+Setup reads in order: settings → seed → env copies → learner → run folder → logger; then
+:meth:`Trainer.run` loops act → step → n-step → replay → updates, one batched forward pass for
+every UAV of every env copy per step.
+
+The run folder::
+
+    config.json         resolved scenario + settings + versions (resume reads this, not YAML)
+    metrics.jsonl       one line per finished episode
+    checkpoint.pt       latest checkpoint (atomic: temp file + rename; torch.load weights_only)
+    model.pt            final Q-network weights and dims
+    summary.json        budget, time, greedy evaluation on unseen seeds
+    learning_curve.png  score per episode, moving average, success rate
+    paths.png           greedy flights through the plant
+    tb/                 TensorBoard scalars (when tensorboard is installed)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from fleet.algorithms import DQNLearner
+from fleet.collect import Collector, EpisodeRecord
+from fleet.evaluate import EvalResult, evaluate, train_seed
+from fleet.scenario import Scenario, ScenarioError, scenario_from_dict
+from fleet.settings import TrainSettings
+
+logging.getLogger("torchrl").setLevel(logging.WARNING)
+CHECKPOINT_FORMAT = 1
+OUTCOME_KEYS = ("reached", "crashed", "battery", "timeout")
+
+
+class RunError(RuntimeError):
+    """A run folder or checkpoint cannot be used (message is one line for the user)."""
+
+
+# ---------------------------------------------------------------------- run folder
+def default_run_dir(scenario: Scenario, settings: TrainSettings, root: Path = Path("runs")) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return root / f"{scenario.name}__{settings.learner}__{settings.seed}__{stamp}"
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise RunError(f"{path}: no checkpoint in this run folder") from None
+    except Exception as exc:  # a truncated or foreign file: say so in one line
+        raise RunError(f"{path}: unreadable checkpoint ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{path}: not a fleet checkpoint (format {CHECKPOINT_FORMAT})")
+    return state
+
+
+@dataclass
+class MetricsLog:
+    """``metrics.jsonl``: one JSON line per episode, flushed as written."""
+
+    path: Path
+
+    def truncate(self, episodes: int) -> None:
+        """Keep exactly the first ``episodes`` complete lines (after a resume)."""
+        lines = self.read()[:episodes]
+        if len(lines) < episodes:
+            raise RunError(f"{self.path}: holds {len(lines)} episodes, checkpoint expects "
+                           f"{episodes}")
+        atomic_write_bytes(self.path, "".join(json.dumps(m) + "\n" for m in lines).encode())
+
+    def read(self) -> list[dict[str, Any]]:
+        if not self.path.exists():
+            return []
+        out = []
+        for line in self.path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                break  # a line cut by a kill: it and anything after it are dropped
+        return out
+
+    def open(self) -> None:
+        self._fh = open(self.path, "a", buffering=1)
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._fh.write(json.dumps(row) + "\n")
+
+    def close(self) -> None:
+        if getattr(self, "_fh", None):
+            self._fh.close()
+            self._fh = None
+
+
+# ---------------------------------------------------------------------- curriculum
+@dataclass
+class Curriculum:
+    """Promote to the next stage when the success rate over ``window`` episodes (all in the
+    current stage) reaches the stage's ``promote_at``."""
+
+    scenario: Scenario
+    enabled: bool
+    stage: int | None = None
+    history: deque = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        if self.enabled and self.scenario.curriculum.stages and self.stage is None:
+            self.stage = 0
+        self.window = self.scenario.curriculum.window
+        self.history = deque(self.history, maxlen=self.window)
+
+    @property
+    def name(self) -> str:
+        if self.stage is None:
+            return "-"
+        return self.scenario.curriculum.stages[self.stage].name
+
+    def record(self, success: float) -> bool:
+        """Add one episode's success; True when this promotes to the next stage."""
+        if self.stage is None:
+            return False
+        self.history.append(success)
+        stages = self.scenario.curriculum.stages
+        if self.stage + 1 >= len(stages) or len(self.history) < self.window:
+            return False
+        if np.mean(self.history) >= stages[self.stage].promote_at:
+            self.stage += 1
+            self.history.clear()
+            return True
+        return False
+
+    def state(self) -> dict[str, Any]:
+        return {"stage": -1 if self.stage is None else self.stage,
+                "history": [float(x) for x in self.history]}
+
+
+# ---------------------------------------------------------------------- stats
+@dataclass
+class WindowStats:
+    """Moving-window rates for the progress bar and the logs."""
+
+    window: int
+    records: deque = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        self.records = deque(self.records, maxlen=self.window)
+
+    def add(self, rec: EpisodeRecord) -> None:
+        self.records.append(rec)
+
+    def rates(self) -> dict[str, float]:
+        outcomes = [o for r in self.records for o in r.outcomes]
+        n = max(len(outcomes), 1)
+        out = {k: sum(o == k for o in outcomes) / n for k in OUTCOME_KEYS}
+        out["success"] = float(np.mean([r.success for r in self.records])) if self.records else 0.0
+        out["return"] = (float(np.mean([sum(r.returns) for r in self.records]))
+                         if self.records else 0.0)
+        return out
+
+
+# ---------------------------------------------------------------------- progress
+class Progress:
+    """A live progress bar on a terminal, a line every few seconds elsewhere (logs, CI)."""
+
+    def __init__(self, total: int, unit: str, quiet: bool = False) -> None:
+        self.total, self.unit, self.quiet = total, unit, quiet
+        self._last = 0.0
+        self._bar = None
+        if not quiet and sys.stdout.isatty():
+            from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+            from rich.progress import Progress as RichProgress
+
+            self._bar = RichProgress(TextColumn("[bold]train"), BarColumn(),
+                                     TextColumn("{task.percentage:>3.0f}%"), TimeElapsedColumn(),
+                                     TextColumn("{task.fields[info]}"), refresh_per_second=4)
+            self._task = self._bar.add_task("train", total=total, info="")
+            self._bar.start()
+
+    def update(self, done: int, info: str) -> None:
+        if self.quiet:
+            return
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(done, self.total), info=info)
+            return
+        now = time.monotonic()
+        if now - self._last >= 10.0:
+            self._last = now
+            print(f"[{100 * min(done, self.total) / self.total:5.1f}%] {info}", flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+# ---------------------------------------------------------------------- trainer
+class Trainer:
+    """One training run of one (scenario, learner, seed)."""
+
+    def __init__(self, scenario: Scenario, settings: TrainSettings, out: Path,
+                 resume: bool = False, quiet: bool = False) -> None:
+        self.scenario, self.settings, self.out = scenario, settings, Path(out)
+        self.quiet = quiet
+        self._validate(resume)
+        self._seed()
+        self._make_envs()
+        self._make_learner()
+        self._make_run_folder(resume)
+        self._make_logger()
+
+    # ------------------------------------------------------------------ setup
+    def _validate(self, resume: bool) -> None:
+        if not resume and (self.out / "checkpoint.pt").exists():
+            raise RunError(f"{self.out}: already holds a run; use --resume {self.out} or "
+                           "another --out")
+        dev = torch.device(self.settings.device)
+        if dev.type == "cuda" and not torch.cuda.is_available():
+            raise RunError(f"--device {self.settings.device}: CUDA is not available here")
+
+    def _seed(self) -> None:
+        torch.set_num_threads(self.settings.threads)
+        torch.manual_seed(self.settings.seed)  # anything torch draws outside the learner
+
+    def _make_envs(self) -> None:
+        s = self.settings
+        self.curriculum = Curriculum(self.scenario, s.curriculum)
+        seeds = [train_seed(s.seed, e) for e in range(s.n_envs)]
+        self.collector = Collector(self.scenario, seeds, stage=self.curriculum.stage)
+
+    def _make_learner(self) -> None:
+        c = self.collector
+        self.learner = DQNLearner(c.obs_dim, 27, c.n_agents, self.settings.dqn_config(),
+                                  device=self.settings.device, seed=self.settings.seed)
+        self.accumulator = self.learner.make_accumulator(c.n_envs)
+
+    def _make_run_folder(self, resume: bool) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.metrics = MetricsLog(self.out / "metrics.jsonl")
+        self.episodes = 0
+        self.elapsed_before = 0.0
+        self.stats = WindowStats(self.settings.window)
+        if resume:
+            self._resume()
+        else:
+            self.metrics.path.write_text("")
+            self._write_config()
+            self.collector.reset_all()
+        self.metrics.open()
+
+    def _make_logger(self) -> None:
+        self.tb = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:  # tensorboard is optional
+            return
+        self.tb = SummaryWriter(str(self.out / "tb"))
+
+    def _write_config(self) -> None:
+        import fleet
+
+        config = {
+            "scenario": self.scenario.model_dump(mode="json", exclude={"source"}),
+            "scenario_file": self.scenario.source,
+            "settings": self.settings.model_dump(mode="json"),
+            "dqn": self.settings.dqn_config().to_dict(),
+            "learner": self.settings.learner,
+            "versions": {"fleet": fleet.__version__, "torch": torch.__version__,
+                         "numpy": np.__version__, "python": sys.version.split()[0]},
+        }
+        atomic_write_bytes(self.out / "config.json", json.dumps(config, indent=2).encode())
+
+    # ------------------------------------------------------------------ checkpoints
+    def _checkpoint(self) -> None:
+        state = {
+            "format": CHECKPOINT_FORMAT,
+            "learner": self.learner.state_dict(include_buffer=self.settings.checkpoint_buffer),
+            "episodes": self.episodes,
+            "elapsed": self.elapsed,
+            "curriculum": self.curriculum.state(),
+            "stats": [r.to_json() for r in self.stats.records],
+            # big ints do not pass weights_only loading: keep the env RNG states as JSON text
+            "env_rng": json.dumps(self.collector.rng_states()),
+            "torch_rng": torch.get_rng_state(),
+        }
+        atomic_torch_save(state, self.out / "checkpoint.pt")
+        self._last_checkpoint = time.monotonic()
+
+    def _resume(self) -> None:
+        state = load_checkpoint(self.out / "checkpoint.pt")
+        try:
+            self.learner.load_state_dict(state["learner"])
+        except (KeyError, ValueError, RuntimeError) as exc:
+            raise RunError(f"{self.out / 'checkpoint.pt'}: does not fit this run ({exc})") from None
+        self.episodes = int(state["episodes"])
+        self.elapsed_before = float(state["elapsed"])
+        cur = state["curriculum"]
+        self.curriculum.stage = None if cur["stage"] < 0 else int(cur["stage"])
+        self.curriculum.history.extend(cur["history"])
+        self.collector.set_stage(self.curriculum.stage)
+        for row in state["stats"]:
+            self.stats.add(_record_from_json(row))
+        torch.set_rng_state(state["torch_rng"])
+        self.metrics.truncate(self.episodes)
+        self.collector.restore(json.loads(state["env_rng"]))
+
+    # ------------------------------------------------------------------ loop
+    @property
+    def elapsed(self) -> float:
+        return self.elapsed_before + time.monotonic() - self._t0
+
+    def _budget_left(self) -> bool:
+        s = self.settings
+        steps, eps = s.budget_steps, s.episodes
+        if steps is not None and self.learner.env_steps >= steps:
+            return False
+        return not (eps is not None and self.episodes >= eps)
+
+    def _progress_done(self) -> tuple[int, int, str]:
+        s = self.settings
+        if s.budget_steps is not None:
+            return self.learner.env_steps, s.budget_steps, "steps"
+        return self.episodes, int(s.episodes or 1), "episodes"
+
+    def run(self, on_episode: Callable[[int], None] | None = None) -> dict[str, Any]:
+        """Train until the budget is spent; returns the summary (also in summary.json)."""
+        self._t0 = time.monotonic()
+        self._last_checkpoint = time.monotonic()
+        done, total, unit = self._progress_done()
+        bar = Progress(total, unit, quiet=self.quiet)
+        agent_steps, t_rate, rate = 0, time.monotonic(), 0.0
+        last_update: dict[str, float] = {}
+        try:
+            while self._budget_left():
+                agent_steps += int(self.collector.mask.sum())
+                last_update = self._iteration() or last_update
+                for rec in self._finished:
+                    self._on_episode(rec)
+                    if on_episode:
+                        on_episode(self.episodes)
+                now = time.monotonic()
+                if now - t_rate >= 2.0:
+                    rate, agent_steps, t_rate = agent_steps / (now - t_rate), 0, now
+                    bar.update(self._progress_done()[0], self._status(rate))
+                if now - self._last_checkpoint >= self.settings.checkpoint_seconds:
+                    self._checkpoint()
+        finally:
+            bar.close()
+        self._checkpoint()
+        return self._finish(last_update)
+
+    def _iteration(self) -> dict[str, float] | None:
+        learner, col = self.learner, self.collector
+        actions = learner.act(torch.from_numpy(col.obs), explore=True).cpu().numpy()
+        obs, rew, next_obs, term, trunc, mask, self._finished = col.step(actions)
+        learner.add(self.accumulator.step(obs, actions, rew, next_obs, term, trunc, mask))
+        due = learner.record_env_steps(col.n_envs)
+        if self.settings.epsilon_unit == "episodes":
+            learner.exploration.set_frames(self.episodes + len(self._finished))
+        out = None
+        for _ in range(due):
+            out = learner.update()
+        return out
+
+    def _on_episode(self, rec: EpisodeRecord) -> None:
+        self.episodes += 1
+        self.stats.add(rec)
+        row = {"episode": self.episodes, "env_steps": self.learner.env_steps,
+               "epsilon": round(self.learner.epsilon, 5), "time": round(self.elapsed, 2),
+               **rec.to_json()}
+        self.metrics.write(row)
+        if self.tb is not None:
+            self.tb.add_scalar("episode/return_sum", row["return_sum"], self.episodes)
+            self.tb.add_scalar("episode/success", rec.success, self.episodes)
+            self.tb.add_scalar("train/epsilon", self.learner.epsilon, self.episodes)
+            self.tb.add_scalar("train/stage", rec.stage, self.episodes)
+        playing = rec.stage == (self.curriculum.stage or 0)  # not a copy still on an old stage
+        if playing and self.curriculum.record(rec.success):
+            self.collector.set_stage(self.curriculum.stage)
+            if not self.quiet:
+                print(f"curriculum: episode {self.episodes} -> stage {self.curriculum.stage} "
+                      f"({self.curriculum.name})", flush=True)
+
+    def _status(self, rate: float) -> str:
+        r = self.stats.rates()
+        stages = self.scenario.n_stages if self.curriculum.stage is not None else 0
+        stage = f"{self.curriculum.stage + 1}/{stages} {self.curriculum.name}" if stages else "-"
+        return (f"ep {self.episodes}  {rate:,.0f} agent-steps/s  ε {self.learner.epsilon:.3f}  "
+                f"success {r['success']:.0%}  crash {r['crashed']:.0%}  "
+                f"battery {r['battery']:.0%}  timeout {r['timeout']:.0%}  "
+                f"return {r['return']:.1f}  stage {stage}")
+
+    # ------------------------------------------------------------------ end
+    def _finish(self, last_update: dict[str, float]) -> dict[str, Any]:
+        self.metrics.close()
+        self._save_model()
+        result = self._evaluate()
+        summary = self._summary(result, last_update)
+        atomic_write_bytes(self.out / "summary.json", json.dumps(summary, indent=2).encode())
+        self._plots(result)
+        if self.tb is not None:
+            self.tb.close()
+        return summary
+
+    def _save_model(self) -> None:
+        c = self.collector
+        atomic_torch_save({"format": CHECKPOINT_FORMAT, "qnet": self.learner.qnet.state_dict(),
+                           "dims": {"obs_dim": c.obs_dim, "n_actions": 27, "n_agents": c.n_agents},
+                           "dqn": self.settings.dqn_config().to_dict()}, self.out / "model.pt")
+
+    def greedy_policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        learner = self.learner
+        return lambda obs: learner.act(torch.from_numpy(obs), explore=False).cpu().numpy()
+
+    def _evaluate(self) -> EvalResult:
+        n = self.settings.eval_episodes
+        if n == 0:
+            return EvalResult()
+        return evaluate(self.greedy_policy(), self.scenario.final, n, self.settings.seed,
+                        n_envs=self.settings.n_envs, keep=4)
+
+    def _summary(self, result: EvalResult, last_update: dict[str, float]) -> dict[str, Any]:
+        s = self.settings
+        return {
+            "scenario": self.scenario.name, "learner": s.learner, "seed": s.seed,
+            "episodes": self.episodes, "env_steps": self.learner.env_steps,
+            "gradient_steps": self.learner.grad_steps, "wall_seconds": round(self.elapsed, 1),
+            "final_stage": self.curriculum.stage, "epsilon": self.learner.epsilon,
+            "train_window": self.stats.rates(), "last_update": last_update,
+            "eval": {"scenario_stage": "final", **result.rates()},
+        }
+
+    def _plots(self, result: EvalResult) -> None:
+        from fleet.plots import flight_grid, learning_curve
+
+        s = self.settings
+        title = f"{self.scenario.name} — {s.learner} Q-network — seed {s.seed}"
+        rows = self.metrics.read()
+        if rows:
+            learning_curve(rows, self.out / "learning_curve.png", title, window=s.window)
+        flights = [(ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
+                   for ep in result.episodes if ep.paths]
+        flight_grid(flights, self.out / "paths.png", f"greedy flights — {title}")
+
+
+def _record_from_json(row: dict[str, Any]) -> EpisodeRecord:
+    return EpisodeRecord(returns=row["return"], outcomes=row["outcome"], crashes=row["crash"],
+                         energy=row["energy"], inspected=row["inspected"],
+                         targets=row["targets"], steps=row["steps"], stage=row["stage"])
+
+
+def load_run_config(run_dir: Path) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario and settings a run was started with (from its config.json)."""
+    path = Path(run_dir) / "config.json"
+    try:
+        config = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunError(f"{run_dir}: not a run folder (no config.json)") from None
+    except json.JSONDecodeError:
+        raise RunError(f"{path}: unreadable (not JSON)") from None
+    try:
+        scenario = scenario_from_dict(config["scenario"], source=str(path))
+    except (KeyError, ScenarioError) as exc:
+        raise RunError(f"{path}: bad scenario ({exc})") from None
+    return scenario, config["settings"]
