@@ -21,11 +21,20 @@ from .layout import Layout, generate_layout
 from .sensing import ObsLayout, OccupancySensor, Sensed, observe
 
 OUTCOMES = ("reached", "crashed", "battery", "timeout")
-OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}
-OUTCOMES_OR_NONE = (None, *OUTCOMES)
+OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still flying
 CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds")
-CRASH_OR_NONE = (None, *CRASH_KINDS[1:])
+CRASH_CODE = {name: i for i, name in enumerate(CRASH_KINDS) if name}  # 0 = no crash
 NO_CRASH = 0
+
+
+def outcome_name(code: int) -> str | None:
+    """``infos[agent]["outcome"]`` as a word: reached, crashed, battery, timeout (None: flying)."""
+    return OUTCOMES[code - 1] if code else None
+
+
+def crash_name(code: int) -> str | None:
+    """``infos[agent]["crash"]`` as a word: obstacle, uav, ground, out_of_bounds (None: none)."""
+    return CRASH_KINDS[code] or None
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -68,7 +77,7 @@ class InspectionEnv(ParallelEnv):
     ``wind.drift_gain × wind (km/h)`` cells.
 
     **Observation space** ``Box(-1, 1, (D,), float32)`` with named slices, see
-    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 52 + 4k, where k =
+    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 49 + 4k, where k =
     min(sensing.neighbors, N - 1).
 
     **Rewards** (the paper's Algorithm 2, constants from ``rewards:``) per step:
@@ -87,6 +96,10 @@ class InspectionEnv(ParallelEnv):
     UAV is done or every target is inspected. ``infos[agent]`` holds ``outcome`` (None while
     flying), ``crash`` (obstacle / uav / ground / out_of_bounds), ``battery`` (fraction),
     ``energy`` (used), ``clearance`` (cells), ``inspected`` (targets this UAV inspected).
+    Every info value is a number or a bool, so TorchRL's ``PettingZooWrapper`` can carry
+    them: ``outcome`` and ``crash`` are codes (0 = none; :func:`outcome_name` and
+    :func:`crash_name` give the words) and ``reached``, ``crashed``, ``battery_empty``,
+    ``timeout`` are flags.
 
     **Arguments** ``scenario``: a path to a YAML file or a loaded
     :class:`fleet.scenario.Scenario`; ``render_mode``: None, ``"rgb_array"`` or ``"human"``;
@@ -102,8 +115,9 @@ class InspectionEnv(ParallelEnv):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
         self.base_scenario = as_scenario(scenario)
         self.render_mode = render_mode
-        self.stage = stage
-        self.scenario = self._resolve(stage)
+        self._pending: tuple[int | None, Scenario] | None = None
+        self._state: _State | None = None
+        self._apply(stage, self._resolve(stage))
         n = self.scenario.n_agents
         self.possible_agents = [f"uav_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -111,7 +125,6 @@ class InspectionEnv(ParallelEnv):
         self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_layout.dim,), dtype=np.float32)
         self._act_space = spaces.Discrete(kin.N_ACTIONS)
         self._rng = np.random.default_rng()
-        self._state: _State | None = None
         self._figure = None
 
     # ---------------------------------------------------------------- spaces
@@ -125,26 +138,35 @@ class InspectionEnv(ParallelEnv):
 
     # ---------------------------------------------------------------- curriculum
     def _resolve(self, stage: int | None) -> Scenario:
-        scn = self.base_scenario if stage is None else self.base_scenario.at_stage(stage)
+        return self.base_scenario if stage is None else self.base_scenario.at_stage(stage)
+
+    def _apply(self, stage: int | None, scn: Scenario) -> None:
+        """Make ``scn`` the scenario being played, with its derived constants."""
         rw = scn.rewards
         # bonus added when a flight ends, indexed by outcome code
         self._end_bonus = np.array([0.0, 0.0, rw.crash, rw.battery_empty, rw.timeout])
         self._idle = np.where(np.arange(kin.N_ACTIONS) == kin.HOVER, rw.idle, 0.0)
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
-        return scn
+        self.stage, self.scenario = stage, scn
 
     def set_stage(self, stage: int | None) -> None:
         """Play curriculum ``stage`` from the next ``reset`` on (same N, same spaces)."""
-        staged = self.base_scenario if stage is None else self.base_scenario.at_stage(stage)
-        if staged.n_agents != self.scenario.n_agents:  # check before _resolve sets constants
+        staged = self._resolve(stage)
+        if staged.n_agents != self.scenario.n_agents:
             raise ValueError(f"stage {stage} changes the number of UAVs")
-        self.stage, self.scenario = stage, self._resolve(stage)
+        if self._state is None:
+            self._apply(stage, staged)
+        else:
+            self._pending = (stage, staged)
 
     # ---------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        if self._pending is not None:
+            self._apply(*self._pending)
+            self._pending = None
         scn, n = self.scenario, self.scenario.n_agents
         layout = generate_layout(scn, self._rng)
         wind = wnd.reset_wind(scn.wind, self._rng)
@@ -318,7 +340,8 @@ class InspectionEnv(ParallelEnv):
             positions=st.pos, last_offsets=st.last_offsets, targets=st.goal,
             battery_frac=st.battery / scn.battery.capacity, wind_kmh=st.wind_now,
             clearance=st.clearance, clearance_dir=st.clearance_dir, alive=st.alive,
-            targets_left=float(1.0 - st.inspected.mean()),
+            # common mode: the one target stays to be reached by every UAV still flying
+            targets_left=1.0 if scn.targets.mode == "common" else float(1 - st.inspected.mean()),
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
         )
         return observe(sensed, self.obs_layout, st.occupancy, self._bounds,
@@ -329,9 +352,12 @@ class InspectionEnv(ParallelEnv):
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
+        reached, crashed, empty, timeout = (OUTCOME_CODE[k] for k in OUTCOMES)
         return {
             self.possible_agents[i]: {
-                "outcome": OUTCOMES_OR_NONE[outcome[i]], "crash": CRASH_OR_NONE[crash[i]],
+                "outcome": outcome[i], "crash": crash[i],
+                "reached": outcome[i] == reached, "crashed": outcome[i] == crashed,
+                "battery_empty": outcome[i] == empty, "timeout": outcome[i] == timeout,
                 "battery": battery[i], "energy": energy[i], "clearance": clearance[i],
                 "inspected": inspected[i], "step": st.t,
             }

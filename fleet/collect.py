@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from fleet.envs import InspectionEnv
+from fleet.envs import InspectionEnv, crash_name, outcome_name
 from fleet.scenario import Scenario
 
 
@@ -143,8 +143,8 @@ class Collector:
         infos = self._final_infos(e, last_info)
         return EpisodeRecord(
             returns=run.returns.tolist(),
-            outcomes=[infos[a]["outcome"] or "timeout" for a in self.agents],
-            crashes=[infos[a]["crash"] for a in self.agents],
+            outcomes=[outcome_name(infos[a]["outcome"]) or "timeout" for a in self.agents],
+            crashes=[crash_name(infos[a]["crash"]) for a in self.agents],
             energy=[infos[a]["energy"] for a in self.agents],
             inspected=int(env.inspected.sum()), targets=len(env.targets), steps=run.steps,
             stage=env.stage or 0,

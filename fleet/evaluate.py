@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from fleet.collect import EpisodeRecord
-from fleet.envs import InspectionEnv
+from fleet.envs import InspectionEnv, crash_name, outcome_name
 from fleet.scenario import Scenario
 
 EVAL_SEED_BASE = 1_000_000_007
@@ -117,8 +117,9 @@ def _finish(env: InspectionEnv, k: int, seed: int, returns: np.ndarray, steps: i
             keep_paths: bool) -> EvalEpisode:
     infos = [env.agent_info(a) for a in env.possible_agents]
     rec = EpisodeRecord(
-        returns=returns.tolist(), outcomes=[i["outcome"] or "timeout" for i in infos],
-        crashes=[i["crash"] for i in infos], energy=[i["energy"] for i in infos],
+        returns=returns.tolist(),
+        outcomes=[outcome_name(i["outcome"]) or "timeout" for i in infos],
+        crashes=[crash_name(i["crash"]) for i in infos], energy=[i["energy"] for i in infos],
         inspected=int(env.inspected.sum()), targets=len(env.targets), steps=steps,
         stage=env.stage or 0,
     )
