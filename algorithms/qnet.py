@@ -1,0 +1,150 @@
+"""Multi-agent Q-networks: ``(B, N, D)`` observations to ``(B, N, A)`` action values.
+
+The parameters live in a TorchRL ``MultiAgentMLP`` (one parameter set for ``shared``, a stacked
+set of N for ``independent``, evaluated with ``torch.vmap``). ``QNet.forward`` is that module's
+forward, so TorchRL's ``DQNLoss`` can swap in online/target parameters. ``QNet.q_values`` computes
+the same function from the same parameter tensors with plain ``linear``/``baddbmm`` calls: for the
+tiny batches of action selection, ``MultiAgentMLP``'s ``to_module``/``vmap`` machinery costs
+50-250 µs per call, several times the arithmetic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torchrl.modules import MultiAgentMLP
+
+from .config import DQNConfig
+
+
+class QNet(nn.Module):
+    """Q-values of N UAVs over A discrete actions.
+
+    Args:
+        obs_dim: D, length of one UAV's observation.
+        n_actions: A, number of discrete actions.
+        n_agents: N, number of UAVs.
+        hidden: widths of the hidden layers (ReLU between them).
+        shared: one network for all UAVs (True) or one per UAV (False).
+        agent_id: append a one-hot UAV id to the input of a shared network (only used when
+            ``shared`` and ``n_agents > 1``).
+        device: where the parameters live.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        n_actions: int,
+        n_agents: int,
+        hidden: tuple[int, ...],
+        *,
+        shared: bool,
+        agent_id: bool,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__()
+        self.obs_dim, self.n_actions, self.n_agents = obs_dim, n_actions, n_agents
+        self.shared = shared
+        self.uses_agent_id = shared and agent_id and n_agents > 1
+        self.mlp = MultiAgentMLP(
+            n_agent_inputs=obs_dim + (n_agents if self.uses_agent_id else 0),
+            n_agent_outputs=n_actions,
+            n_agents=n_agents,
+            centralized=False,
+            share_params=shared,
+            depth=len(hidden),
+            num_cells=list(hidden),
+            activation_class=nn.ReLU,
+            device=device,
+        )
+        # (N, N) one-hot ids; not a parameter and not saved (it is a constant).
+        self.register_buffer("agent_ids", torch.eye(n_agents, device=device), persistent=False)
+        self._layers = _layer_plan(self.mlp)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        """Q-values through TorchRL's ``MultiAgentMLP``: ``(..., N, D) -> (..., N, A)``."""
+        return self.mlp(self._with_agent_id(obs))
+
+    @torch.no_grad()
+    def q_values(self, obs: Tensor) -> Tensor:
+        """Same values as ``forward`` without autograd or TensorDict overhead.
+
+        Args:
+            obs: ``(B, N, D)`` float32 on the network's device.
+
+        Returns:
+            ``(B, N, A)`` float32.
+        """
+        x = self._with_agent_id(obs)
+        if self.shared:
+            return self._run_layers(x, _shared_linear)
+        # (B, N, D) -> (N, B, D): one batched matmul per layer over the N stacked networks.
+        return self._run_layers(x.transpose(0, 1), _stacked_linear).transpose(0, 1)
+
+    def _run_layers(self, x: Tensor, linear: Callable[[Tensor, Tensor, Tensor], Tensor]) -> Tensor:
+        params = self.mlp.params
+        for key in self._layers:
+            if key is None:
+                x = torch.relu(x)
+            else:
+                x = linear(x, params[key, "weight"], params[key, "bias"])
+        return x
+
+    def _with_agent_id(self, obs: Tensor) -> Tensor:
+        if not self.uses_agent_id:
+            return obs
+        ids = self.agent_ids.expand(*obs.shape[:-1], self.n_agents)
+        return torch.cat([obs, ids], dim=-1)
+
+
+def make_qnet(
+    obs_dim: int,
+    n_actions: int,
+    n_agents: int,
+    cfg: DQNConfig,
+    device: torch.device | str = "cpu",
+) -> QNet:
+    """Build the Q-network ``cfg`` asks for: ``(B, N, obs_dim) -> (B, N, n_actions)``.
+
+    ``cfg.learner == "shared"`` gives one parameter set (plus a one-hot UAV id when
+    ``cfg.agent_id``); ``"independent"`` gives N parameter sets. Initialisation draws from
+    torch's global RNG: seed it (or fork it) around this call for reproducible weights.
+    """
+    for name, value in (("obs_dim", obs_dim), ("n_actions", n_actions), ("n_agents", n_agents)):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"make_qnet: {name} must be a positive integer, got {value!r}")
+    return QNet(
+        obs_dim,
+        n_actions,
+        n_agents,
+        cfg.hidden,
+        shared=cfg.learner == "shared",
+        agent_id=cfg.agent_id,
+        device=device,
+    )
+
+
+def _layer_plan(mlp: MultiAgentMLP) -> list[str | None]:
+    """Parameter key of each ``Linear`` of the template net in order; ``None`` marks a ReLU."""
+    plan: list[str | None] = []
+    for name, layer in mlp._empty_net.named_children():
+        if isinstance(layer, nn.Linear):
+            plan.append(name)
+        elif isinstance(layer, nn.ReLU):
+            plan.append(None)
+        else:
+            raise NotImplementedError(f"QNet.q_values has no fast path for {type(layer).__name__}")
+    return plan
+
+
+def _shared_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """``x (..., in) @ weight (out, in).T + bias (out,)``."""
+    return F.linear(x, weight, bias)
+
+
+def _stacked_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """Per-network linear: ``x (N, B, in)``, ``weight (N, out, in)``, ``bias (N, out)``."""
+    return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
