@@ -35,6 +35,21 @@ def _quat_z_to(dx: float, dy: float, dz: float, length: float) -> np.ndarray:
     return np.array((w / n, qx / n, qy / n, 0.0))
 
 
+def _towards_obstacle(p: list[float], nearest) -> tuple[float, float, float]:
+    """Unit vector from ``p`` to the obstacle's nearest point: of FCL's two nearest points,
+    the obstacle's is the one off the sensing sphere's surface (the farther from ``p``)."""
+    best, best_d2 = (0.0, 0.0, 0.0), -1.0
+    for q in nearest:
+        v = (q[0] - p[0], q[1] - p[1], q[2] - p[2])
+        d2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        if d2 > best_d2:
+            best, best_d2 = v, d2
+    if best_d2 <= 1e-18:
+        return (0.0, 0.0, 0.0)
+    inv = 1.0 / math.sqrt(best_d2)
+    return (best[0] * inv, best[1] * inv, best[2] * inv)
+
+
 class CollisionWorld:
     """FCL scene of one episode: obstacles (static) and ``n`` UAV spheres of ``radius``."""
 
@@ -80,7 +95,8 @@ class CollisionWorld:
             mid = np.array(((a[0] + b[0]) * 0.5, (a[1] + b[1]) * 0.5, (a[2] + b[2]) * 0.5))
             geom.lz = length
             geom.computeLocalAABB()
-            obj.setTransform(fcl.Transform(_quat_z_to(dx, dy, dz, length), mid))
+            obj.setQuatRotation(_quat_z_to(dx, dy, dz, length))
+            obj.setTranslation(mid)  # also recomputes the object's AABB
         self._uavs.update()
 
     def hits_obstacles(self) -> np.ndarray:
@@ -126,19 +142,14 @@ class CollisionWorld:
         np.maximum(gap, 0.0, out=gap)
         box_dist2 = np.einsum("nmc,nmc->nm", gap, gap).min(axis=1)
         near = active & (box_dist2 < (max_range + self.radius) ** 2)
-        for i in np.flatnonzero(near).tolist():
-            p = positions[i]
+        pos = positions.tolist()
+        for i in near.nonzero()[0].tolist():
             obj = self._spheres[i]
-            obj.setTranslation(p)
+            obj.setTranslation(positions[i])
             data = fcl.DistanceData(request=self._dist_request)
             self._obstacles.distance(obj, data, fcl.defaultDistanceCallback)
             d = data.result.min_distance
             if d < max_range:
                 dist[i] = max(d, 0.0)
-                # of the two nearest points, the obstacle's is the one off the sphere's surface
-                u, v = (np.asarray(q) - p for q in data.result.nearest_points)
-                towards = u if u @ u > v @ v else v
-                norm = math.sqrt(towards @ towards)
-                if norm > 1e-9:
-                    direction[i] = towards / norm
+                direction[i] = _towards_obstacle(pos[i], data.result.nearest_points)
         return dist, direction

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -63,7 +63,7 @@ class _State:
     crash: np.ndarray  # (N,) int code, index into CRASH_KINDS (0 = none)
     goal: np.ndarray  # (N, 3) each UAV's current target
     occupancy: OccupancySensor
-    paths: list[list[np.ndarray]] = field(default_factory=list)
+    paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
 
 
@@ -106,7 +106,7 @@ class InspectionEnv(ParallelEnv):
     ``stage``: a curriculum stage to play (default: the scenario as written).
     """
 
-    metadata = {"name": "fleet_inspection_v0", "render_modes": ["rgb_array", "human"],
+    metadata: ClassVar[dict[str, Any]] = {"name": "fleet_inspection_v0", "render_modes": ["rgb_array", "human"],
                 "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, scenario: Scenario | str | Path, render_mode: str | None = None,
@@ -181,20 +181,21 @@ class InspectionEnv(ParallelEnv):
             goal=np.zeros((n, 3)),
             occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step),
         )
-        st.paths = [[p.copy()] for p in st.pos]
+        st.paths = [[p] for p in st.pos.tolist()]
         self._state = st
         self.agents = list(self.possible_agents)
         self._sense()
         obs = self._observations()
-        infos = self._infos(np.ones(n, dtype=bool))
+        infos = self._infos(list(range(n)))
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}, infos
 
     # ---------------------------------------------------------------- step
     def step(self, actions: dict[str, int]):
         st, scn = self._require_state(), self.scenario
         acting = st.alive.copy()
-        everyone = bool(acting.all())
-        idx = self._action_indices(actions, acting)
+        live = acting.nonzero()[0].tolist()
+        everyone = len(live) == len(acting)
+        idx = self._action_indices(actions, live)
         old, goal = st.pos, st.goal
         shift = kin.commanded_moves(idx, scn.uavs.step) + wnd.drift(st.wind_now, scn.wind)
         used = self._energy(idx, st.wind_now)
@@ -211,26 +212,26 @@ class InspectionEnv(ParallelEnv):
         reward = self._shaping(old, new, goal, idx, acting)
         reward += self._arrivals(acting & (crash == NO_CRASH))
         ended = self._episode_ends(acting, crash, empty)
-        if ended.any():
-            reward[ended] += self._end_bonus[st.outcome[ended]]
-        if scn.rewards.team and acting.any():
+        reward += self._end_bonus[st.outcome * ended]
+        if scn.rewards.team and live:
             reward = np.where(acting, reward[acting].mean(), 0.0)
         wnd.step_gust(st.wind, scn.wind, self._rng)
-        for i in np.flatnonzero(acting).tolist():
-            st.paths[i].append(new[i].copy())
+        rows = new.tolist()
+        for i in live:
+            st.paths[i].append(rows[i])
         self._sense()
-        return self._pack(acting, reward, ended)
+        return self._pack(live, reward)
 
-    def _action_indices(self, actions: dict[str, int], acting: np.ndarray) -> np.ndarray:
+    def _action_indices(self, actions: dict[str, int], live: list[int]) -> np.ndarray:
         """(N,) action of each acting UAV (hover for missing ones; finished ones are ignored)."""
-        idx = np.full(len(acting), kin.HOVER, dtype=np.int64)
         names = self.possible_agents
-        for i in np.flatnonzero(acting):
+        chosen = [kin.HOVER] * len(names)
+        for i in live:
             a = actions.get(names[i], kin.HOVER)
             if not 0 <= a < kin.N_ACTIONS:
                 raise ValueError(f"{names[i]}: action {a} is not in [0, {kin.N_ACTIONS})")
-            idx[i] = a
-        return idx
+            chosen[i] = a
+        return np.array(chosen, dtype=np.int64)
 
     def _require_state(self) -> _State:
         if self._state is None:
@@ -243,16 +244,13 @@ class InspectionEnv(ParallelEnv):
         r = scn.uavs.radius
         kind = np.zeros(len(new), dtype=np.int64)
         low, high = new < r, new > self._bounds - r
-        if low.any() or high.any():
-            kind[acting & (low | high).any(axis=1)] = CRASH_KINDS.index("out_of_bounds")
-            kind[acting & low[:, 2]] = CRASH_KINDS.index("ground")
+        if (low | high).any():  # rare: one reduction on the common path
+            kind[acting & (low | high).any(axis=1)] = CRASH_CODE["out_of_bounds"]
+            kind[acting & low[:, 2]] = CRASH_CODE["ground"]
         st.collisions.sweep(old, new, acting)
-        free = acting & (kind == NO_CRASH)
-        if scn.uavs.mutual_collisions and free.any():
-            kind[free & st.collisions.hits_uavs()] = CRASH_KINDS.index("uav")
-        free = acting & (kind == NO_CRASH)
-        if free.any():
-            kind[free & st.collisions.hits_obstacles()] = CRASH_KINDS.index("obstacle")
+        if scn.uavs.mutual_collisions and len(new) > 1:
+            kind[acting & (kind == NO_CRASH) & st.collisions.hits_uavs()] = CRASH_CODE["uav"]
+        kind[acting & (kind == NO_CRASH) & st.collisions.hits_obstacles()] = CRASH_CODE["obstacle"]
         return kind
 
     def _shaping(self, old, new, goal, idx, acting) -> np.ndarray:
@@ -287,7 +285,7 @@ class InspectionEnv(ParallelEnv):
             st.inspected[0] = True
             st.outcome[hit] = OUTCOME_CODE["reached"]
             return reward
-        for k in np.flatnonzero(~st.inspected & within.any(axis=0)):
+        for k in (~st.inspected & within.any(axis=0)).nonzero()[0].tolist():
             i = int(d2[:, k].argmin())  # the nearest UAV gets it first
             st.inspected[k] = True
             st.inspected_by[i] += 1
@@ -327,7 +325,7 @@ class InspectionEnv(ParallelEnv):
             if st.goal[0, 0] != targets[0, 0] or st.t == 0:
                 st.goal = np.repeat(targets, len(st.pos), axis=0)
             return st.goal
-        left = np.flatnonzero(~st.inspected)
+        left = (~st.inspected).nonzero()[0]
         if len(left) == 0:
             left = np.arange(len(targets))
         diff = st.pos[:, None, :] - targets[None, left, :]
@@ -347,7 +345,7 @@ class InspectionEnv(ParallelEnv):
         return observe(sensed, self.obs_layout, st.occupancy, self._bounds,
                        scn.sensing.clearance_range, scn.sensing.neighbor_range)
 
-    def _infos(self, which: np.ndarray) -> dict[str, dict[str, Any]]:
+    def _infos(self, which: list[int]) -> dict[str, dict[str, Any]]:
         st = self._require_state()
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
@@ -361,14 +359,13 @@ class InspectionEnv(ParallelEnv):
                 "battery": battery[i], "energy": energy[i], "clearance": clearance[i],
                 "inspected": inspected[i], "step": st.t,
             }
-            for i in np.flatnonzero(which)
+            for i in which
         }
 
-    def _pack(self, acting, reward, ended):
+    def _pack(self, rows: list[int], reward: np.ndarray):
         st = self._require_state()
         obs = self._observations()
         names = self.possible_agents
-        rows = np.flatnonzero(acting).tolist()
         rew, out = reward.tolist(), st.outcome.tolist()
         terminal = OUTCOME_CODE["timeout"]
         result = (
@@ -376,18 +373,17 @@ class InspectionEnv(ParallelEnv):
             {names[i]: rew[i] for i in rows},
             {names[i]: out[i] != 0 and out[i] != terminal for i in rows},
             {names[i]: out[i] == terminal for i in rows},
-            self._infos(acting),
+            self._infos(rows),
         )
-        self.agents = [names[i] for i in np.flatnonzero(st.alive)]
+        self.agents = [names[i] for i in st.alive.nonzero()[0].tolist()]
         return result
 
     # ---------------------------------------------------------------- views
     def agent_info(self, agent: str) -> dict[str, Any]:
         """The info dict of ``agent`` now (also after its flight ended)."""
-        which = np.array([a == agent for a in self.possible_agents])
-        if not which.any():
+        if agent not in self.possible_agents:
             raise KeyError(agent)
-        return self._infos(which)[agent]
+        return self._infos([self.possible_agents.index(agent)])[agent]
 
     @property
     def rng_state(self) -> dict[str, Any]:

@@ -102,7 +102,8 @@ class OccupancySensor:
         """(N, 26) float32: 1 where the neighbouring cell in each direction is blocked."""
         pts = positions[:, None, :] + self._offsets[None]
         idx = np.floor(pts).astype(np.intp) + self._pad
-        np.clip(idx, 0, self._limit, out=idx)  # far outside the world: still a padded cell
+        np.maximum(idx, 0, out=idx)  # far outside the world: still a padded (blocked) cell
+        np.minimum(idx, self._limit, out=idx)
         return self._flat[idx @ self._strides]
 
 

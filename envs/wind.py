@@ -1,28 +1,42 @@
-"""Wind: a base vector per episode, a power-law profile with height, and gusts over time.
+"""Wind: a wind model of the plant, with gusts over time on top.
 
-The wind at position ``p`` and step ``t`` is ``base * (max(z, z_min) / z_ref) ** alpha + gust(t)``
-plus a vertical component, in km/h. Gusts follow an Ornstein–Uhlenbeck process (one 3-vector
-for the whole plant, horizontal, std ``sigma_kmh``, correlation time ``tau_steps``). The drift
-of a UAV in one step is ``drift_gain * wind`` cells: the wind really moves the aircraft.
+A *wind model* gives the steady (or slowly varying) wind vectors (N, 3) in km/h at positions
+(N, 3) and step ``t``; :class:`GustyWind` adds the scenario's gusts, an Ornstein–Uhlenbeck
+process (one 3-vector for the whole plant, horizontal, std ``sigma_kmh``, correlation time
+``tau_steps``), and is what the env calls. The drift of a UAV in one step is
+``drift_gain * wind`` cells: the wind really moves the aircraft.
+
+Built-in models (``wind.model``; plugins follow the same protocol, see :mod:`fleet.plugins`):
+
+- ``power_law`` (:class:`PowerLawWind`): a base vector per episode and a power-law profile with
+  height, ``base * (max(z, z_min) / z_ref) ** alpha`` plus a vertical component;
+- ``field`` (:class:`FieldWind`): a gridded field from an ``.npz`` file (for example exported
+  from a CFD run), interpolated trilinearly and clamped at the edges of its grid.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from fleet.scenario import Wind
+from fleet.scenario import Scenario, Wind
 
 _Z_MIN = 0.5  # the profile is held constant below half a cell
 
 
 @dataclass
 class WindState:
-    """The episode's wind: horizontal base vector (3,) in km/h and the current gust (3,)."""
+    """The episode's wind: a reference vector (3,) in km/h (``power_law``: the base vector;
+    any model: its wind at the world's centre at ``reference_height``, shown in ``env.scene()``),
+    the current gust (3,) and the model's own state (``model``)."""
 
     base: np.ndarray
     gust: np.ndarray
+    model: Any = None
 
 
 def reset_wind(params: Wind, rng: np.random.Generator) -> WindState:
@@ -61,3 +75,159 @@ def wind_at(positions: np.ndarray, state: WindState, params: Wind) -> np.ndarray
 def drift(wind_kmh: np.ndarray, params: Wind) -> np.ndarray:
     """Displacement (N, 3) in cells that the wind causes in one step."""
     return params.drift_gain * wind_kmh
+
+
+# ---------------------------------------------------------------- models
+class PowerLawWind:
+    """Built-in model ``power_law``: the paper's wind, from the ``wind:`` keys (no params)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.params = scenario.wind
+
+    def reset(self, rng: np.random.Generator) -> np.ndarray:
+        """The episode's base vector (3,) km/h (the same draws as :func:`reset_wind`)."""
+        p = self.params
+        speed = max(p.speed_kmh + p.speed_jitter_kmh * rng.standard_normal(), 0.0)
+        theta = (
+            rng.uniform(0.0, 2 * np.pi) if p.direction_deg is None else np.radians(p.direction_deg)
+        )
+        return np.array([np.cos(theta) * speed, np.sin(theta) * speed, p.vertical_kmh])
+
+    def reference(self, state: np.ndarray) -> np.ndarray:
+        return state
+
+    def __call__(self, positions: np.ndarray, t: int, state: np.ndarray) -> np.ndarray:
+        z = np.maximum(positions[:, 2], _Z_MIN)
+        profile = (z / self.params.reference_height) ** self.params.shear_exponent
+        out = np.empty_like(positions)
+        out[:, :2] = profile[:, None] * state[:2]
+        out[:, 2] = state[2]
+        return out
+
+
+@dataclass(frozen=True)
+class WindField:
+    """A gridded wind field: axes ``x`` (X,), ``y`` (Y,), ``z`` (Z,) strictly increasing, and
+    vectors ``u`` (X, Y, Z, 3) in km/h."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (len(self.x), len(self.y), len(self.z))
+
+
+@functools.lru_cache(maxsize=16)
+def _load_field(path: str, mtime: float) -> WindField:
+    try:
+        with np.load(path) as data:
+            arrays = {
+                k: np.asarray(data[k], dtype=float) for k in ("x", "y", "z", "u") if k in data.files
+            }
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read wind field {path} ({exc})") from None
+    missing = [k for k in ("x", "y", "z", "u") if k not in arrays]
+    if missing:
+        raise ValueError(f"wind field {path} has no array {missing[0]!r} (needs x, y, z, u)")
+    for k in ("x", "y", "z"):
+        ax = arrays[k]
+        if ax.ndim != 1 or len(ax) < 2 or not np.all(np.diff(ax) > 0):
+            raise ValueError(
+                f"wind field {path}: axis {k!r} must be 1-D, at least 2 long and "
+                f"strictly increasing (got shape {ax.shape})"
+            )
+    shape = (len(arrays["x"]), len(arrays["y"]), len(arrays["z"]), 3)
+    if arrays["u"].shape != shape:
+        raise ValueError(
+            f"wind field {path}: u has shape {arrays['u'].shape}, expected "
+            f"{shape} (len x, len y, len z, 3)"
+        )
+    if not all(np.isfinite(a).all() for a in arrays.values()):
+        raise ValueError(f"wind field {path}: non-finite values")
+    for a in arrays.values():
+        a.setflags(write=False)
+    return WindField(**arrays)
+
+
+def load_field(file: str | Path) -> WindField:
+    """Read and check a wind field ``.npz`` (cached while the file is unchanged); a problem
+    raises ``ValueError`` with one line."""
+    path = Path(file)
+    try:
+        mtime = path.stat().st_mtime
+    except OSError:
+        raise ValueError(f"no such wind field file: {path}") from None
+    return _load_field(str(path.resolve()), mtime)
+
+
+class FieldWind:
+    """Built-in model ``field``: the field in ``file`` (``.npz``, see :class:`WindField`) times
+    ``scale``, interpolated trilinearly (vectorised, clamped at the grid's edges). Steady: the
+    scenario's gusts add the variation."""
+
+    def __init__(self, scenario: Scenario, file: str, scale: float = 1.0) -> None:
+        self.field = load_field(file)
+        self.scale = float(scale)
+        f = self.field
+        self._axes = (f.x, f.y, f.z)
+        self._index = [np.arange(n, dtype=float) for n in f.shape]
+        self._last = np.array(f.shape) - 2  # the lower corner of the last cell on each axis
+        self._flat = (f.u * self.scale).reshape(-1, 3)
+        sx, sy = f.shape[1] * f.shape[2], f.shape[2]
+        self._strides = np.array([sx, sy, 1])
+        self._offsets = np.array(
+            [dx * sx + dy * sy + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)]
+        )  # the 8 corners of a cell
+
+    def reset(self, rng: np.random.Generator) -> None:
+        return None
+
+    def __call__(self, positions: np.ndarray, t: int, state: Any) -> np.ndarray:
+        # fractional grid index per axis (np.interp clamps at the edges)
+        g = np.stack(
+            [np.interp(positions[:, k], self._axes[k], self._index[k]) for k in range(3)], axis=1
+        )
+        cell = np.minimum(g.astype(np.intp), self._last)
+        f = g - cell
+        wx = np.stack([1.0 - f[:, 0], f[:, 0]], axis=1)
+        wy = np.stack([1.0 - f[:, 1], f[:, 1]], axis=1)
+        wz = np.stack([1.0 - f[:, 2], f[:, 2]], axis=1)
+        w = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
+        corners = self._flat[(cell @ self._strides)[:, None] + self._offsets]  # (N, 8, 3)
+        return np.einsum("nc,ncd->nd", w, corners)
+
+
+class GustyWind:
+    """What the env calls: a wind ``model`` with the scenario's gusts on top.
+
+    ``reset(rng)`` draws the model's episode state, then the gust (in its stationary law);
+    ``step(state, rng)`` advances the gust by one step; ``state`` is a :class:`WindState`;
+    calling it gives the wind (N, 3) km/h at ``positions`` (N, 3) at step ``t``.
+    """
+
+    def __init__(self, model: Any, scenario: Scenario) -> None:
+        self.model = model
+        self.params = scenario.wind
+        bx, by, _ = scenario.world.bounds
+        self._reference = np.array([[bx / 2, by / 2, self.params.reference_height]])
+
+    def reset(self, rng: np.random.Generator) -> WindState:
+        inner = self.model.reset(rng)
+        gust = np.zeros(3)
+        if self.params.gusts.sigma_kmh > 0:
+            gust[:2] = rng.normal(0.0, self.params.gusts.sigma_kmh, 2)
+        reference = getattr(self.model, "reference", None)
+        if reference is not None:
+            base = np.asarray(reference(inner), dtype=float)
+        else:
+            base = np.asarray(self.model(self._reference, 0, inner), dtype=float)[0]
+        return WindState(base=base, gust=gust, model=inner)
+
+    def step(self, state: WindState, rng: np.random.Generator) -> None:
+        step_gust(state, self.params, rng)
+
+    def __call__(self, positions: np.ndarray, t: int, state: WindState) -> np.ndarray:
+        return self.model(positions, t, state.model) + state.gust

@@ -113,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_train(sub)
+    __import__("fleet.cli_runs", fromlist=["add_run_parsers"]).add_run_parsers(sub)
     return parser
 
 

@@ -31,7 +31,8 @@ class EpisodeRecord:
 
     @property
     def success(self) -> float:
-        """Fraction of UAVs that reached their goal (common mode) / of targets inspected (shared)."""
+        """Fraction of UAVs that reached the target (common mode) / of targets inspected
+        (shared mode)."""
         if self.targets > 1:
             return self.inspected / self.targets
         return float(np.mean([o == "reached" for o in self.outcomes]))

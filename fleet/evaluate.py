@@ -4,10 +4,18 @@ Training env copy ``e`` of a run with seed ``s`` draws its layouts from one gene
 ``train_seed(s, e)``; evaluation episode ``k`` is reset with ``eval_seed(s, k)``, a range that
 training never uses, so every evaluation episode is a plant the policy has not seen, and each
 can be replayed alone from its seed.
+
+Besides outcomes, every UAV's flight is measured (:class:`FlightStats`): path length (cells
+flown, wind drift included), turns (changes of commanded direction), and its *first leg* (the
+flight up to its first inspection: in ``common`` mode the whole flight to the target). With
+``oracle=True`` each first leg is set beside the oracle's shortest, fewest-turn flight from the
+same start to the nearest target (:mod:`fleet.oracle`). :meth:`EvalResult.metrics` gives every
+number with a 95 % bootstrap confidence interval over episodes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,6 +24,7 @@ import numpy as np
 
 from fleet.collect import EpisodeRecord
 from fleet.envs import InspectionEnv, crash_name, outcome_name
+from fleet.oracle import count_turns
 from fleet.scenario import Scenario
 
 EVAL_SEED_BASE = 1_000_000_007
@@ -31,11 +40,101 @@ def eval_seed(seed: int, episode: int) -> int:
 
 
 @dataclass
+class FlightStats:
+    """One UAV's flight in one evaluation episode."""
+
+    length: float
+    """Cells flown: sum of the distances between consecutive positions (drift included)."""
+    turns: int
+    """Changes of commanded direction (consecutive actions that differ; the first is free)."""
+    first_leg_steps: int | None = None
+    """Steps until its first inspection (common mode: reaching the target); None: none."""
+    first_leg_length: float | None = None
+    first_leg_turns: int | None = None
+    oracle_length: float | None = None
+    """Length of the oracle's shortest flight from the same start to the nearest target."""
+    oracle_turns: int | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        for key in ("length", "first_leg_length", "oracle_length"):
+            if out[key] is not None:
+                out[key] = round(out[key], 4)
+        return out
+
+
+@dataclass
 class EvalEpisode:
     seed: int
     record: EpisodeRecord
     paths: list[np.ndarray]
     scene: dict[str, Any]
+    flights: list[FlightStats] = field(default_factory=list)
+    actions: list[list[int]] = field(default_factory=list)
+    """Each UAV's actions step by step (kept with ``paths``)."""
+
+
+@dataclass
+class Metric:
+    """A value with its 95 % bootstrap confidence interval (None where undefined)."""
+
+    value: float | None
+    low: float | None = None
+    high: float | None = None
+
+    def to_json(self) -> dict[str, float | None]:
+        return {"value": self.value, "low": self.low, "high": self.high}
+
+
+def bootstrap_ratio(
+    num: np.ndarray, den: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0
+) -> Metric:
+    """``sum(num) / sum(den)`` with a percentile bootstrap interval, resampling the units
+    (episodes, or seeds) with replacement. Undefined (None) when ``sum(den)`` is 0."""
+    num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    if len(num) == 0 or den.sum() <= 0:
+        return Metric(None)
+    value = float(num.sum() / den.sum())
+    if len(num) == 1:
+        return Metric(value, value, value)
+    idx = np.random.default_rng(seed).integers(0, len(num), size=(n_boot, len(num)))
+    d = den[idx].sum(axis=1)
+    ok = d > 0
+    ratios = num[idx].sum(axis=1)[ok] / d[ok]
+    tail = 100 * (1 - level) / 2
+    lo, hi = np.percentile(ratios, [tail, 100 - tail])
+    return Metric(value, float(lo), float(hi))
+
+
+def bootstrap_mean(
+    values: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0
+) -> Metric:
+    """Mean of ``values`` with a percentile bootstrap interval (None entries are dropped)."""
+    vals = np.array([v for v in values if v is not None], dtype=float)
+    return bootstrap_ratio(vals, np.ones(len(vals)), n_boot, level, seed)
+
+
+#: metric name -> what it means; every one is a ratio of per-episode sums (see ``_sums``)
+METRICS: dict[str, str] = {
+    "reached_rate": "reached (per UAV)",
+    "crashed_rate": "crashed",
+    "crash_obstacle_rate": "crashed: into an obstacle",
+    "crash_uav_rate": "crashed: UAV–UAV",
+    "crash_ground_rate": "crashed: ground / out of bounds",
+    "battery_rate": "empty battery",
+    "timeout_rate": "timeout",
+    "targets_inspected": "targets inspected per episode",
+    "mean_return": "return per UAV",
+    "path_length": "path length per UAV (cells)",
+    "turns": "turns per UAV",
+    "energy": "energy used per UAV",
+    "first_leg_length": "first leg: length (cells)",
+    "oracle_length": "oracle: shortest length (cells)",
+    "length_ratio": "first leg / oracle: length",
+    "first_leg_turns": "first leg: turns",
+    "oracle_turns": "oracle: fewest turns",
+    "turns_ratio": "first leg / oracle: turns",
+}
 
 
 @dataclass
@@ -46,8 +145,10 @@ class EvalResult:
         """Per-UAV outcome rates and episode means."""
         outcomes = [o for ep in self.episodes for o in ep.record.outcomes]
         n = max(len(outcomes), 1)
-        out = {f"{k}_rate": sum(o == k for o in outcomes) / n
-               for k in ("reached", "crashed", "battery", "timeout")}
+        out = {
+            f"{k}_rate": sum(o == k for o in outcomes) / n
+            for k in ("reached", "crashed", "battery", "timeout")
+        }
         crashes = [c for ep in self.episodes for c in ep.record.crashes if c]
         for kind in ("obstacle", "uav", "ground", "out_of_bounds"):
             out[f"crash_{kind}_rate"] = sum(c == kind for c in crashes) / n
@@ -61,12 +162,70 @@ class EvalResult:
         out["episodes"] = len(recs)
         return out
 
+    def _sums(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per-episode numerators and denominators of every metric in :data:`METRICS`."""
+        rows: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in METRICS}
 
-def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int,
-             n_envs: int = 8, keep: int = 0) -> EvalResult:
+        def add(key: str, num: float, den: float) -> None:
+            rows[key][0].append(num)
+            rows[key][1].append(den)
+
+        for ep in self.episodes:
+            rec, n = ep.record, len(ep.record.outcomes)
+            for kind in ("reached", "crashed", "battery", "timeout"):
+                add(f"{kind}_rate", sum(o == kind for o in rec.outcomes), n)
+            add("crash_obstacle_rate", sum(c == "obstacle" for c in rec.crashes), n)
+            add("crash_uav_rate", sum(c == "uav" for c in rec.crashes), n)
+            add("crash_ground_rate", sum(c in ("ground", "out_of_bounds") for c in rec.crashes), n)
+            add("targets_inspected", rec.inspected, 1)
+            add("mean_return", sum(rec.returns), n)
+            add("energy", sum(rec.energy), n)
+            fl = ep.flights
+            add("path_length", sum(f.length for f in fl), len(fl))
+            add("turns", sum(f.turns for f in fl), len(fl))
+            legs = [f for f in fl if f.first_leg_length is not None]
+            add("first_leg_length", sum(f.first_leg_length for f in legs), len(legs))
+            add("first_leg_turns", sum(f.first_leg_turns for f in legs), len(legs))
+            compared = [f for f in legs if f.oracle_length is not None]
+            add("oracle_length", sum(f.oracle_length for f in compared), len(compared))
+            add("oracle_turns", sum(f.oracle_turns for f in compared), len(compared))
+            add(
+                "length_ratio",
+                sum(f.first_leg_length for f in compared),
+                sum(f.oracle_length for f in compared),
+            )
+            add(
+                "turns_ratio",
+                sum(f.first_leg_turns for f in compared),
+                sum(f.oracle_turns for f in compared),
+            )
+        return {k: (np.array(a), np.array(b)) for k, (a, b) in rows.items()}
+
+    def metrics(self, n_boot: int = 2000, seed: int = 0) -> dict[str, Metric]:
+        """Every metric of :data:`METRICS` with a 95 % bootstrap interval over episodes.
+
+        Rates are per UAV; the ratios to the oracle are ratios of sums over the first legs the
+        oracle was run for (undefined, None, when it was not run or when no leg was flown).
+        """
+        return {
+            k: bootstrap_ratio(num, den, n_boot, seed=seed)
+            for k, (num, den) in self._sums().items()
+        }
+
+
+def evaluate(
+    policy: Policy,
+    scenario: Scenario,
+    episodes: int,
+    seed: int,
+    n_envs: int = 8,
+    keep: int = 0,
+    oracle: bool = False,
+) -> EvalResult:
     """Run ``episodes`` greedy episodes of ``scenario`` (batched over ``n_envs`` copies).
 
-    ``keep``: how many of the first episodes keep their paths and scene (for plots/export).
+    ``keep``: how many of the first episodes keep their paths, actions and scene (for plots and
+    export). ``oracle``: also find the oracle's flight for every UAV that inspected a target.
     """
     n_envs = max(1, min(n_envs, episodes))
     envs = [InspectionEnv(scenario) for _ in range(n_envs)]
@@ -77,6 +236,8 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int,
     current: list[int | None] = [None] * n_envs
     returns = np.zeros((n_envs, n))
     steps = np.zeros(n_envs, dtype=int)
+    actions_of: list[list[list[int]]] = [[] for _ in range(n_envs)]
+    first_leg: list[list[int | None]] = [[] for _ in range(n_envs)]
     next_episode = 0
 
     def start(e: int) -> None:
@@ -90,6 +251,8 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int,
         for i, a in enumerate(agents):
             obs[e, i] = o[a]
         current[e], returns[e], steps[e] = k, 0.0, 0
+        actions_of[e] = [[] for _ in agents]
+        first_leg[e] = [None] * n
 
     for e in range(n_envs):
         start(e)
@@ -100,28 +263,100 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int,
             if k is None:
                 continue
             live = list(env.agents)
-            o, r, _, _, _ = env.step({a: int(actions[e, agents.index(a)]) for a in live})
+            chosen = {a: int(actions[e, agents.index(a)]) for a in live}
+            o, r, _, _, info = env.step(chosen)
+            steps[e] += 1
             for a in live:
                 i = agents.index(a)
                 obs[e, i] = o[a]
                 returns[e, i] += r[a]
-            steps[e] += 1
+                actions_of[e][i].append(chosen[a])
+                if first_leg[e][i] is None and info[a]["inspected"] > 0:
+                    first_leg[e][i] = int(steps[e])
             if not env.agents:
-                result[k] = _finish(env, k, eval_seed(seed, k), returns[e], int(steps[e]),
-                                    keep_paths=k < keep)
+                result[k] = _finish(
+                    env,
+                    k,
+                    eval_seed(seed, k),
+                    returns[e],
+                    int(steps[e]),
+                    keep_paths=k < keep,
+                    actions=actions_of[e],
+                    first_leg=first_leg[e],
+                    oracle=oracle,
+                )
                 start(e)
     return EvalResult([result[k] for k in sorted(result)])
 
 
-def _finish(env: InspectionEnv, k: int, seed: int, returns: np.ndarray, steps: int,
-            keep_paths: bool) -> EvalEpisode:
+def _finish(
+    env: InspectionEnv,
+    k: int,
+    seed: int,
+    returns: np.ndarray,
+    steps: int,
+    keep_paths: bool,
+    actions: list[list[int]] | None = None,
+    first_leg: list[int | None] | None = None,
+    oracle: bool = False,
+) -> EvalEpisode:
     infos = [env.agent_info(a) for a in env.possible_agents]
     rec = EpisodeRecord(
         returns=returns.tolist(),
         outcomes=[outcome_name(i["outcome"]) or "timeout" for i in infos],
-        crashes=[crash_name(i["crash"]) for i in infos], energy=[i["energy"] for i in infos],
-        inspected=int(env.inspected.sum()), targets=len(env.targets), steps=steps,
+        crashes=[crash_name(i["crash"]) for i in infos],
+        energy=[i["energy"] for i in infos],
+        inspected=int(env.inspected.sum()),
+        targets=len(env.targets),
+        steps=steps,
         stage=env.stage or 0,
     )
-    return EvalEpisode(seed=seed, record=rec, paths=env.paths() if keep_paths else [],
-                       scene=env.scene() if keep_paths else {})
+    paths = env.paths()
+    actions = actions or [[] for _ in paths]
+    flights = [
+        flight_stats(p, a, f)
+        for p, a, f in zip(paths, actions, first_leg or [None] * len(paths), strict=True)
+    ]
+    if oracle:
+        _add_oracle(env, flights)
+    return EvalEpisode(
+        seed=seed,
+        record=rec,
+        paths=paths if keep_paths else [],
+        scene=env.scene() if keep_paths else {},
+        flights=flights,
+        actions=[list(a) for a in actions] if keep_paths else [],
+    )
+
+
+def flight_stats(path: np.ndarray, actions: list[int], first_leg: int | None) -> FlightStats:
+    """Length, turns and first leg of one UAV's flight: positions (T + 1, 3), T actions."""
+    path = np.asarray(path, dtype=float)
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    stats = FlightStats(length=float(steps.sum()), turns=count_turns(np.asarray(actions)))
+    if first_leg is not None:
+        stats.first_leg_steps = first_leg
+        stats.first_leg_length = float(steps[:first_leg].sum())
+        stats.first_leg_turns = count_turns(np.asarray(actions[:first_leg]))
+    return stats
+
+
+def _add_oracle(env: InspectionEnv, flights: list[FlightStats]) -> None:
+    """The oracle's flight for every UAV that flew a first leg (from its start)."""
+    from fleet.oracle import Oracle
+
+    scn, layout = env.scenario, env.layout
+    oracle = Oracle(
+        layout.obstacles,
+        scn.world.bounds,
+        scn.uavs.radius,
+        scn.uavs.step,
+        layout.targets,
+        scn.targets.radius,
+    )
+    for start, fl in zip(layout.starts, flights, strict=True):
+        if fl.first_leg_steps is None:
+            continue
+        best = oracle.flight(start)
+        if best is not None:
+            fl.oracle_length, fl.oracle_turns = best.length, best.turns

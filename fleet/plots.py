@@ -9,10 +9,10 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from fleet.envs.render import draw_scene  # noqa: E402
+from fleet.envs.render import draw_scene
 
 
 def moving_average(x: Sequence[float], window: int) -> np.ndarray:

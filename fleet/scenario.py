@@ -9,16 +9,31 @@ is wrong, for example::
 
 Units: lengths are grid cells (one cell = one metre of the plant model), angles in
 degrees, wind speeds in km/h, time in environment steps.
+
+Paths in a scenario (a mesh's ``file``; a ``file`` or ``*_file`` key in ``layout.params`` or
+``wind.params``) are relative to the scenario file and stored absolute when it is loaded, so a
+loaded scenario (and a run's ``config.json``) works from any directory. Plugins named in
+``layout.plugin`` and ``wind.model`` are resolved (and their parameters checked) at load too:
+see :mod:`fleet.plugins`.
 """
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 Vec3 = tuple[float, float, float]
 Range = tuple[float, float]
@@ -36,6 +51,27 @@ class ScenarioError(ValueError):
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _base_dir(info: ValidationInfo) -> Path:
+    """The folder relative paths are read from: the scenario file's (see scenario_from_dict)."""
+    base = (info.context or {}).get("base_dir")
+    return Path(base) if base else Path.cwd()
+
+
+def _absolute(value: str, info: ValidationInfo) -> str:
+    path = Path(value).expanduser()
+    return str((path if path.is_absolute() else _base_dir(info) / path).resolve())
+
+
+def _is_path_key(key: str) -> bool:
+    return key == "file" or key.endswith("_file")
+
+
+def _resolve_params(value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+    """Plugin params: a ``file`` or ``*_file`` string value is a path relative to the file."""
+    return {k: _absolute(v, info) if _is_path_key(k) and isinstance(v, str) else v
+            for k, v in value.items()}
 
 
 def _ordered(value: tuple[float, float], what: str = "range") -> tuple[float, float]:
@@ -87,7 +123,8 @@ class BoxSpec(_Strict):
 
 
 class CylinderSpec(_Strict):
-    """An upright cylinder (chimney, tower): base centre ``base`` (x, y, z0), ``radius``, ``height``."""
+    """An upright cylinder (chimney, tower): base centre ``base`` (x, y, z0), ``radius``,
+    ``height``."""
 
     shape: Literal["cylinder"]
     base: Vec3
@@ -110,8 +147,32 @@ class SphereSpec(_Strict):
     radius: float = Field(gt=0)
 
 
+class MeshSpec(_Strict):
+    """A triangle mesh read from ``file`` (``.stl`` or ``.obj``, relative to the scenario file;
+    needs trimesh: ``pip install "fleet-inspect[mesh]"``). Its vertices are multiplied by
+    ``scale``, turned by ``yaw`` degrees about z, then moved by ``position`` (where the file's
+    origin goes). ``kind`` names what it depicts (the drawing's colour)."""
+
+    shape: Literal["mesh"]
+    file: str
+    position: Vec3 = (0.0, 0.0, 0.0)
+    scale: float = Field(1.0, gt=0)
+    yaw: float = 0.0
+    kind: str = "structure"
+
+    @field_validator("file")
+    @classmethod
+    def _file(cls, value: str, info: ValidationInfo) -> str:
+        path = Path(_absolute(value, info))
+        if path.suffix.lower() not in (".stl", ".obj"):
+            raise ValueError("a mesh file must end in .stl or .obj")
+        if not path.is_file():
+            raise ValueError(f"no such file: {path}")
+        return str(path)
+
+
 ObstacleSpec = Annotated[
-    BoxSpec | CylinderSpec | CapsuleSpec | SphereSpec, Field(discriminator="shape")
+    BoxSpec | CylinderSpec | CapsuleSpec | SphereSpec | MeshSpec, Field(discriminator="shape")
 ]
 
 
@@ -175,10 +236,26 @@ GeneratorSpec = Annotated[
 
 
 class Obstacles(_Strict):
-    """Fixed obstacles (``fixed``) plus random ones drawn each episode (``random``)."""
+    """Fixed obstacles (``fixed``, part of every episode) plus random ones drawn each episode
+    by the ``random`` layout (``random``)."""
 
     fixed: list[ObstacleSpec] = []
     random: list[GeneratorSpec] = []
+
+
+class LayoutSpec(_Strict):
+    """Who adds each episode's obstacles to ``obstacles.fixed`` (and may propose candidate
+    targets): ``plugin`` is a registered layout (``random``, the default, draws
+    ``obstacles.random``; others come from the ``fleet.layouts`` entry points: ``fleet scenarios
+    list``) or ``module:function``; ``params`` are its keyword arguments."""
+
+    plugin: str = Field("random", min_length=1)
+    params: dict[str, Any] = {}
+
+    @field_validator("params")
+    @classmethod
+    def _paths(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        return _resolve_params(value, info)
 
 
 # ---------------------------------------------------------------- agents, targets
@@ -219,12 +296,18 @@ class Gusts(_Strict):
 
 
 class Wind(_Strict):
-    """Wind: ``speed_kmh`` at ``reference_height`` blowing toward ``direction_deg`` (from +x,
-    counter-clockwise; ``null`` = random each episode), scaled with height by the power law
-    ``(z / reference_height) ** shear_exponent``, plus ``vertical_kmh`` (updraft) and gusts.
-    ``speed_jitter_kmh`` redraws the base speed each episode. ``drift_gain`` turns km/h into
-    cells of drift per step."""
+    """Wind: ``model`` (``power_law``, the default; ``field``: a gridded field from a file,
+    ``params: {file: field.npz, scale: 1.0}``; or a plugin from the ``fleet.wind`` entry points,
+    or ``module:factory``) with ``params`` (its keyword arguments), plus gusts and drift.
 
+    ``power_law``: ``speed_kmh`` at ``reference_height`` blowing toward ``direction_deg`` (from
+    +x, counter-clockwise; ``null`` = random each episode), scaled with height by the power law
+    ``(z / reference_height) ** shear_exponent``, plus ``vertical_kmh`` (updraft).
+    ``speed_jitter_kmh`` redraws the base speed each episode. Every model gets the ``gusts`` on
+    top, and ``drift_gain`` turns km/h into cells of drift per step."""
+
+    model: str = Field("power_law", min_length=1)
+    params: dict[str, Any] = {}
     speed_kmh: float = Field(30.0, ge=0)
     speed_jitter_kmh: float = Field(0.0, ge=0)
     direction_deg: float | None = None
@@ -233,6 +316,11 @@ class Wind(_Strict):
     vertical_kmh: float = 0.0
     gusts: Gusts = Gusts()
     drift_gain: float = Field(0.01, ge=0)
+
+    @field_validator("params")
+    @classmethod
+    def _paths(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        return _resolve_params(value, info)
 
 
 class Battery(_Strict):
@@ -305,6 +393,7 @@ class Scenario(_Strict):
     description: str = ""
     world: World = World()
     obstacles: Obstacles = Obstacles()
+    layout: LayoutSpec = LayoutSpec()
     uavs: Uavs = Uavs()
     targets: Targets = Targets()
     wind: Wind = Wind()
@@ -357,12 +446,15 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- loading
+_TAGS = ("box", "cylinder", "capsule", "sphere", "mesh", "buildings", "chimneys", "power_lines")
+
+
 def _format_loc(loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     for item in loc:
         if isinstance(item, int):
             parts.append(f"[{item}]")
-        elif item in ("box", "cylinder", "capsule", "sphere", "buildings", "chimneys", "power_lines"):
+        elif item in _TAGS:
             continue  # discriminator tags pydantic inserts into the path
         else:
             parts.append(("." if parts else "") + str(item))
@@ -385,12 +477,19 @@ def _format_error(err: dict[str, Any]) -> tuple[str, str]:
     return key, msg
 
 
+def _context(source: str) -> dict[str, Any]:
+    """Validation context: relative paths are read from the scenario file's folder (from the
+    working directory for a dict whose ``source`` is not a file, such as ``<dict>``)."""
+    path = Path(source)
+    return {"base_dir": str(path.resolve().parent) if path.is_file() else None}
+
+
 def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
     """Validate a dict into a :class:`Scenario`; raises :class:`ScenarioError`."""
     if not isinstance(data, dict):
         raise ScenarioError(source, "", "a scenario must be a mapping of keys")
     try:
-        scn = Scenario.model_validate({**data, "source": source})
+        scn = Scenario.model_validate({**data, "source": source}, context=_context(source))
     except ValidationError as exc:
         key, problem = _format_error(exc.errors()[0])
         raise ScenarioError(source, key, problem) from None
@@ -399,20 +498,29 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
 
 
 def scenario_errors(data: dict[str, Any], source: str = "<dict>") -> list[ScenarioError]:
-    """Every error in ``data`` (not only the first), each as a :class:`ScenarioError`."""
+    """Every error in ``data`` (not only the first), each as a :class:`ScenarioError`: the
+    schema's, then (when the schema holds) every cross check's, the plugins' (they must
+    resolve and take the given params) and each curriculum stage's."""
+    if not isinstance(data, dict):
+        return [ScenarioError(source, "", "a scenario must be a mapping of keys")]
     try:
-        scn = Scenario.model_validate({**data, "source": source})
+        scn = Scenario.model_validate({**data, "source": source}, context=_context(source))
     except ValidationError as exc:
         return [ScenarioError(source, *_format_error(e)) for e in exc.errors()]
-    try:
-        _cross_check(scn)
-    except ScenarioError as err:
-        return [err]
-    return []
+    errors = list(_cross_errors(scn))
+    if errors:
+        return errors
+    for i, stage in enumerate(scn.curriculum.stages):
+        if not stage.overrides:
+            continue
+        merged = _deep_merge(scn.model_dump(exclude={"source"}), stage.overrides)
+        errors += [ScenarioError(source, f"curriculum.stages[{i}].overrides.{e.key}", e.problem)
+                   for e in scenario_errors(merged, source)]
+    return errors
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file; every problem is a one-line :class:`ScenarioError`."""
+    """Read and validate a scenario YAML file; any problem is a one-line :class:`ScenarioError`."""
     path = Path(path)
     source = str(path)
     try:
@@ -445,33 +553,60 @@ def _inside_world(scn: Scenario, point: Vec3) -> bool:
 
 
 def _cross_check(scn: Scenario) -> None:
+    """Raise the first of :func:`_cross_errors`."""
+    for err in _cross_errors(scn):
+        raise err
+
+
+def _cross_errors(scn: Scenario) -> Iterator[ScenarioError]:
+    """Every problem the schema alone cannot see, in the order of the file's keys."""
     src, bounds = scn.source, scn.world.bounds
     fail = lambda key, msg: ScenarioError(src, key, msg)  # noqa: E731
     u, t = scn.uavs, scn.targets
     for name, region in (("uavs.start", u.start), ("targets.region", t.region)):
         if not (_inside_world(scn, region.low) and _inside_world(scn, region.high)):
-            raise fail(name, f"region {list(region.low)}..{list(region.high)} is outside the "
+            yield fail(name, f"region {list(region.low)}..{list(region.high)} is outside the "
                              f"world {list(bounds)}")
     if u.positions is not None:
         if len(u.positions) != u.count:
-            raise fail("uavs.positions", f"{len(u.positions)} positions for {u.count} UAVs")
+            yield fail("uavs.positions", f"{len(u.positions)} positions for {u.count} UAVs")
         for i, p in enumerate(u.positions):
             if not _inside_world(scn, p):
-                raise fail(f"uavs.positions[{i}]", f"{list(p)} is outside the world {list(bounds)}")
+                yield fail(f"uavs.positions[{i}]", f"{list(p)} is outside the world {list(bounds)}")
     if t.points is not None:
         if len(t.points) != t.count:
-            raise fail("targets.points", f"{len(t.points)} points for count {t.count}")
+            yield fail("targets.points", f"{len(t.points)} points for count {t.count}")
         for i, p in enumerate(t.points):
             if not _inside_world(scn, p):
-                raise fail(f"targets.points[{i}]", f"{list(p)} is outside the world {list(bounds)}")
+                yield fail(f"targets.points[{i}]", f"{list(p)} is outside the world {list(bounds)}")
     if t.mode == "common" and t.count != 1:
-        raise fail("targets.count", "mode 'common' has exactly one target (count: 1)")
+        yield fail("targets.count", "mode 'common' has exactly one target (count: 1)")
     if u.step * 2 > min(bounds):
-        raise fail("uavs.step", f"step {u.step} is too large for the world {list(bounds)}")
+        yield fail("uavs.step", f"step {u.step} is too large for the world {list(bounds)}")
     if u.radius * 2 >= u.step * 4:
-        raise fail("uavs.radius", "radius must be below twice the step length")
+        yield fail("uavs.radius", "radius must be below twice the step length")
     for i, st in enumerate(scn.curriculum.stages):
         bad = set(st.overrides) - set(Scenario.model_fields) - {"source"}
         if bad or "curriculum" in st.overrides:
             key = sorted(bad)[0] if bad else "curriculum"
-            raise fail(f"curriculum.stages[{i}].overrides.{key}", "unknown or not overridable key")
+            yield fail(f"curriculum.stages[{i}].overrides.{key}", "unknown or not overridable key")
+    yield from _mesh_errors(scn)
+    if scn.layout.plugin != "random" or scn.wind.model != "power_law" or scn.layout.params \
+            or scn.wind.params:
+        from fleet.plugins import plugin_errors  # imports only what the file names
+
+        yield from plugin_errors(scn)
+
+
+def _mesh_errors(scn: Scenario) -> Iterator[ScenarioError]:
+    """Every mesh must load (trimesh installed, a readable file with triangles)."""
+    meshes = [(i, o) for i, o in enumerate(scn.obstacles.fixed) if o.shape == "mesh"]
+    if not meshes:
+        return
+    from fleet.envs.geometry import MeshError, load_mesh
+
+    for i, spec in meshes:
+        try:
+            load_mesh(spec.file)
+        except MeshError as exc:
+            yield ScenarioError(scn.source, f"obstacles.fixed[{i}].file", str(exc))

@@ -25,7 +25,7 @@ class TrainSettings(BaseModel):
 
     learner: Literal["shared", "independent"] = "shared"
     """One Q-network for all UAVs, or one per UAV. Carried into the run name and plots."""
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     """Seeds networks, exploration, replay sampling and every env copy's layouts."""
     steps: int | None = Field(None, ge=1)
     """Budget in env steps, summed over the parallel env copies (one call of env.step = 1)."""

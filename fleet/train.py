@@ -109,7 +109,7 @@ class MetricsLog:
         return out
 
     def open(self) -> None:
-        self._fh = open(self.path, "a", buffering=1)
+        self._fh = open(self.path, "a", buffering=1)  # noqa: SIM115 - kept open for the run
 
     def write(self, row: dict[str, Any]) -> None:
         self._fh.write(json.dumps(row) + "\n")
@@ -240,7 +240,11 @@ class Trainer:
         if not resume and (self.out / "checkpoint.pt").exists():
             raise RunError(f"{self.out}: already holds a run; use --resume {self.out} or "
                            "another --out")
-        dev = torch.device(self.settings.device)
+        try:
+            dev = torch.device(self.settings.device)
+        except RuntimeError:
+            raise RunError(f"--device {self.settings.device}: not a torch device (cpu, cuda, "
+                           "cuda:1)") from None
         if dev.type == "cuda" and not torch.cuda.is_available():
             raise RunError(f"--device {self.settings.device}: CUDA is not available here")
 
@@ -261,7 +265,10 @@ class Trainer:
         self.accumulator = self.learner.make_accumulator(c.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:
-        self.out.mkdir(parents=True, exist_ok=True)
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunError(f"{self.out}: cannot make the run folder ({exc.strerror})") from None
         self.metrics = MetricsLog(self.out / "metrics.jsonl")
         self.episodes = 0
         self.elapsed_before = 0.0
@@ -352,7 +359,7 @@ class Trainer:
         """Train until the budget is spent; returns the summary (also in summary.json)."""
         self._t0 = time.monotonic()
         self._last_checkpoint = time.monotonic()
-        done, total, unit = self._progress_done()
+        _, total, unit = self._progress_done()
         bar = Progress(total, unit, quiet=self.quiet)
         agent_steps, t_rate, rate = 0, time.monotonic(), 0.0
         last_update: dict[str, float] = {}
@@ -480,7 +487,7 @@ def load_run_config(run_dir: Path) -> tuple[Scenario, dict[str, Any]]:
     path = Path(run_dir) / "config.json"
     try:
         config = json.loads(path.read_text())
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         raise RunError(f"{run_dir}: not a run folder (no config.json)") from None
     except json.JSONDecodeError:
         raise RunError(f"{path}: unreadable (not JSON)") from None

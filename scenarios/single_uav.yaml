@@ -76,18 +76,36 @@ sensing:
 curriculum:                       # each stage = this file + its overrides; the last stage is the file itself
   window: 100                     # episodes over which the success rate is measured
   stages:
-    - name: calm-open
-      promote_at: 0.8             # success rate that promotes to the next stage (paper's code: 80%)
+    - name: open
+      promote_at: 0.9             # success rate that promotes to the next stage (paper's code: 80%)
+      overrides:
+        obstacles: {random: []}
+        wind: {speed_kmh: 10.0, gusts: {sigma_kmh: 1.0, tau_steps: 20.0}}
+    - name: sparse
+      promote_at: 0.9
       overrides:
         obstacles: {random: [{kind: buildings, count: [3, 6], footprint: [3, 12], height: [9, 13], region: {low: [35, 10], high: [75, 90]}}]}
-        wind: {speed_kmh: 10.0, gusts: {sigma_kmh: 1.0, tau_steps: 20.0}}
-    - name: breeze
-      promote_at: 0.8
-      overrides:
-        obstacles: {random: [{kind: buildings, count: [6, 12], footprint: [3, 14], height: [9, 13], region: {low: [35, 10], high: [75, 90]}}]}
         wind: {speed_kmh: 20.0}
     - name: plant
       promote_at: 1.0
       overrides: {}
 
-training: {}                      # settings for `fleet train` (see README "Training")
+training:                         # settings for `fleet train` (README "Training"); the command line wins
+  learner: shared
+  steps: 150000                   # env steps (about 5-8 minutes on 2 cores)
+  n_envs: 8
+  eval_episodes: 200
+  dqn:
+    hidden: [256, 256]
+    gamma: 0.95
+    lr: 0.0005
+    batch_size: 256
+    buffer_size: 100000
+    learning_starts: 2000
+    train_every: 4                # env steps per gradient step
+    n_step: 1
+    double_dqn: true
+    target_update: soft
+    tau: 0.005
+    eps_anneal_steps: 15000
+    reward_scale: 0.01            # rewards enter the replay buffer as reward x 0.01

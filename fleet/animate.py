@@ -1,0 +1,157 @@
+"""``fleet render``: one greedy flight as an animated 3D picture (GIF, or MP4 with ffmpeg).
+
+The plant, its targets (yellow, grey once inspected), every UAV with its trail, and a caption
+with the step, each UAV's battery and the wind at the fleet. Headless (matplotlib's Agg).
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from fleet.envs import InspectionEnv, outcome_name
+from fleet.envs.render import _UAV_COLORS, draw_scene
+from fleet.envs.sensing import WIND_SCALE_KMH
+from fleet.scenario import Scenario
+from fleet.train import RunError
+
+
+@dataclass
+class Flight:
+    """One episode step by step: ``positions[t]`` (N, 3), battery fractions, wind, targets."""
+
+    seed: int
+    scene: dict[str, Any]
+    positions: list[np.ndarray] = field(default_factory=list)
+    alive: list[np.ndarray] = field(default_factory=list)
+    battery: list[np.ndarray] = field(default_factory=list)
+    wind: list[np.ndarray] = field(default_factory=list)  # km/h at the first flying UAV
+    inspected: list[np.ndarray] = field(default_factory=list)
+    outcomes: list[str] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return len(self.positions) - 1
+
+
+def fly(policy: Callable[[np.ndarray], np.ndarray], scenario: Scenario, seed: int) -> Flight:
+    """Fly one greedy episode of ``scenario`` reset with ``seed`` and record every step."""
+    env = InspectionEnv(scenario)
+    obs, infos = env.reset(seed=seed)
+    agents = env.possible_agents
+    wind_slice = env.obs_layout.slices["wind"]
+    x = np.stack([obs[a] for a in agents]).astype(np.float32)
+    flight = Flight(seed=seed, scene=env.scene())
+
+    def record(infos: dict[str, dict[str, Any]], x: np.ndarray, alive: np.ndarray) -> None:
+        flight.positions.append(env.positions)
+        flight.alive.append(alive.copy())
+        last = flight.battery[-1] if flight.battery else np.ones(len(agents))
+        flight.battery.append(
+            np.array([infos[a]["battery"] if a in infos else last[i] for i, a in enumerate(agents)])
+        )
+        who = int(np.argmax(alive)) if alive.any() else 0
+        flight.wind.append(x[who, wind_slice] * WIND_SCALE_KMH)
+        flight.inspected.append(env.inspected)
+
+    record(infos, x, np.ones(len(agents), dtype=bool))
+    while env.agents:
+        acts = policy(x[None])[0]
+        live = list(env.agents)
+        obs, _, _, _, infos = env.step({a: int(acts[agents.index(a)]) for a in live})
+        for a in live:
+            x[agents.index(a)] = obs[a]
+        record(infos, x, np.array([a in env.agents for a in agents]))
+    flight.outcomes = [outcome_name(env.agent_info(a)["outcome"]) or "timeout" for a in agents]
+    return flight
+
+
+def frame_steps(steps: int, max_frames: int) -> np.ndarray:
+    """The steps shown: every step, or ``max_frames`` evenly spaced ones (first and last kept)."""
+    if steps + 1 <= max_frames:
+        return np.arange(steps + 1)
+    return np.unique(np.linspace(0, steps, max_frames).round().astype(int))
+
+
+def _caption(flight: Flight, t: int) -> str:
+    w = flight.wind[t]
+    speed = float(np.hypot(w[0], w[1]))
+    heading = float(np.degrees(np.arctan2(w[1], w[0])) % 360)
+    battery = " ".join(f"{100 * b:.0f}%" for b in flight.battery[t][:8])
+    more = " …" if len(flight.battery[t]) > 8 else ""
+    done = int(flight.inspected[t].sum())
+    return (
+        f"step {t}/{flight.steps}   targets {done}/{len(flight.inspected[t])}   "
+        f"wind {speed:.0f} km/h towards {heading:.0f}°\nbattery {battery}{more}"
+    )
+
+
+def animate(
+    flight: Flight, out: Path, title: str, fps: int = 10, max_frames: int = 200, dpi: int = 80
+) -> int:
+    """Write ``flight`` to ``out`` (.gif with Pillow, .mp4 with ffmpeg); returns the frames."""
+    from matplotlib import animation
+
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    elif suffix == ".mp4":
+        if not shutil.which("ffmpeg"):
+            raise RunError(
+                f"{out}: writing .mp4 needs ffmpeg on the PATH (apt-get install "
+                "ffmpeg), or use --out flight.gif"
+            )
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        raise RunError(f"{out}: unknown picture format {suffix or '(none)'}; use .gif or .mp4")
+    steps = frame_steps(flight.steps, max_frames)
+    scene = {
+        **flight.scene,
+        "targets": [{**t, "inspected": False} for t in flight.scene["targets"]],
+    }
+    fig = plt.figure(figsize=(7.0, 5.6))
+    ax = fig.add_subplot(111, projection="3d")
+    draw_scene(ax, scene, (), title)
+    ax.view_init(elev=35, azim=-60)
+    n = len(flight.positions[0])
+    colors = [_UAV_COLORS[i % len(_UAV_COLORS)] for i in range(n)]
+    trails = [ax.plot([], [], [], color=c, linewidth=1.6)[0] for c in colors]
+    heads = [
+        ax.plot([], [], [], marker="o", markersize=5, color=c, linestyle="")[0] for c in colors
+    ]
+    targets = np.array([t["position"] for t in flight.scene["targets"]]).reshape(-1, 3)
+    done_marks = ax.plot(
+        [], [], [], marker="*", markersize=11, color="#999999", markeredgecolor="k", linestyle=""
+    )[0]
+    caption = fig.text(0.02, 0.02, "", fontsize=8, family="monospace")
+    track = np.stack(flight.positions)  # (T + 1, N, 3)
+
+    def draw(t: int) -> list:
+        for i in range(n):
+            path = track[: t + 1, i]
+            trails[i].set_data_3d(path[:, 0], path[:, 1], path[:, 2])
+            heads[i].set_data_3d(path[-1:, 0], path[-1:, 1], path[-1:, 2])
+            heads[i].set_alpha(1.0 if flight.alive[t][i] else 0.35)
+        done = targets[flight.inspected[t]]
+        done_marks.set_data_3d(done[:, 0], done[:, 1], done[:, 2])
+        caption.set_text(_caption(flight, t))
+        return [*trails, *heads, done_marks, caption]
+
+    anim = animation.FuncAnimation(fig, draw, frames=steps.tolist(), blit=False)
+    if out.parent != Path():
+        out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        anim.save(str(out), writer=writer, dpi=dpi)
+    finally:
+        plt.close(fig)
+    return len(steps)

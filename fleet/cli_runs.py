@@ -1,0 +1,345 @@
+"""``fleet eval``, ``fleet compare`` and ``fleet render``: commands on finished runs.
+
+Registered in :func:`fleet.cli.build_parser` by :func:`add_run_parsers`. Errors are
+:class:`fleet.train.RunError` / :class:`fleet.cli.CliError`: one line on stderr, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from fleet.cli import CliError, _positive_int
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
+    return value
+
+
+def _seeds(text: str) -> list[int]:
+    """``5`` = seeds 0..4; ``0,3,7`` = exactly these."""
+    try:
+        if "," in text:
+            seeds = [int(s) for s in text.split(",") if s.strip()]
+        else:
+            seeds = list(range(int(text)))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a count (5) or a list (0,3,7), got {text!r}"
+        ) from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(
+            f"need at least one seed, none negative or repeated: {text!r}"
+        )
+    return seeds
+
+
+def _learners(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in ("shared", "independent")]
+    if bad or not names or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"expected shared and/or independent, comma-separated, got {text!r}"
+        )
+    return names
+
+
+def default_jobs() -> int:
+    """The number of CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def add_run_parsers(sub) -> None:
+    """Add ``eval``, ``compare`` and ``render`` to the ``fleet`` sub-command parsers."""
+    _add_eval(sub)
+    _add_compare(sub)
+    _add_render(sub)
+
+
+# ---------------------------------------------------------------------- eval
+def _add_eval(sub) -> None:
+    p = sub.add_parser(
+        "eval",
+        help="greedy evaluation of a trained run, with an oracle and intervals",
+        description="Fly a run's greedy policy on unseen plants and print a table of outcome "
+        "rates, return, path length, turns and energy with 95% bootstrap intervals, "
+        "set against the oracle's shortest collision-free flights. Saved to "
+        "RUN_DIR/eval/ (or --out).",
+    )
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
+    p.add_argument(
+        "--episodes", type=_positive_int, default=200, help="greedy episodes (default 200)"
+    )
+    p.add_argument(
+        "--seed",
+        type=_non_negative_int,
+        help="seed of the evaluation plants (default: the run's seed, the same "
+        "unseen plants as its own final evaluation)",
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        metavar="FILE",
+        help="evaluate on another plant with the same number of UAVs",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="output folder (default RUN_DIR/eval, or RUN_DIR/eval__<scenario> with --scenario)",
+    )
+    p.add_argument(
+        "--export",
+        type=Path,
+        metavar="TRAJ_JSON",
+        help="also write every episode's scene and flights as JSON (see README)",
+    )
+    p.add_argument(
+        "--n-envs",
+        type=_positive_int,
+        default=8,
+        dest="n_envs",
+        help="env copies stepped together (default 8)",
+    )
+    p.add_argument(
+        "--no-oracle",
+        action="store_false",
+        dest="oracle",
+        help="skip the oracle (no ratios to the shortest flights)",
+    )
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from fleet.runs import evaluate_run, export_trajectories, load_run, write_eval
+    from fleet.scenario import load_scenario
+
+    run = load_run(args.run_dir)
+    scenario, label = run.scenario, run.scenario.name
+    if args.scenario is not None:
+        scenario = load_scenario(args.scenario)
+        run.check_scenario(scenario.final, str(args.scenario))
+        label = scenario.name
+    seed = run.seed if args.seed is None else args.seed
+    out = args.out or (
+        args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")
+    )
+    t0 = time.monotonic()
+    keep = args.episodes if args.export else 4
+    result = evaluate_run(
+        run, scenario, args.episodes, seed, n_envs=args.n_envs, oracle=args.oracle, keep=keep
+    )
+    meta = {
+        "run": str(args.run_dir),
+        "scenario": scenario.name,
+        "learner": run.learner,
+        "train_seed": run.seed,
+        "eval_seed": seed,
+        "oracle": args.oracle,
+        "uav_step": scenario.uavs.step,
+    }
+    title = f"{label} — {run.learner} policy of {args.run_dir.name} — {args.episodes} episodes"
+    table = write_eval(out, result, meta, title, shared=scenario.targets.mode == "shared")
+    if args.export:
+        export_trajectories(args.export, result, meta)
+    if not args.quiet:
+        print(f"fleet eval: {title} ({time.monotonic() - t0:.0f} s)")
+        print(table)
+        print(
+            f"saved: {out}/ (table.md, metrics.json, paths.png)"
+            + (f"; trajectories: {args.export}" if args.export else "")
+        )
+    return 0
+
+
+# ---------------------------------------------------------------------- compare
+def _add_compare(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="train and evaluate several learners over seeds, write a report",
+        description="Train every (learner, seed) pair on SCENARIO (as fleet train does), "
+        "evaluate each (as fleet eval does), and write a report folder: learning "
+        "curves with 95% bootstrap bands, the final table with intervals over "
+        "seeds, and report.md saying who wins on what. Started again with the same "
+        "--out, it skips finished runs and resumes interrupted ones.",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario YAML file")
+    p.add_argument(
+        "--learners",
+        type=_learners,
+        default=["shared", "independent"],
+        help="comma-separated (default shared,independent)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=_seeds,
+        default=list(range(3)),
+        help="a count (5 = seeds 0..4) or a list (0,3,7); default 3",
+    )
+    p.add_argument("--steps", type=_positive_int, help="budget per run: env steps")
+    p.add_argument("--episodes", type=_positive_int, help="budget per run: finished episodes")
+    p.add_argument(
+        "--n-envs",
+        type=_positive_int,
+        dest="n_envs",
+        help="env copies per run (default: the scenario's training.n_envs)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=_positive_int,
+        default=200,
+        dest="eval_episodes",
+        help="greedy evaluation episodes per run (default 200)",
+    )
+    p.add_argument(
+        "--no-oracle", action="store_false", dest="oracle", help="evaluate without the oracle"
+    )
+    p.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=default_jobs(),
+        help=f"runs at once (default: the cores, here {default_jobs()})",
+    )
+    p.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="local worker processes (default) or Ray tasks",
+    )
+    p.add_argument(
+        "--address",
+        help="Ray cluster address (e.g. ray://head:10001 or auto); "
+        "default: start a local Ray with --jobs CPUs",
+    )
+    p.add_argument("--out", type=Path, help="report folder (default reports/<scenario>__<time>)")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=cmd_compare)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from fleet.compare import CompareSpec, default_report_dir, import_ray, run_compare, write_report
+    from fleet.scenario import load_scenario
+    from fleet.settings import resolve_settings
+
+    if args.address and args.backend != "ray":
+        raise CliError("--address needs --backend ray")
+    if args.backend == "ray":
+        import_ray()
+    scenario = load_scenario(args.scenario)
+    budget = {
+        k: getattr(args, k) for k in ("steps", "episodes", "n_envs") if getattr(args, k) is not None
+    }
+    for learner in args.learners:  # bad training settings fail here, before any work
+        resolve_settings(scenario, {"learner": learner, **budget})
+    spec = CompareSpec(
+        scenario=scenario.model_dump(mode="json", exclude={"source"}),
+        source=scenario.source,
+        learners=args.learners,
+        seeds=args.seeds,
+        budget=budget,
+        eval_episodes=args.eval_episodes,
+        oracle=args.oracle,
+    )
+    out = args.out or default_report_dir(scenario)
+    log = (lambda _msg: None) if args.quiet else (lambda msg: print(msg, flush=True))
+    log(
+        f"fleet compare: {scenario.name}, learners {', '.join(args.learners)} × seeds "
+        f"{', '.join(map(str, args.seeds))} on {args.backend} ({args.jobs} at once) -> {out}"
+    )
+    t0 = time.monotonic()
+    results = run_compare(
+        spec, out, backend=args.backend, jobs=args.jobs, address=args.address, log=log
+    )
+    command = (
+        "fleet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        if sys.argv[1:]
+        else ("fleet compare")
+    )
+    write_report(spec, results, out, command, time.monotonic() - t0)
+    if not args.quiet:
+        print((out / "table.md").read_text(), end="")
+        print(f"report: {out / 'report.md'} (learning_curves.png, table.md, results.json)")
+    return 0
+
+
+# ---------------------------------------------------------------------- render
+def _add_render(sub) -> None:
+    p = sub.add_parser(
+        "render",
+        help="an animated 3D flight of a trained run (GIF or MP4)",
+        description="Fly one greedy episode of a run's policy and animate it: the plant, "
+        "targets, UAVs with trails, and a caption with step, battery and wind.",
+    )
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="picture to write: .gif, or .mp4 where ffmpeg exists (default RUN_DIR/flight.gif)",
+    )
+    which = p.add_mutually_exclusive_group()
+    which.add_argument(
+        "--episode",
+        type=_non_negative_int,
+        default=0,
+        help="evaluation episode K (the plant of fleet eval's episode K; default 0)",
+    )
+    which.add_argument(
+        "--seed",
+        type=_non_negative_int,
+        help="reset the env with this seed instead (e.g. a seed from --export)",
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        metavar="FILE",
+        help="fly another plant with the same number of UAVs",
+    )
+    p.add_argument(
+        "--max-frames",
+        type=_positive_int,
+        default=200,
+        dest="max_frames",
+        help="at most this many frames (default 200; longer flights are sampled)",
+    )
+    p.add_argument("--fps", type=_positive_int, default=10, help="frames per second (10)")
+    p.add_argument("--dpi", type=_positive_int, default=80, help="resolution (default 80)")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=cmd_render)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from fleet.animate import animate, fly
+    from fleet.evaluate import eval_seed
+    from fleet.runs import load_run
+    from fleet.scenario import load_scenario
+
+    run = load_run(args.run_dir)
+    scenario = run.scenario.final
+    if args.scenario is not None:
+        scenario = load_scenario(args.scenario).final
+        run.check_scenario(scenario, str(args.scenario))
+    seed = args.seed if args.seed is not None else eval_seed(run.seed, args.episode)
+    out = args.out or args.run_dir / "flight.gif"
+    t0 = time.monotonic()
+    flight = fly(run.policy(), scenario, seed)
+    title = f"{scenario.name} — {run.learner} — seed {seed}"
+    frames = animate(flight, out, title, fps=args.fps, max_frames=args.max_frames, dpi=args.dpi)
+    if not args.quiet:
+        print(
+            f"fleet render: {flight.steps} steps ({', '.join(flight.outcomes)}), {frames} "
+            f"frames -> {out} ({time.monotonic() - t0:.0f} s)"
+        )
+    return 0

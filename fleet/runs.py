@@ -1,0 +1,204 @@
+"""Finished runs as policies: load a run folder's model, evaluate it, export its flights.
+
+Shared by ``fleet eval``, ``fleet compare`` (every run it trains is evaluated here) and
+``fleet render``. A run folder is what :class:`fleet.train.Trainer` leaves: ``config.json``
+(scenario and settings) and ``model.pt`` (the Q-network's weights and dims, loaded with
+``torch.load(weights_only=True)``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from fleet.algorithms import DQNConfig, QNet, make_qnet
+from fleet.envs import InspectionEnv
+from fleet.evaluate import METRICS, EvalResult, evaluate
+from fleet.scenario import Scenario
+from fleet.train import CHECKPOINT_FORMAT, RunError, atomic_write_bytes, load_run_config
+
+EXPORT_FORMAT = "fleet-trajectories"
+EXPORT_VERSION = 1
+
+
+@dataclass
+class LoadedRun:
+    """A finished run: its scenario and settings (config.json) and its greedy Q-network."""
+
+    run_dir: Path
+    scenario: Scenario
+    settings: dict[str, Any]
+    dims: dict[str, int]
+    qnet: QNet
+
+    @property
+    def seed(self) -> int:
+        return int(self.settings.get("seed", 0))
+
+    @property
+    def learner(self) -> str:
+        return str(self.settings.get("learner", "shared"))
+
+    def policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates)."""
+        qnet = self.qnet
+        return lambda obs: qnet.q_values(torch.from_numpy(obs)).argmax(dim=-1).numpy()
+
+    def check_scenario(self, scenario: Scenario, name: str) -> None:
+        """Raise :class:`RunError` unless ``scenario`` has this policy's N and observation size."""
+        n, want_n = scenario.n_agents, self.dims["n_agents"]
+        if n != want_n:
+            raise RunError(
+                f"{name}: {n} UAV{'s' if n != 1 else ''}, but the policy in {self.run_dir} was "
+                f"trained for {want_n}"
+            )
+        dim = InspectionEnv(scenario).obs_layout.dim
+        if dim != self.dims["obs_dim"]:
+            raise RunError(
+                f"{name}: observations of {dim} values, but the policy in {self.run_dir} "
+                f"expects {self.dims['obs_dim']} (sensing.neighbors differs)"
+            )
+
+
+def load_run(run_dir: Path | str) -> LoadedRun:
+    """The run in ``run_dir``; :class:`RunError` (one line) when it is not a finished run."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunError(f"{run_dir}: not a run folder (no such folder)")
+    scenario, settings = load_run_config(run_dir)
+    path = run_dir / "model.pt"
+    if not path.is_file():
+        raise RunError(
+            f"{run_dir}: no model.pt (the run has not finished; resume it with "
+            f"fleet train --resume {run_dir})"
+        )
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated or foreign file: one line
+        raise RunError(f"{path}: unreadable model ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{path}: not a fleet model (format {CHECKPOINT_FORMAT})")
+    try:
+        dims = {k: int(v) for k, v in state["dims"].items()}
+        cfg = DQNConfig(**state["dqn"])
+        with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
+            qnet = make_qnet(dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg)
+        qnet.load_state_dict(state["qnet"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None
+    qnet.eval()
+    return LoadedRun(run_dir, scenario, settings, dims, qnet)
+
+
+def evaluate_run(
+    run: LoadedRun,
+    scenario: Scenario | None = None,
+    episodes: int = 200,
+    seed: int | None = None,
+    n_envs: int = 8,
+    oracle: bool = True,
+    keep: int = 4,
+) -> EvalResult:
+    """Greedy flights of ``run``'s policy on ``scenario`` (default: the run's own, at its last
+    curriculum stage), on the unseen evaluation seeds of ``seed`` (default: the run's seed,
+    the same plants as the run's own final evaluation)."""
+    scn = (scenario or run.scenario).final
+    return evaluate(
+        run.policy(),
+        scn,
+        episodes,
+        run.seed if seed is None else seed,
+        n_envs=n_envs,
+        keep=keep,
+        oracle=oracle,
+    )
+
+
+def eval_payload(result: EvalResult, meta: dict[str, Any]) -> dict[str, Any]:
+    """What ``eval/metrics.json`` holds: ``meta``, every metric with its interval, episodes."""
+    return {
+        **meta,
+        "episodes": len(result.episodes),
+        "metrics": {k: m.to_json() for k, m in result.metrics().items()},
+        "rates": result.rates(),
+        "per_episode": [
+            {"seed": ep.seed, **ep.record.to_json(), "flights": [f.to_json() for f in ep.flights]}
+            for ep in result.episodes
+        ],
+    }
+
+
+def write_eval(
+    out: Path, result: EvalResult, meta: dict[str, Any], title: str, shared: bool
+) -> str:
+    """``out/metrics.json``, ``out/table.md`` and ``out/paths.png``; returns the table text."""
+    from fleet.plots import flight_grid
+    from fleet.report import eval_table
+
+    out.mkdir(parents=True, exist_ok=True)
+    payload = eval_payload(result, meta)
+    table = eval_table(result.metrics(), shared)
+    atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1).encode())
+    atomic_write_bytes(out / "table.md", f"# {title}\n\n{table}\n".encode())
+    flights = [
+        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
+        for ep in result.episodes
+        if ep.paths
+    ]
+    flight_grid(flights, out / "paths.png", f"greedy flights — {title}")
+    return table
+
+
+def export_trajectories(path: Path, result: EvalResult, meta: dict[str, Any]) -> None:
+    """Write every kept episode (scene, seed, each UAV's positions, actions and outcome)."""
+    episodes = []
+    for k, ep in enumerate(result.episodes):
+        if not ep.paths:
+            continue
+        rec = ep.record
+        uavs = [
+            {
+                "agent": f"uav_{i}",
+                "outcome": rec.outcomes[i],
+                "crash": rec.crashes[i],
+                "return": rec.returns[i],
+                "energy": rec.energy[i],
+                "positions": np.asarray(ep.paths[i]).tolist(),
+                "actions": ep.actions[i] if ep.actions else [],
+                **{f"{key}": v for key, v in ep.flights[i].to_json().items()},
+            }
+            for i in range(len(rec.outcomes))
+        ]
+        episodes.append(
+            {
+                "episode": k,
+                "seed": ep.seed,
+                "steps": rec.steps,
+                "targets_inspected": rec.inspected,
+                "targets": rec.targets,
+                "scene": ep.scene,
+                "uavs": uavs,
+            }
+        )
+    data = {"format": EXPORT_FORMAT, "version": EXPORT_VERSION, **meta, "episodes": episodes}
+    path = Path(path)
+    if path.parent != Path():
+        path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, json.dumps(data).encode())
+
+
+__all__ = [
+    "METRICS",
+    "LoadedRun",
+    "eval_payload",
+    "evaluate_run",
+    "export_trajectories",
+    "load_run",
+    "write_eval",
+]

@@ -1,0 +1,333 @@
+"""``fleet`` on the command line: a smoke run on a tiny budget, the help, and bad input.
+
+Every bad input must end in one line on stderr and exit code 2, never a traceback. Runs use
+``tests/data/train_tiny.yaml`` (a 30 x 30 x 12 plant, 30-step episodes, 2 env copies, a
+32-32 Q-network), so a 300-step run takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib.image
+import pytest
+import torch
+import yaml
+
+from fleet.cli import main
+
+DATA = Path(__file__).resolve().parent / "data"
+TINY = DATA / "train_tiny.yaml"
+RUN_FILES = (
+    "config.json",
+    "metrics.jsonl",
+    "checkpoint.pt",
+    "model.pt",
+    "summary.json",
+    "learning_curve.png",
+    "paths.png",
+)
+OPTIONS = ("--learner", "--seed", "--steps", "--episodes", "--out", "--resume", "--device")
+OUTCOMES = {"reached", "crashed", "battery", "timeout"}
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _env() -> dict[str, str]:
+    """Environment of a child ``fleet``: one torch/BLAS thread, headless matplotlib."""
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+
+
+def _argv(scenario: Path | None, options: str = "", out: Path | None = None) -> list[str]:
+    """``fleet train`` arguments: ``scenario``, the space-separated ``options``, ``--out out``."""
+    argv = ["train", *([str(scenario)] if scenario else []), *options.split()]
+    return argv + (["--out", str(out)] if out else [])
+
+
+def _fleet_script() -> str:
+    """The installed ``fleet`` console script next to this interpreter."""
+    script = Path(sys.executable).with_name("fleet")
+    if not script.exists():
+        pytest.skip("the fleet console script is not installed next to the interpreter")
+    return str(script)
+
+
+def _write_scenario(path: Path, **changes) -> Path:
+    """``train_tiny.yaml`` with top-level sections replaced by ``changes``, written to ``path``."""
+    data = yaml.safe_load(TINY.read_text())
+    data.update(changes)
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _check_run_folder(out: Path, learner: str, steps: int, n_uavs: int = 1) -> None:
+    """Everything a finished run leaves behind is there and readable."""
+    for name in RUN_FILES:
+        assert (out / name).is_file(), f"{name} missing from the run folder"
+
+    config = json.loads((out / "config.json").read_text())
+    assert config["learner"] == learner
+    assert config["settings"]["learner"] == learner
+    assert config["settings"]["steps"] == steps
+    assert config["scenario"]["name"] == "train_tiny"
+
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert lines, "no episode finished in the run"
+    rows = [json.loads(line) for line in lines]  # every line is one valid JSON object
+    assert [r["episode"] for r in rows] == list(range(1, len(rows) + 1))
+    for r in rows:
+        assert len(r["return"]) == n_uavs and len(r["energy"]) == n_uavs
+        assert len(r["outcome"]) == n_uavs and len(r["crash"]) == n_uavs
+        assert r["return_sum"] == pytest.approx(sum(r["return"]), abs=1e-3)
+        assert set(r["outcome"]) <= OUTCOMES
+        assert 1 <= r["steps"] <= 30  # episode.max_steps
+        assert all(e >= 0 for e in r["energy"])
+        assert r["stage"] == 0
+        assert 0.0 <= r["epsilon"] <= 1.0
+    env_steps = [r["env_steps"] for r in rows]
+    assert env_steps == sorted(env_steps)
+
+    ckpt = torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=True)
+    assert ckpt["episodes"] == len(rows)
+    assert ckpt["learner"]["counters"]["env_steps"] == steps
+    model = torch.load(out / "model.pt", map_location="cpu", weights_only=True)
+    assert model["dims"]["n_agents"] == n_uavs and model["dims"]["n_actions"] == 27
+    assert model["qnet"], "model.pt holds no weights"
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["learner"] == learner
+    assert summary["env_steps"] == steps
+    assert summary["episodes"] == len(rows)
+    assert summary["gradient_steps"] > 0  # learning_starts 64 < 300 steps
+    ev = summary["eval"]
+    assert ev["episodes"] == 4  # training.eval_episodes
+    rates = [ev[f"{k}_rate"] for k in ("reached", "crashed", "battery", "timeout")]
+    assert all(0.0 <= r <= 1.0 for r in rates)
+    assert sum(rates) == pytest.approx(1.0)
+
+    for name in ("learning_curve.png", "paths.png"):
+        raw = (out / name).read_bytes()
+        assert raw[:8] == PNG_MAGIC, f"{name} is not a PNG"
+        assert len(raw) > 10_000, f"{name} is suspiciously small ({len(raw)} bytes)"
+        height, width = matplotlib.image.imread(out / name).shape[:2]
+        assert height >= 200 and width >= 200
+
+
+# ---------------------------------------------------------------------- smoke runs
+def test_train_smoke_in_process(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(_argv(TINY, "--steps 300", out)) == 0
+    _check_run_folder(out, "shared", 300)
+    printed = capsys.readouterr()
+    assert "greedy evaluation on 4 unseen plants" in printed.out
+    assert printed.err == ""
+
+
+def test_train_smoke_subprocess_independent_fleet(tmp_path):
+    """``python -m fleet.cli`` in a fresh interpreter: 3 UAVs, one Q-network each."""
+    scenario = _write_scenario(
+        tmp_path / "train_tiny.yaml",
+        uavs={"count": 3, "start": {"low": [2, 2, 2], "high": [8, 28, 6]}},
+    )
+    out = tmp_path / "run"
+    argv = _argv(scenario, "--steps 300 --learner independent --quiet", out)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fleet.cli", *argv],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "" and proc.stderr == ""  # --quiet
+    _check_run_folder(out, "independent", 300, n_uavs=3)
+    qnet = torch.load(out / "model.pt", weights_only=True)["qnet"]
+    assert any(w.ndim >= 2 and w.shape[0] == 3 for w in qnet.values()), (
+        "independent learner: expected parameters stacked over the 3 UAVs"
+    )
+
+
+def test_default_run_name_carries_scenario_learner_and_seed(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    options = "--steps 100 --learner independent --seed 3 --eval-episodes 0 --quiet"
+    assert main(_argv(TINY, options)) == 0
+    runs = list((tmp_path / "runs").iterdir())
+    assert len(runs) == 1
+    assert re.fullmatch(r"train_tiny__independent__3__\d{8}-\d{6}", runs[0].name), runs[0].name
+    summary = json.loads((runs[0] / "summary.json").read_text())
+    assert (summary["learner"], summary["seed"]) == ("independent", 3)
+
+
+# ---------------------------------------------------------------------- help
+def test_top_level_help_from_the_console_script():
+    proc = subprocess.run(
+        [_fleet_script(), "--help"], capture_output=True, text=True, env=_env(), timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "train" in proc.stdout
+    assert proc.stderr == ""
+
+
+def test_train_help_lists_every_option(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    for option in (*OPTIONS, "--no-curriculum", "--n-envs", "--quiet"):
+        assert option in text, f"{option} missing from `fleet train --help`"
+
+
+def test_top_level_help_in_process(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "train" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------- bad input
+def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
+    """``fleet argv`` exits 2 with one line on stderr that contains every needle."""
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors exit from inside parse_args
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, f"exit code {code}, stderr: {err!r}"
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got {lines!r}"
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
+    return lines[0]
+
+
+def test_unknown_learner(tmp_path, capsys):
+    _fails_with_one_line(_argv(TINY, "--learner foo", tmp_path / "r"), capsys, "--learner", "foo")
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("budget", ["--steps 0", "--episodes 0", "--steps -5", "--steps many"])
+def test_budget_must_be_positive(tmp_path, capsys, budget):
+    _fails_with_one_line(_argv(TINY, budget, tmp_path / "r"), capsys, budget.split()[0])
+    assert not (tmp_path / "r").exists()
+
+
+def test_scenario_with_unknown_key(tmp_path, capsys):
+    path = _write_scenario(
+        tmp_path / "bad.yaml",
+        uavs={"count": 1, "colour": "red", "start": {"low": [2, 2, 2], "high": [8, 28, 6]}},
+    )
+    argv = _argv(path, out=tmp_path / "r")
+    _fails_with_one_line(argv, capsys, str(path), "uavs.colour", "unknown key")
+    assert not (tmp_path / "r").exists()
+
+
+def test_scenario_with_bad_value(tmp_path, capsys):
+    path = _write_scenario(tmp_path / "bad.yaml", episode={"max_steps": 0})
+    _fails_with_one_line(["train", str(path)], capsys, str(path), "episode.max_steps")
+
+
+@pytest.mark.parametrize(
+    ("training", "key"),
+    [
+        ({"dqn": {"hidden": [32], "learning_startz": 64}}, "training.dqn.learning_startz"),
+        ({"dqn": {"gamma": 1.5}}, "training.dqn.gamma"),
+        ({"dqn": {"learner": "shared"}}, "training.dqn.learner"),
+        ({"n_envz": 2}, "training.n_envz"),
+        ({"n_envs": 0}, "training.n_envs"),
+    ],
+    ids=["unknown-dqn-key", "dqn-out-of-range", "dqn-learner", "unknown-key", "bad-value"],
+)
+def test_scenario_with_bad_training_key(tmp_path, capsys, training, key):
+    path = _write_scenario(tmp_path / "bad.yaml", training=training)
+    _fails_with_one_line(_argv(path, out=tmp_path / "r"), capsys, str(path), key)
+    assert not (tmp_path / "r").exists()
+
+
+def test_seed_must_not_be_negative(tmp_path, capsys):
+    _fails_with_one_line(_argv(TINY, "--seed -1", tmp_path / "r"), capsys, "seed")
+    assert not (tmp_path / "r").exists()
+
+
+def test_out_that_is_a_file(tmp_path, capsys):
+    path = tmp_path / "afile"
+    path.write_text("x")
+    _fails_with_one_line(_argv(TINY, "--steps 10", path), capsys, str(path))
+    assert path.read_text() == "x"
+
+
+def test_missing_scenario_file(tmp_path, capsys):
+    missing = tmp_path / "nowhere.yaml"
+    _fails_with_one_line(["train", str(missing)], capsys, str(missing))
+
+
+def test_scenario_or_resume_required(capsys):
+    _fails_with_one_line(["train"], capsys, "SCENARIO")
+
+
+def _tiny_run(out: Path) -> Path:
+    """A finished 20-step run in ``out`` (no evaluation), to resume or collide with."""
+    assert main(_argv(TINY, "--steps 20 --eval-episodes 0 --quiet", out)) == 0
+    return out
+
+
+def test_resume_of_unreadable_checkpoint(tmp_path, capsys):
+    run = _tiny_run(tmp_path / "run")
+    (run / "checkpoint.pt").write_bytes(os.urandom(64) + b"\x00garbage\xff" * 10)
+    _fails_with_one_line(["train", "--resume", str(run)], capsys, "checkpoint.pt", "unreadable")
+
+
+def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    (plain / "notes.txt").write_text("not a run")
+    _fails_with_one_line(["train", "--resume", str(plain)], capsys, str(plain), "not a run")
+    _fails_with_one_line(["train", "--resume", str(tmp_path / "absent")], capsys, "not a run")
+    _fails_with_one_line(["train", "--resume", str(plain / "notes.txt")], capsys, "not a run")
+
+
+def test_resume_with_a_scenario_or_a_changed_learner(tmp_path, capsys):
+    run = _tiny_run(tmp_path / "run")
+    _fails_with_one_line(["train", str(TINY), "--resume", str(run)], capsys, "--resume")
+    argv = _argv(None, f"--resume {run} --learner independent")
+    _fails_with_one_line(argv, capsys, "--learner", "resum")
+
+
+def test_out_folder_that_already_holds_a_run(tmp_path, capsys):
+    run = _tiny_run(tmp_path / "run")
+    before = (run / "metrics.jsonl").read_bytes()
+    _fails_with_one_line(_argv(TINY, "--steps 20", run), capsys, str(run), "--resume")
+    assert (run / "metrics.jsonl").read_bytes() == before  # the old run is untouched
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is available here")
+def test_device_cuda_without_cuda(tmp_path, capsys):
+    out = tmp_path / "r"
+    argv = _argv(TINY, "--steps 20 --device cuda", out)
+    _fails_with_one_line(argv, capsys, "--device cuda", "CUDA")
+    assert not out.exists()
+
+
+def test_device_that_torch_does_not_know(tmp_path, capsys):
+    out = tmp_path / "r"
+    _fails_with_one_line(_argv(TINY, "--steps 20 --device tpu", out), capsys, "--device tpu")
+    assert not out.exists()
+
+
+def test_bad_input_in_a_subprocess_has_no_traceback(tmp_path):
+    """The same guarantee through a real interpreter and the console script."""
+    proc = subprocess.run(
+        [_fleet_script(), "train", str(tmp_path / "nowhere.yaml")],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1
+    assert "nowhere.yaml" in proc.stderr

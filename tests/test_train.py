@@ -1,0 +1,299 @@
+"""Training runs end to end: determinism, resume after a kill, curriculum, CUDA, learning.
+
+Runs use the tiny plants in ``tests/data/``: ``train_tiny.yaml`` (30 x 30 x 12, two small
+buildings, 30-step episodes, checkpoints every 0.5 s), ``train_curriculum.yaml`` (a first stage
+any move wins) and ``train_easy.yaml`` (empty, calm, target about 6 cells away).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from fleet.cli import main
+from fleet.evaluate import evaluate
+from fleet.scenario import load_scenario
+from fleet.train import Curriculum, MetricsLog, RunError, atomic_torch_save
+
+DATA = Path(__file__).resolve().parent / "data"
+TINY = DATA / "train_tiny.yaml"
+CURRICULUM = DATA / "train_curriculum.yaml"
+EASY = DATA / "train_easy.yaml"
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+
+
+def _argv(scenario: Path | None, options: str, out: Path | None = None) -> list[str]:
+    """``fleet train`` arguments: ``scenario``, the space-separated ``options``, ``--out out``."""
+    argv = ["train", *([str(scenario)] if scenario else []), *options.split()]
+    return argv + (["--out", str(out)] if out else [])
+
+
+def _train(scenario: Path | None, options: str, out: Path | None = None) -> None:
+    assert main([*_argv(scenario, options, out), "--quiet"]) == 0
+
+
+def _rows(out: Path) -> list[dict]:
+    """Every line of metrics.jsonl; each must be valid JSON."""
+    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+def _complete_rows(path: Path) -> int:
+    """Lines of a metrics file being written that are complete JSON (the last may be cut)."""
+    n = 0
+    for line in path.read_text().splitlines():
+        try:
+            json.loads(line)
+        except json.JSONDecodeError:
+            break
+        n += 1
+    return n
+
+
+def _rows_prefix(path: Path, n: int) -> list[dict]:
+    """The first ``n`` lines of a metrics file, each valid JSON."""
+    rows = [json.loads(line) for line in path.read_text().splitlines()[:n]]
+    assert len(rows) == n
+    return rows
+
+
+def _without_time(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "time"} for r in rows]
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def _load_checkpoint(out: Path) -> dict:
+    return torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=True)
+
+
+def _assert_numbered(rows: list[dict]) -> None:
+    episodes = [r["episode"] for r in rows]
+    assert episodes == list(range(1, len(rows) + 1)), f"gaps or duplicates: {episodes}"
+
+
+# ---------------------------------------------------------------------- determinism
+def test_same_seed_gives_identical_metrics(tmp_path):
+    runs = {}
+    for name, seed in (("a", "5"), ("b", "5"), ("c", "6")):
+        _train(TINY, f"--steps 300 --seed {seed} --eval-episodes 0", tmp_path / name)
+        runs[name] = _without_time(_rows(tmp_path / name))
+    assert len(runs["a"]) >= 5
+    assert runs["a"] == runs["b"]
+    assert runs["a"] != runs["c"]
+    a, b = _load_checkpoint(tmp_path / "a"), _load_checkpoint(tmp_path / "b")
+    for key, value in a["learner"]["qnet"].items():
+        assert torch.equal(value, b["learner"]["qnet"][key]), f"weights {key} differ"
+
+
+def test_episode_budget(tmp_path):
+    out = tmp_path / "run"
+    _train(TINY, "--episodes 5 --eval-episodes 0", out)
+    rows = _rows(out)
+    _assert_numbered(rows)
+    # the run stops in the first env step at which the 5th episode ends; with 2 env copies
+    # both can end in that step
+    assert 5 <= len(rows) <= 6
+    assert _summary(out)["episodes"] == len(rows)
+
+
+# ---------------------------------------------------------------------- resume
+def test_resume_after_sigkill(tmp_path):
+    """Kill a real run between two checkpoints, resume it, and find one clean history."""
+    out, steps = tmp_path / "run", 2000
+    cmd = [
+        sys.executable,
+        "-m",
+        "fleet.cli",
+        *_argv(TINY, f"--steps {steps} --eval-episodes 0 --quiet", out),
+    ]
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    checkpoint, metrics = out / "checkpoint.pt", out / "metrics.jsonl"
+    loads = 0
+    try:
+        deadline = time.monotonic() + 240
+        while True:
+            if proc.poll() is not None:
+                pytest.fail(
+                    f"the run ended (rc {proc.returncode}) before it could be killed: "
+                    f"{proc.stderr.read().decode()[-2000:]}"
+                )
+            assert time.monotonic() < deadline, "no checkpoint after 240 s"
+            if checkpoint.exists():
+                saved = _load_checkpoint(out)  # atomic writes: it loads whenever it exists
+                loads += 1
+                if saved["episodes"] >= 1 and _complete_rows(metrics) > saved["episodes"]:
+                    break  # metrics.jsonl holds episodes the checkpoint does not know about
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert loads >= 1
+
+    at_kill = _load_checkpoint(out)  # still loads after the kill
+    known = at_kill["episodes"]
+    assert at_kill["learner"]["counters"]["env_steps"] < steps
+    before = _rows_prefix(metrics, known)
+
+    _train(None, f"--resume {out}")
+
+    rows = _rows(out)  # every line valid JSON, including the one the kill may have cut
+    _assert_numbered(rows)
+    assert len(rows) > known
+    assert _without_time(rows[:known]) == _without_time(before)  # history up to the checkpoint
+    assert rows[-1]["env_steps"] <= steps
+    summary = _summary(out)
+    assert summary["env_steps"] == steps
+    assert summary["episodes"] == len(rows)
+    final = _load_checkpoint(out)
+    assert final["episodes"] == len(rows)
+    assert final["learner"]["counters"]["env_steps"] == steps
+    # temp files of the atomic writes: only one the killed process was writing may be left
+    killed = f"tmp{proc.pid}"
+    stray = [p.name for p in out.iterdir() if "tmp" in p.name and not p.name.endswith(killed)]
+    assert stray == []
+
+
+def test_resume_after_finish_extends_the_budget(tmp_path):
+    out = tmp_path / "run"
+    _train(TINY, "--steps 300 --eval-episodes 0", out)
+    first, first_rows = _summary(out), _rows(out)
+    assert first["env_steps"] == 300
+
+    _train(None, f"--resume {out} --steps 600")
+
+    rows, summary = _rows(out), _summary(out)
+    _assert_numbered(rows)
+    assert _without_time(rows[: len(first_rows)]) == _without_time(first_rows)
+    assert len(rows) > len(first_rows)
+    assert rows[len(first_rows)]["env_steps"] > 300  # counters continue, not restart
+    env_steps = [r["env_steps"] for r in rows]
+    assert env_steps == sorted(env_steps)
+    assert summary["env_steps"] == 600
+    assert summary["episodes"] == len(rows)
+    assert summary["gradient_steps"] > first["gradient_steps"]
+    assert summary["epsilon"] < first["epsilon"]  # exploration keeps annealing
+    assert summary["wall_seconds"] >= first["wall_seconds"]
+    config = json.loads((out / "config.json").read_text())
+    assert config["settings"]["seed"] == 0 and config["learner"] == "shared"
+
+
+def test_resume_of_a_finished_run_without_budget_does_nothing_more(tmp_path):
+    out = tmp_path / "run"
+    _train(TINY, "--steps 100 --eval-episodes 0", out)
+    rows = _rows(out)
+    _train(None, f"--resume {out}")
+    assert _without_time(_rows(out)) == _without_time(rows)
+    assert _summary(out)["env_steps"] == 100
+
+
+# ---------------------------------------------------------------------- pieces of the loop
+def test_metrics_log_truncate_drops_a_cut_line(tmp_path):
+    log = MetricsLog(tmp_path / "metrics.jsonl")
+    log.path.write_text('{"episode": 1}\n{"episode": 2}\n{"episode": 3}\n{"epis')
+    assert [r["episode"] for r in log.read()] == [1, 2, 3]
+    log.truncate(2)
+    assert log.path.read_text() == '{"episode": 1}\n{"episode": 2}\n'
+    with pytest.raises(RunError, match="holds 2 episodes"):
+        log.truncate(3)
+
+
+def test_atomic_save_leaves_only_the_file(tmp_path):
+    atomic_torch_save({"format": 1, "x": torch.arange(3)}, tmp_path / "checkpoint.pt")
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert torch.equal(state["x"], torch.arange(3))
+
+
+def test_curriculum_promotes_on_a_full_window():
+    scn = load_scenario(CURRICULUM)  # window 4, stage 0 promote_at 0.5
+    cur = Curriculum(scn, enabled=True)
+    assert (cur.stage, cur.name) == (0, "giant-target")
+    assert [cur.record(s) for s in (0.0, 1.0, 0.0)] == [False, False, False]  # window not full
+    assert cur.record(1.0)  # 2 of 4 = 0.5
+    assert (cur.stage, cur.name) == (1, "plant")
+    assert not any(cur.record(1.0) for _ in range(10))  # the last stage is final
+    assert Curriculum(scn, enabled=False).stage is None
+
+
+# ---------------------------------------------------------------------- curriculum
+def test_curriculum_promotes_and_logs_the_stage(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(_argv(CURRICULUM, "--steps 200 --eval-episodes 0", out)) == 0
+    rows = _rows(out)
+    stages = [r["stage"] for r in rows]
+    assert stages[0] == 0 and stages[-1] == 1
+    assert stages == sorted(stages)
+    first_promoted = stages.index(1)
+    # stage 0 is won by any first move: the window (4 episodes) fills with successes
+    assert all(r["outcome"] == ["reached"] for r in rows[:4])
+    assert first_promoted <= 4 + 2  # copies already flying finish stage-0 episodes
+    assert _summary(out)["final_stage"] == 1
+    printed = capsys.readouterr().out
+    assert "curriculum: episode 4 -> stage 1 (plant)" in printed
+    saved = _load_checkpoint(out)
+    assert saved["curriculum"]["stage"] == 1
+
+
+def test_no_curriculum_plays_the_scenario_as_written(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(_argv(CURRICULUM, "--steps 200 --eval-episodes 0 --no-curriculum", out)) == 0
+    rows = _rows(out)
+    assert {r["stage"] for r in rows} == {0}
+    # the scenario as written has a 1.5-cell target 6+ cells away: not reached in one move
+    assert all(r["steps"] > 1 for r in rows)
+    assert _summary(out)["final_stage"] is None
+    assert "curriculum:" not in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["settings"]["curriculum"] is False
+
+
+# ---------------------------------------------------------------------- devices
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_train_on_cuda(tmp_path):
+    out = tmp_path / "run"
+    _train(TINY, "--steps 200 --device cuda --eval-episodes 2", out)
+    summary = _summary(out)
+    assert summary["env_steps"] == 200
+    assert summary["gradient_steps"] > 0
+    assert summary["eval"]["episodes"] == 2
+    assert json.loads((out / "config.json").read_text())["settings"]["device"] == "cuda"
+    assert _load_checkpoint(out)["learner"]["counters"]["env_steps"] == 200
+    _assert_numbered(_rows(out))
+
+
+# ---------------------------------------------------------------------- learning
+@pytest.mark.slow
+def test_learns_a_trivially_easy_plant(tmp_path):
+    """A short run's greedy policy reaches a target 6 cells away; a random one hardly does."""
+    scn = load_scenario(EASY)
+    episodes = 50  # training.eval_episodes, on the same unseen seeds as the run's evaluation
+    rng = np.random.default_rng(0)
+    random_policy = lambda obs: rng.integers(0, 27, size=obs.shape[:2])  # noqa: E731
+    baseline = evaluate(random_policy, scn, episodes, seed=0).rates()["reached_rate"]
+
+    out = tmp_path / "run"
+    _train(EASY, "--steps 2500", out)
+    trained = _summary(out)["eval"]
+    assert trained["episodes"] == episodes
+    assert baseline <= 0.3, f"the plant is not hard for a random policy ({baseline:.0%})"
+    assert trained["reached_rate"] >= 0.8, (
+        f"greedy reached {trained['reached_rate']:.0%}, random {baseline:.0%}"
+    )
+    assert trained["reached_rate"] >= baseline + 0.5
