@@ -65,7 +65,6 @@ class Timing:
 
 def fleet_env(n: int):
     from fleet.envs import InspectionEnv
-
     from fleet.scenario import load_scenario, scenario_from_dict
 
     base = load_scenario(SCENARIO)

@@ -18,8 +18,8 @@ os.environ["MPLBACKEND"] = "Agg"  # headless, set before anything imports matplo
 
 import numpy as np
 import pytest
-from fleet.envs import InspectionEnv
 
+from fleet.envs import InspectionEnv
 from fleet.scenario import Scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

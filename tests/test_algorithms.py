@@ -8,6 +8,7 @@ import math
 
 import pytest
 import torch
+
 from fleet.algorithms import (
     DQNConfig,
     DQNLearner,

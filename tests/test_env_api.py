@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import NO_SHAPING, SCENARIO_DIR, make_env, make_scenario, random_actions
-from fleet.envs import CRASH_CODE, OUTCOME_CODE, InspectionEnv, action_of
-from pettingzoo import ParallelEnv
 from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from fleet.envs import CRASH_CODE, InspectionEnv, action_of
 
 SINGLE = SCENARIO_DIR / "single_uav.yaml"
 FLEET = SCENARIO_DIR / "fleet_inspection.yaml"

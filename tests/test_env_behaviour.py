@@ -12,12 +12,12 @@ import fcl
 import numpy as np
 import pytest
 from conftest import NO_SHAPING, SCENARIO_DIR, box_spec, make_env, make_scenario
+from scipy import ndimage
+
 from fleet.envs import CRASH_CODE, HOVER, OUTCOME_CODE, InspectionEnv, action_of
 from fleet.envs import geometry as geo
 from fleet.envs.layout import LayoutError
 from fleet.envs.sensing import NEIGHBOR_OFFSETS, WIND_SCALE_KMH
-from scipy import ndimage
-
 from fleet.scenario import ScenarioError
 
 EAST, WEST = action_of((1, 0, 0)), action_of((-1, 0, 0))
@@ -104,7 +104,8 @@ def test_env__uavs_fly_into_each_other(mutual: bool):
     _, rew, term, _, info = env.step(actions)  # swapped
     if mutual:
         for a in ("uav_0", "uav_1"):
-            assert info[a]["outcome"] == OUTCOME_CODE["crashed"] and info[a]["crash"] == CRASH_CODE["uav"]
+            assert info[a]["outcome"] == OUTCOME_CODE["crashed"]
+            assert info[a]["crash"] == CRASH_CODE["uav"]
             assert term[a] and rew[a] == pytest.approx(-500.0)
         assert env.agents == []
     else:

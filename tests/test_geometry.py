@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcl
 import numpy as np
 import pytest
+
 from fleet.envs import geometry as geo
 
 SHAPES = {

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 from conftest import SCENARIO_DIR, SCENARIO_FILES, make_scenario
-from fleet.envs import InspectionEnv
 
+from fleet.envs import InspectionEnv
 from fleet.scenario import Scenario, ScenarioError, load_scenario, scenario_errors
 
 
