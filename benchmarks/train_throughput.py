@@ -80,8 +80,14 @@ def plant(n: int):
     data = load_scenario(SCENARIO).model_dump(exclude={"source"})
     data["uavs"].update(count=n, start=START_REGION, separation=SEPARATION, positions=None)
     data["curriculum"] = {"window": 100, "stages": []}
-    data["training"] = {}
     return scenario_from_dict(data, source=f"{SCENARIO.name} (N={n})")
+
+
+def file_training() -> dict:
+    """The shipped scenario's own training settings: what `fleet train` runs by default."""
+    from fleet.scenario import load_scenario
+
+    return dict(load_scenario(SCENARIO).training)
 
 
 def make_settings(args: argparse.Namespace, steps: int):
@@ -97,7 +103,8 @@ def make_settings(args: argparse.Namespace, steps: int):
         )
         if v is not None
     }
-    extra = {"n_envs": args.n_envs} if args.n_envs is not None else {}
+    base = file_training()
+    n_envs = args.n_envs if args.n_envs is not None else base.get("n_envs", 8)
     return TrainSettings(
         steps=steps,
         curriculum=False,
@@ -105,8 +112,8 @@ def make_settings(args: argparse.Namespace, steps: int):
         seed=0,
         checkpoint_seconds=1e9,
         checkpoint_buffer=False,
-        dqn=dqn,
-        **extra,
+        dqn={**base.get("dqn", {}), **dqn},
+        n_envs=n_envs,
     )
 
 

@@ -151,5 +151,8 @@ class CollisionWorld:
             d = data.result.min_distance
             if d < max_range:
                 dist[i] = max(d, 0.0)
-                direction[i] = _towards_obstacle(pos[i], data.result.nearest_points)
+                nearest = data.result.nearest_points
+                if isinstance(data.result.o1, fcl.BVHModel):  # a mesh: FCL gives the
+                    nearest = nearest[:1]  # sphere's point in the sphere's frame, use the mesh's
+                direction[i] = _towards_obstacle(pos[i], nearest)
         return dist, direction

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from fleet.plugins import resolve_plant
 from fleet.scenario import Scenario, as_scenario
 
 from . import battery as bat
@@ -106,8 +107,10 @@ class InspectionEnv(ParallelEnv):
     ``stage``: a curriculum stage to play (default: the scenario as written).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "fleet_inspection_v0", "render_modes": ["rgb_array", "human"],
-                "render_fps": 10, "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "fleet_inspection_v0", "render_modes": ["rgb_array", "human"], "render_fps": 10,
+        "is_parallelizable": True,
+    }
 
     def __init__(self, scenario: Scenario | str | Path, render_mode: str | None = None,
                  stage: int | None = None) -> None:
@@ -148,6 +151,7 @@ class InspectionEnv(ParallelEnv):
         self._idle = np.where(np.arange(kin.N_ACTIONS) == kin.HOVER, rw.idle, 0.0)
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
+        self._plant = resolve_plant(scn)  # the scenario's layout generator and wind model
         self.stage, self.scenario = stage, scn
 
     def set_stage(self, stage: int | None) -> None:
@@ -168,8 +172,8 @@ class InspectionEnv(ParallelEnv):
             self._apply(*self._pending)
             self._pending = None
         scn, n = self.scenario, self.scenario.n_agents
-        layout = generate_layout(scn, self._rng)
-        wind = wnd.reset_wind(scn.wind, self._rng)
+        layout = generate_layout(scn, self._rng, self._plant.layout)
+        wind = self._plant.wind.reset(self._rng)
         st = _State(
             layout=layout, collisions=CollisionWorld(layout.obstacles, n, scn.uavs.radius),
             wind=wind, pos=layout.starts.copy(), alive=np.ones(n, dtype=bool),
@@ -215,7 +219,7 @@ class InspectionEnv(ParallelEnv):
         reward += self._end_bonus[st.outcome * ended]
         if scn.rewards.team and live:
             reward = np.where(acting, reward[acting].mean(), 0.0)
-        wnd.step_gust(st.wind, scn.wind, self._rng)
+        self._plant.wind.step(st.wind, self._rng)
         rows = new.tolist()
         for i in live:
             st.paths[i].append(rows[i])
@@ -312,7 +316,7 @@ class InspectionEnv(ParallelEnv):
     def _sense(self) -> None:
         """Wind, clearance and current goal at the new positions (used by obs and next step)."""
         st, scn = self._require_state(), self.scenario
-        st.wind_now = wnd.wind_at(st.pos, st.wind, scn.wind)
+        st.wind_now = self._plant.wind(st.pos, st.t, st.wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
             st.pos, st.alive, scn.sensing.clearance_range)
         st.goal = self._current_targets()

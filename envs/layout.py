@@ -1,7 +1,9 @@
 """Episode layouts that are always solvable.
 
-:func:`generate_layout` draws the obstacles of an episode (fixed ones plus the random
-generators), rasterises their clearance on the unit grid, and places starts and targets:
+:func:`generate_layout` draws the obstacles of an episode (the fixed ones plus those of the
+scenario's layout generator: the built-in ``random`` draws the ``obstacles.random`` generators,
+plugins are described in :mod:`fleet.plugins`), rasterises their clearance on the unit grid, and
+places starts and targets:
 
 - starts and targets sit at cell centres with at least the required clearance;
 - every start and every target lies in one connected component of the *certified free*
@@ -11,16 +13,20 @@ generators), rasterises their clearance on the unit grid, and places starts and 
   whole sphere clear: the component is a real collision-free path (made of the UAV's own axis
   moves), found by connected-component labelling (a grid search) at generation.
 
-If no such layout is found in ``max_tries`` draws, :class:`LayoutError` says why.
+Targets come from ``targets.points``, else from the generator's candidate targets when it
+proposes some, else from ``targets.region``. If no such layout is found in ``max_tries`` draws,
+:class:`LayoutError` says why.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
+from fleet.plugins import LayoutResult
 from fleet.scenario import Scenario, ScenarioError
 
 from . import geometry as geo
@@ -68,9 +74,17 @@ def fixed_obstacles(scn: Scenario) -> list[Obstacle]:
             out.append(geo.cylinder_from_base(spec.base, spec.radius, spec.height, kind="tower"))
         elif spec.shape == "capsule":
             out.append(geo.capsule(spec.start, spec.end, spec.radius))
+        elif spec.shape == "mesh":
+            out.append(geo.mesh(spec.file, spec.position, spec.scale, spec.yaw, kind=spec.kind))
         else:
             out.append(geo.sphere(spec.center, spec.radius))
     return out
+
+
+def random_layout(scn: Scenario, rng: np.random.Generator) -> LayoutResult:
+    """The built-in layout ``random``: the ``obstacles.random`` generators, targets from
+    ``targets.region``."""
+    return LayoutResult(random_obstacles(scn, rng))
 
 
 def random_obstacles(scn: Scenario, rng: np.random.Generator) -> list[Obstacle]:
@@ -146,7 +160,15 @@ def _pick_separated(cands: np.ndarray, n: int, sep: float, rng) -> np.ndarray | 
     return None
 
 
-def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndarray, rng):
+def _candidate_cells(points: np.ndarray, shape) -> np.ndarray:
+    """The distinct cells (M, 3) holding ``points`` (M, 3) inside the grid."""
+    cells = np.floor(points).astype(int)
+    cells = cells[np.all((cells >= 0) & (cells < np.asarray(shape)), axis=1)]
+    return np.unique(cells, axis=0)
+
+
+def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndarray, rng,
+           candidates: np.ndarray | None = None):
     u, t = scn.uavs, scn.targets
     if u.positions is not None:
         starts = np.array(u.positions, dtype=float)
@@ -169,7 +191,12 @@ def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndar
         if np.any(labels[tuple(cells.T)] != comp):
             return None, "a fixed target cannot be reached from the starts"
         return (starts, targets), ""
-    cells = _cells_in(t.region, free.shape, rng)
+    if candidates is not None:
+        cells = _candidate_cells(candidates, free.shape)
+        if len(cells) == 0:
+            return None, "no candidate target of the layout lies inside the world"
+    else:
+        cells = _cells_in(t.region, free.shape, rng)
     clear = grid.dist[tuple(cells.T)]
     ok = (labels[tuple(cells.T)] == comp) & (clear >= t.clearance)
     if t.near_structures is not None:
@@ -180,7 +207,8 @@ def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndar
         pts = pts[d >= t.min_start_distance]
     targets = _pick_separated(pts, t.count, 2.0 * t.radius, rng)
     if targets is None:
-        return None, "no reachable target cells with the required clearance in targets.region"
+        where = "among the layout's candidates" if candidates is not None else "in targets.region"
+        return None, f"no reachable target cells with the required clearance {where}"
     return (starts, targets), ""
 
 
@@ -191,21 +219,31 @@ def grid_cap(scn: Scenario) -> float:
     return float(need + 1.0)
 
 
-def generate_layout(scn: Scenario, rng: np.random.Generator, max_tries: int = 100) -> Layout:
-    """A solvable layout for one episode (see module docstring)."""
+LayoutFn = Callable[[np.random.Generator], LayoutResult]
+
+
+def generate_layout(scn: Scenario, rng: np.random.Generator, generator: LayoutFn | None = None,
+                    max_tries: int = 100) -> Layout:
+    """A solvable layout for one episode (see module docstring). ``generator(rng)`` draws the
+    episode's own obstacles (and candidate targets); default: the built-in ``random`` layout
+    (the env passes the scenario's resolved one, :func:`fleet.plugins.resolve_layout`)."""
+    if generator is None:
+        generator = lambda r: random_layout(scn, r)  # noqa: E731
     fixed = fixed_obstacles(scn)
     cap = grid_cap(scn)
     reason = ""
     for _ in range(max_tries):
-        obstacles = fixed + random_obstacles(scn, rng)
+        drawn = generator(rng)
+        obstacles = fixed + list(drawn.obstacles)
         grid = geo.rasterise(obstacles, scn.world.bounds, cap)
         free = certified_free(grid, scn.world.bounds, scn.uavs.radius)
         labels, _ = ndimage.label(free)  # face connectivity
-        placed, reason = _place(scn, grid, free, labels, rng)
+        placed, reason = _place(scn, grid, free, labels, rng, drawn.targets)
         if placed is not None:
             starts, targets = placed
             return Layout(obstacles, grid, starts, targets, free, labels)
-        if not scn.obstacles.random and scn.uavs.positions is not None:
+        if (scn.layout.plugin == "random" and not scn.obstacles.random
+                and scn.uavs.positions is not None):
             break  # nothing random left to redraw
     raise LayoutError(scn.source, "obstacles",
                       f"no solvable layout in {max_tries} tries: {reason}")

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 _COLORS = {"building": "#8c8c8c", "chimney": "#a0522d", "tower": "#5a5a5a", "line": "#1f1f1f",
-           "sphere": "#6a8caf"}
+           "sphere": "#6a8caf", "structure": "#9a9a8a"}
 _UAV_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#e377c2",
                "#bcbd22"]
 
@@ -38,6 +38,16 @@ def _sphere(ax, ob: dict[str, Any], color: str) -> None:
                     c[2] + r * np.cos(v), color=color, alpha=0.8, linewidth=0)
 
 
+def _mesh_faces(ob: dict[str, Any]) -> list[np.ndarray]:
+    """A mesh obstacle's triangles (from its file); its bounding box when the file is gone."""
+    from .geometry import MeshError, mesh, mesh_triangles
+
+    try:
+        return list(mesh_triangles(mesh(ob["file"], ob["position"], ob["scale"], ob["yaw"])))
+    except (MeshError, OSError, KeyError):
+        return _box_faces({**ob, "yaw": 0.0})
+
+
 def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
                title: str | None = None) -> None:
     """Draw ``scene`` (``env.scene()``) and optional UAV ``paths`` [(T, 3)] on 3D axes."""
@@ -50,6 +60,9 @@ def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
                                                  edgecolor="#444444", linewidths=0.3, alpha=0.85))
         elif ob["shape"] == "cylinder":
             _cylinder(ax, ob, color)
+        elif ob["shape"] == "mesh":
+            ax.add_collection3d(Poly3DCollection(_mesh_faces(ob), facecolor=color,
+                                                 edgecolor="#555555", linewidths=0.1, alpha=0.8))
         elif ob["shape"] == "capsule":
             c, a, length = np.asarray(ob["center"]), np.asarray(ob["axis"]), ob["sizes"][1]
             seg = np.stack([c - a * length / 2, c + a * length / 2])
@@ -73,6 +86,7 @@ def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
     ax.set_xlim(0, bx)
     ax.set_ylim(0, by)
     ax.set_zlim(0, bz)
+    ax.set_zticks(np.linspace(0, bz, 3))
     ax.set_box_aspect((bx, by, max(bz, 0.25 * max(bx, by))))
     ax.set_xlabel("x")
     ax.set_ylabel("y")

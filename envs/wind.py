@@ -166,7 +166,8 @@ def load_field(file: str | Path) -> WindField:
 class FieldWind:
     """Built-in model ``field``: the field in ``file`` (``.npz``, see :class:`WindField`) times
     ``scale``, interpolated trilinearly (vectorised, clamped at the grid's edges). Steady: the
-    scenario's gusts add the variation."""
+    scenario's gusts add the variation. Its reference vector (``env.scene()``) is the field's
+    mean."""
 
     def __init__(self, scenario: Scenario, file: str, scale: float = 1.0) -> None:
         self.field = load_field(file)
@@ -174,30 +175,46 @@ class FieldWind:
         f = self.field
         self._axes = (f.x, f.y, f.z)
         self._index = [np.arange(n, dtype=float) for n in f.shape]
+        steps = [np.diff(ax) for ax in self._axes]
+        self._uniform = all(np.allclose(d, d[0], rtol=1e-9, atol=0.0) for d in steps)
+        self._origin = np.array([ax[0] for ax in self._axes])
+        self._inv_step = np.array([1.0 / d[0] for d in steps])
+        self._top = np.array(f.shape, dtype=float) - 1.0  # the last grid index on each axis
         self._last = np.array(f.shape) - 2  # the lower corner of the last cell on each axis
         self._flat = (f.u * self.scale).reshape(-1, 3)
         sx, sy = f.shape[1] * f.shape[2], f.shape[2]
         self._strides = np.array([sx, sy, 1])
+        # the 8 corners of a cell, x-major: (x0y0z0, x0y0z1, x0y1z0, x0y1z1, x1y0z0, ...)
         self._offsets = np.array(
             [dx * sx + dy * sy + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)]
-        )  # the 8 corners of a cell
+        )
+        self._mean = self._flat.mean(axis=0)
 
     def reset(self, rng: np.random.Generator) -> None:
         return None
 
-    def __call__(self, positions: np.ndarray, t: int, state: Any) -> np.ndarray:
-        # fractional grid index per axis (np.interp clamps at the edges)
-        g = np.stack(
+    def reference(self, state: Any) -> np.ndarray:
+        return self._mean.copy()
+
+    def _grid_index(self, positions: np.ndarray) -> np.ndarray:
+        """Fractional grid index (N, 3) of each position, clamped to the grid."""
+        if self._uniform:
+            g = (positions - self._origin) * self._inv_step
+            np.maximum(g, 0.0, out=g)
+            return np.minimum(g, self._top, out=g)
+        return np.stack(
             [np.interp(positions[:, k], self._axes[k], self._index[k]) for k in range(3)], axis=1
         )
+
+    def __call__(self, positions: np.ndarray, t: int, state: Any) -> np.ndarray:
+        g = self._grid_index(positions)
         cell = np.minimum(g.astype(np.intp), self._last)
-        f = g - cell
-        wx = np.stack([1.0 - f[:, 0], f[:, 0]], axis=1)
-        wy = np.stack([1.0 - f[:, 1], f[:, 1]], axis=1)
-        wz = np.stack([1.0 - f[:, 2], f[:, 2]], axis=1)
-        w = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
-        corners = self._flat[(cell @ self._strides)[:, None] + self._offsets]  # (N, 8, 3)
-        return np.einsum("nc,ncd->nd", w, corners)
+        frac = g - cell
+        c = self._flat[(cell @ self._strides)[:, None] + self._offsets].reshape(-1, 2, 4, 3)
+        c = c[:, 0] + frac[:, 0, None, None] * (c[:, 1] - c[:, 0])  # along x: (N, 4, 3)
+        c = c.reshape(-1, 2, 2, 3)
+        c = c[:, 0] + frac[:, 1, None, None] * (c[:, 1] - c[:, 0])  # along y: (N, 2, 3)
+        return c[:, 0] + frac[:, 2, None] * (c[:, 1] - c[:, 0])  # along z: (N, 3)
 
 
 class GustyWind:

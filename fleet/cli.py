@@ -71,11 +71,16 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.scenario:
             raise CliError("give either SCENARIO or --resume RUN_DIR, not both")
         scenario, saved = load_run_config(args.resume)
-        changed = [k for k in ("learner", "seed", "n_envs") if overrides[k] is not None
-                   and overrides[k] != saved.get(k)]
+        fixed = {
+            "learner": "--learner",
+            "seed": "--seed",
+            "n_envs": "--n-envs",
+            "curriculum": "--no-curriculum",
+        }
+        changed = [k for k in fixed if overrides[k] is not None and overrides[k] != saved.get(k)]
         if changed:
-            raise CliError(f"--{changed[0].replace('_', '-')} cannot change when resuming")
-        budget = {k: overrides[k] for k in ("steps", "episodes", "device")}
+            raise CliError(f"{fixed[changed[0]]} cannot change when resuming")
+        budget = {k: overrides[k] for k in ("steps", "episodes", "device", "eval_episodes")}
         settings = resolve_settings(scenario.model_copy(update={"training": saved}), budget)
         out = args.resume
     else:
@@ -114,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_train(sub)
     __import__("fleet.cli_runs", fromlist=["add_run_parsers"]).add_run_parsers(sub)
+    __import__("fleet.cli_scenarios", fromlist=["add_scenarios_parser"]).add_scenarios_parser(sub)
     return parser
 
 
@@ -124,7 +130,7 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from fleet.train import RunError
+    from fleet.errors import RunError
 
     parser = build_parser()
     args = parser.parse_args(argv)

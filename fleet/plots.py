@@ -42,12 +42,14 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
              label=f"success rate (last {window})")
     ax2.set_ylim(0, 1.02)
     ax2.set_ylabel("success rate")
-    stages = [m.get("stage", 0) for m in metrics]
-    for i in range(1, len(stages)):
-        if stages[i] != stages[i - 1]:
+    reached = 0  # mark where each stage is first played (copies still finish older ones)
+    for i, stage in enumerate(m.get("stage", 0) for m in metrics):
+        if stage > reached:
+            reached = stage
             ax.axvline(ep[i], color="#999999", linestyle="--", linewidth=0.8)
-            ax.text(ep[i], ax.get_ylim()[1], f" stage {stages[i]}", fontsize=7, va="top",
-                    color="#666666")
+            ax.text(
+                ep[i], ax.get_ylim()[1], f" stage {stage}", fontsize=7, va="top", color="#666666"
+            )
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
     ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], loc="lower right", fontsize=8)

@@ -508,19 +508,30 @@ def scenario_errors(data: dict[str, Any], source: str = "<dict>") -> list[Scenar
     except ValidationError as exc:
         return [ScenarioError(source, *_format_error(e)) for e in exc.errors()]
     errors = list(_cross_errors(scn))
-    if errors:
+    if errors or "curriculum" not in data:  # a stage (see below) is checked without its stages
         return errors
     for i, stage in enumerate(scn.curriculum.stages):
         if not stage.overrides:
             continue
-        merged = _deep_merge(scn.model_dump(exclude={"source"}), stage.overrides)
-        errors += [ScenarioError(source, f"curriculum.stages[{i}].overrides.{e.key}", e.problem)
-                   for e in scenario_errors(merged, source)]
+        merged = _deep_merge(scn.model_dump(exclude={"source", "curriculum"}), stage.overrides)
+        errors += [
+            ScenarioError(source, f"curriculum.stages[{i}].overrides.{e.key}", e.problem)
+            for e in scenario_errors(merged, source)
+        ]
     return errors
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file; any problem is a one-line :class:`ScenarioError`."""
+    scn = scenario_from_dict(read_scenario_file(path), source=str(path))
+    for i in range(len(scn.curriculum.stages)):
+        scn.at_stage(i)  # every stage must be a valid scenario too
+    return scn
+
+
+def read_scenario_file(path: str | Path) -> Any:
+    """The parsed YAML of a scenario file, not yet validated (``name`` defaults to the file's
+    stem); an unreadable, empty or non-YAML file is a one-line :class:`ScenarioError`."""
     path = Path(path)
     source = str(path)
     try:
@@ -537,10 +548,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(source, "", "the file is empty")
     if isinstance(data, dict) and "name" not in data:
         data = {**data, "name": path.stem}
-    scn = scenario_from_dict(data, source=source)
-    for i in range(len(scn.curriculum.stages)):
-        scn.at_stage(i)  # every stage must be a valid scenario too
-    return scn
+    return data
 
 
 def as_scenario(scenario: Scenario | str | Path) -> Scenario:

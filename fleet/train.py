@@ -35,6 +35,7 @@ import torch
 
 from fleet.algorithms import DQNLearner
 from fleet.collect import Collector, EpisodeRecord
+from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed
 from fleet.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.settings import TrainSettings
@@ -42,10 +43,6 @@ from fleet.settings import TrainSettings
 logging.getLogger("torchrl").setLevel(logging.WARNING)
 CHECKPOINT_FORMAT = 1
 OUTCOME_KEYS = ("reached", "crashed", "battery", "timeout")
-
-
-class RunError(RuntimeError):
-    """A run folder or checkpoint cannot be used (message is one line for the user)."""
 
 
 # ---------------------------------------------------------------------- run folder
@@ -237,9 +234,10 @@ class Trainer:
 
     # ------------------------------------------------------------------ setup
     def _validate(self, resume: bool) -> None:
-        if not resume and (self.out / "checkpoint.pt").exists():
-            raise RunError(f"{self.out}: already holds a run; use --resume {self.out} or "
-                           "another --out")
+        if not resume and any((self.out / f).exists() for f in ("checkpoint.pt", "config.json")):
+            raise RunError(
+                f"{self.out}: already holds a run; use --resume {self.out} or another --out"
+            )
         try:
             dev = torch.device(self.settings.device)
         except RuntimeError:
@@ -279,6 +277,8 @@ class Trainer:
             self.metrics.path.write_text("")
             self._write_config()
             self.collector.reset_all()
+            self._t0 = time.monotonic()
+            self._checkpoint()  # from now on the run can always be resumed
         self.metrics.open()
 
     def _make_logger(self) -> None:

@@ -44,7 +44,8 @@ def test_curriculum_stages_apply_their_overrides():
     assert first.wind.speed_kmh == 10.0
     assert first.wind.gusts.sigma_kmh == 1.0
     assert first.wind.shear_exponent == scn.wind.shear_exponent  # nested keys merge
-    assert first.obstacles.random[0].count == (3, 6)
+    assert first.obstacles.random == []  # lists are replaced: the open plant has no buildings
+    assert scn.at_stage(1).obstacles.random[0].count == (3, 6)
     assert scn.at_stage(2) == scn  # an empty override is the file as written
     assert scn.final == scn.at_stage(2)
     with pytest.raises(ScenarioError, match="no stage 3"):

@@ -1,0 +1,193 @@
+"""``fleet scenarios``: what plants are there, is a plant file right, what does it look like.
+
+- ``fleet scenarios list``: the scenarios shipped in the repository's ``scenarios/`` folder and
+  the registered layout generators and wind models (built-ins and installed entry points);
+- ``fleet scenarios validate FILE``: every error in FILE, one per line as ``file: key:
+  problem`` (exit 2 if any): the schema, the cross checks, each curriculum stage, the plugins
+  (found, importable, params accepted), then a trial episode (the layout is certified
+  solvable, the plugins' results have the right shapes);
+- ``fleet scenarios show FILE --out plant.png [--seed S]``: a picture of one episode's layout
+  with the UAVs' starts (green) and the targets (stars).
+
+Registered in :func:`fleet.cli.build_parser` by :func:`add_scenarios_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fleet.scenario import ScenarioError, read_scenario_file, scenario_errors
+
+EXIT_USAGE = 2
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def add_scenarios_parser(subparsers: Any) -> None:
+    """Add ``fleet scenarios list | validate | show`` to the CLI's ``subparsers``."""
+    p = subparsers.add_parser(
+        "scenarios",
+        help="list, validate and draw plant scenario files",
+        description="List the shipped scenarios and installed plugins, validate a scenario "
+        "file, or draw one episode of it.",
+    )
+    sub = p.add_subparsers(dest="scenarios_command", metavar="ACTION", parser_class=type(p))
+    p.set_defaults(func=lambda args: _usage(p))
+
+    ls = sub.add_parser(
+        "list",
+        help="shipped scenarios and registered layout / wind plugins",
+        description="The scenarios in the repository's scenarios/ folder, then the layout "
+        "generators (entry points 'fleet.layouts') and wind models ('fleet.wind').",
+    )
+    ls.set_defaults(func=cmd_list)
+
+    val = sub.add_parser(
+        "validate",
+        help="every error in a scenario file (exit 2 if any)",
+        description="Print every error in FILE, one per line as 'file: key: problem', and exit "
+        "with code 2 if there is any. Checks the schema, the cross checks, each curriculum "
+        "stage and the plugins, then builds a trial episode of each stage.",
+    )
+    val.add_argument("file", type=Path, help="scenario YAML file")
+    val.add_argument("--seed", type=int, default=0, help="seed of the trial episode (default 0)")
+    val.set_defaults(func=cmd_validate)
+
+    show = sub.add_parser(
+        "show",
+        help="draw one episode's layout to a PNG",
+        description="Draw the layout of one episode of FILE (obstacles, UAV starts in green, "
+        "targets as stars) to a picture.",
+    )
+    show.add_argument("file", type=Path, help="scenario YAML file")
+    show.add_argument("--out", type=Path, help="picture file (default: <scenario name>.png)")
+    show.add_argument("--seed", type=int, default=0, help="seed of the episode (default 0)")
+    show.add_argument("--stage", type=int, help="curriculum stage to draw (default: the file)")
+    show.set_defaults(func=cmd_show)
+
+
+def _usage(parser: argparse.ArgumentParser) -> int:
+    parser.print_help()
+    return EXIT_USAGE
+
+
+# ---------------------------------------------------------------- list
+def _summary(path: Path) -> tuple[str, str, str]:
+    """(name, UAVs, description) of a scenario file, read without validating it."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return path.stem, "?", "(unreadable)"
+    if not isinstance(data, dict):
+        return path.stem, "?", "(not a mapping)"
+    count = (data.get("uavs") or {}).get("count", 1) if isinstance(data.get("uavs"), dict) else 1
+    return (
+        str(data.get("name", path.stem)),
+        f"{count} UAV{'s' if count != 1 else ''}",
+        str(data.get("description", "")),
+    )
+
+
+def _table(rows: list[tuple[str, ...]]) -> list[str]:
+    if not rows:
+        return []
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    return [
+        "  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1]
+        for r in rows
+    ]
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from fleet.plugins import LAYOUT_GROUP, WIND_GROUP, registry
+
+    lines = []
+    files = sorted(SCENARIO_DIR.glob("*.yaml")) if SCENARIO_DIR.is_dir() else []
+    if files:
+        lines.append(f"scenarios ({SCENARIO_DIR}):")
+        lines += _table(
+            [(name, uavs, p.name, desc) for p in files for name, uavs, desc in [_summary(p)]]
+        )
+    else:
+        lines.append(f"scenarios: none (no scenarios/ folder at {SCENARIO_DIR})")
+    for title, kind, group in (
+        ("layouts", "layout", LAYOUT_GROUP),
+        ("wind models", "wind", WIND_GROUP),
+    ):
+        lines.append(f"{title} (built-in and entry points '{group}'; or module:attr in a file):")
+        lines += _table([(i.name, i.target, i.origin) for i in registry(kind).values()])
+    print("\n".join(lines))
+    return 0
+
+
+# ---------------------------------------------------------------- validate
+def file_errors(path: Path, seed: int = 0) -> list[ScenarioError]:
+    """Every error of the scenario file ``path`` (see the module docstring); empty if none."""
+    from fleet.plugins import dry_run
+    from fleet.scenario import scenario_from_dict
+
+    try:
+        data = read_scenario_file(path)
+    except ScenarioError as err:
+        return [err]
+    errors = scenario_errors(data, source=str(path))
+    if errors:
+        return errors
+    return dry_run(scenario_from_dict(data, source=str(path)), seed=seed)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    errors = file_errors(args.file, args.seed)
+    for err in errors:
+        print(err)
+    if errors:
+        return EXIT_USAGE
+    from fleet.scenario import load_scenario
+
+    scn = load_scenario(args.file)
+    stages = len(scn.curriculum.stages)
+    print(
+        f"{args.file}: ok ({scn.name}: {scn.n_agents} UAV{'s' if scn.n_agents > 1 else ''}, "
+        f"layout '{scn.layout.plugin}', wind '{scn.wind.model}'"
+        + (f", {stages} curriculum stages" if stages else "")
+        + ")"
+    )
+    return 0
+
+
+# ---------------------------------------------------------------- show
+def cmd_show(args: argparse.Namespace) -> int:
+    from fleet.cli import CliError
+    from fleet.envs import InspectionEnv
+    from fleet.envs.render import figure_of_scene
+    from fleet.scenario import load_scenario
+
+    scn = load_scenario(args.file)
+    if args.stage is not None and not 0 <= args.stage < len(scn.curriculum.stages):
+        raise CliError(
+            f"--stage {args.stage}: {scn.name} has {len(scn.curriculum.stages)} curriculum stages"
+        )
+    out = args.out or Path(f"{scn.name}.png")
+    env = InspectionEnv(scn, stage=args.stage)
+    env.reset(seed=args.seed)
+    scene = env.scene()
+    stage = f", stage {args.stage}" if args.stage is not None else ""
+    title = (
+        f"{scn.name} (seed {args.seed}{stage}): {scn.n_agents} UAV starts, "
+        f"{len(scene['targets'])} target{'s' if len(scene['targets']) > 1 else ''}"
+    )
+    fig = figure_of_scene(scene, title=title)
+    try:
+        fig.savefig(out, dpi=120)
+    except (ValueError, OSError) as exc:
+        raise CliError(f"--out {out}: cannot write the picture ({exc})") from None
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    env.close()
+    print(f"{out}: {scn.name}, seed {args.seed}{stage}")
+    return 0
