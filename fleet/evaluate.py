@@ -28,11 +28,16 @@ from fleet.oracle import count_turns
 from fleet.scenario import Scenario
 
 EVAL_SEED_BASE = 1_000_000_007
+VALID_SEED_BASE = 2_000_000_011
 Policy = Callable[[np.ndarray], np.ndarray]  # (E, N, D) observations -> (E, N) actions
 
 
 def train_seed(seed: int, copy: int) -> int:
     return seed * 1000 + copy
+
+
+def valid_seed(seed: int, episode: int) -> int:
+    return VALID_SEED_BASE + seed * 100_000 + episode
 
 
 def eval_seed(seed: int, episode: int) -> int:
@@ -221,12 +226,16 @@ def evaluate(
     n_envs: int = 8,
     keep: int = 0,
     oracle: bool = False,
+    seed_of: Callable[[int, int], int] | None = None,
 ) -> EvalResult:
     """Run ``episodes`` greedy episodes of ``scenario`` (batched over ``n_envs`` copies).
 
     ``keep``: how many of the first episodes keep their paths, actions and scene (for plots and
     export). ``oracle``: also find the oracle's flight for every UAV that inspected a target.
+    ``seed_of(seed, k)``: the reset seed of episode ``k`` (default :func:`eval_seed`; training
+    validates on :func:`valid_seed`, a range disjoint from both training and evaluation).
     """
+    seed_of = seed_of or eval_seed
     n_envs = max(1, min(n_envs, episodes))
     envs = [InspectionEnv(scenario) for _ in range(n_envs)]
     agents = envs[0].possible_agents
@@ -246,7 +255,7 @@ def evaluate(
             current[e] = None
             return
         k, next_episode = next_episode, next_episode + 1
-        o, _ = envs[e].reset(seed=eval_seed(seed, k))
+        o, _ = envs[e].reset(seed=seed_of(seed, k))
         obs[e] = 0.0
         for i, a in enumerate(agents):
             obs[e, i] = o[a]
@@ -277,7 +286,7 @@ def evaluate(
                 result[k] = _finish(
                     env,
                     k,
-                    eval_seed(seed, k),
+                    seed_of(seed, k),
                     returns[e],
                     int(steps[e]),
                     keep_paths=k < keep,

@@ -42,6 +42,13 @@ class TrainSettings(BaseModel):
     """Play the scenario's curriculum stages (from the first); false = the scenario as written."""
     window: int = Field(100, ge=1)
     """Episodes in the moving window of the progress bar and the logged rates."""
+    validate_every: int = Field(10_000, ge=0)
+    """Env steps between greedy validations once the last curriculum stage is played
+    (0 = never). The Q-network that validates best is the run's model (model.pt) and the one
+    evaluated at the end: DQN's greedy policy swings from one update to the next, and the
+    validation seeds are a range used neither in training nor in the final evaluation."""
+    validate_episodes: int = Field(50, ge=1)
+    """Greedy episodes per validation."""
     eval_episodes: int = Field(100, ge=0)
     """Greedy episodes on unseen seeds at the end of the run (summary.json, paths.png)."""
     checkpoint_seconds: float = Field(60.0, gt=0)

@@ -36,7 +36,7 @@ import torch
 from fleet.algorithms import DQNLearner
 from fleet.collect import Collector, EpisodeRecord
 from fleet.errors import RunError
-from fleet.evaluate import EvalResult, evaluate, train_seed
+from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
 from fleet.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.settings import TrainSettings
 
@@ -270,6 +270,9 @@ class Trainer:
         self.metrics = MetricsLog(self.out / "metrics.jsonl")
         self.episodes = 0
         self.elapsed_before = 0.0
+        self.best: dict[str, Any] = {"score": None, "env_steps": None, "rates": None,
+                                     "qnet": None}
+        self._next_validation = self.settings.validate_every
         self.stats = WindowStats(self.settings.window)
         if resume:
             self._resume()
@@ -314,6 +317,9 @@ class Trainer:
             "stats": [r.to_json() for r in self.stats.records],
             # big ints do not pass weights_only loading: keep the env RNG states as JSON text
             "env_rng": json.dumps(self.collector.rng_states()),
+            "best": {"score": self.best["score"], "env_steps": self.best["env_steps"],
+                     "rates": json.dumps(self.best["rates"]), "qnet": self.best["qnet"]},
+            "next_validation": self._next_validation,
             "torch_rng": torch.get_rng_state(),
         }
         atomic_torch_save(state, self.out / "checkpoint.pt")
@@ -334,6 +340,9 @@ class Trainer:
         for row in state["stats"]:
             self.stats.add(_record_from_json(row))
         torch.set_rng_state(state["torch_rng"])
+        best = state["best"]
+        self.best = {**best, "rates": json.loads(best["rates"])}
+        self._next_validation = int(state["next_validation"])
         self.metrics.truncate(self.episodes)
         self.collector.restore(json.loads(state["env_rng"]))
 
@@ -375,6 +384,8 @@ class Trainer:
                 if now - t_rate >= 2.0:
                     rate, agent_steps, t_rate = agent_steps / (now - t_rate), 0, now
                     bar.update(self._progress_done()[0], self._status(rate))
+                if self._validation_due():
+                    self._validate_policy()
                 if now - self._last_checkpoint >= self.settings.checkpoint_seconds:
                     self._checkpoint()
         finally:
@@ -394,6 +405,35 @@ class Trainer:
         for _ in range(due):
             out = learner.update()
         return out
+
+    # ------------------------------------------------------------------ validation
+    def _validation_due(self) -> bool:
+        every = self.settings.validate_every
+        final = self.curriculum.stage in (None, self.scenario.n_stages - 1)
+        return bool(every) and final and self.learner.env_steps >= self._next_validation
+
+    def _validate_policy(self) -> None:
+        """Greedy episodes on validation seeds; keep the Q-network that does best."""
+        s = self.settings
+        while self._next_validation <= self.learner.env_steps:
+            self._next_validation += s.validate_every
+        rates = evaluate(self.greedy_policy(), self.scenario.final, s.validate_episodes, s.seed,
+                         n_envs=s.n_envs, seed_of=valid_seed).rates()
+        score = rates["success_rate"] - rates["crashed_rate"]  # a crash costs twice
+        improved = self.best["score"] is None or score >= self.best["score"]
+        if improved:
+            state = self.learner.qnet.state_dict()
+            weights = {k: v.detach().cpu().clone() for k, v in state.items()}
+            self.best = {"score": score, "env_steps": self.learner.env_steps, "rates": rates,
+                         "qnet": weights}
+        if self.tb is not None:
+            self.tb.add_scalar("validation/success", rates["success_rate"], self.learner.env_steps)
+            self.tb.add_scalar("validation/crashed", rates["crashed_rate"], self.learner.env_steps)
+        if not self.quiet:
+            mark = "  (best so far)" if improved else ""
+            print(f"validation at {self.learner.env_steps} steps: success "
+                  f"{rates['success_rate']:.0%}, crashed {rates['crashed_rate']:.0%}{mark}",
+                  flush=True)
 
     def _on_episode(self, rec: EpisodeRecord) -> None:
         self.episodes += 1
@@ -426,6 +466,10 @@ class Trainer:
     # ------------------------------------------------------------------ end
     def _finish(self, last_update: dict[str, float]) -> dict[str, Any]:
         self.metrics.close()
+        if self.settings.validate_every and self._validation_due_at_end():
+            self._validate_policy()  # the last weights compete too
+        if self.best["qnet"] is not None:  # the checkpoint keeps the last weights for resuming
+            self.learner.qnet.load_state_dict(self.best["qnet"])
         self._save_model()
         result = self._evaluate()
         summary = self._summary(result, last_update)
@@ -434,6 +478,10 @@ class Trainer:
         if self.tb is not None:
             self.tb.close()
         return summary
+
+    def _validation_due_at_end(self) -> bool:
+        final = self.curriculum.stage in (None, self.scenario.n_stages - 1)
+        return final and self.best["env_steps"] != self.learner.env_steps
 
     def _save_model(self) -> None:
         c = self.collector
@@ -459,6 +507,9 @@ class Trainer:
             "episodes": self.episodes, "env_steps": self.learner.env_steps,
             "gradient_steps": self.learner.grad_steps, "wall_seconds": round(self.elapsed, 1),
             "final_stage": self.curriculum.stage, "epsilon": self.learner.epsilon,
+            "model": {"env_steps": self.best["env_steps"], "validation": self.best["rates"],
+                      "chosen_by": "best greedy validation (success - crashes)"
+                      if self.best["env_steps"] is not None else "last weights"},
             "train_window": self.stats.rates(), "last_update": last_update,
             "eval": {"scenario_stage": "final", **result.rates()},
         }

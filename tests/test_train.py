@@ -297,3 +297,35 @@ def test_learns_a_trivially_easy_plant(tmp_path):
         f"greedy reached {trained['reached_rate']:.0%}, random {baseline:.0%}"
     )
     assert trained["reached_rate"] >= baseline + 0.5
+
+
+def test_validation_picks_the_model(tmp_path: Path):
+    """With validations during training, model.pt holds the Q-network that validated best
+    (not simply the last weights), and summary.json says which one it is."""
+    from fleet.scenario import scenario_from_dict
+    from fleet.settings import resolve_settings
+    from fleet.train import Trainer
+
+    base = load_scenario(TINY)
+    data = base.model_dump(exclude={"source"})
+    data["training"] = {**data["training"], "validate_every": 100, "validate_episodes": 4}
+    scenario = scenario_from_dict(data, source=str(TINY))
+    settings = resolve_settings(scenario, {"steps": 600})
+    trainer = Trainer(scenario, settings, tmp_path / "run", quiet=True)
+    scores: list[tuple[float, int]] = []
+    original = trainer._validate_policy
+
+    def spy() -> None:
+        original()
+        scores.append((trainer.best["score"], trainer.best["env_steps"]))
+
+    trainer._validate_policy = spy
+    summary = trainer.run()
+    assert len(scores) >= 5  # every 100 steps from 100 to 600, and once at the end at most
+    best_steps = summary["model"]["env_steps"]
+    assert best_steps == scores[-1][1] and summary["model"]["validation"] is not None
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    for key, value in trainer.best["qnet"].items():
+        assert torch.equal(model["qnet"][key], value)
+    checkpoint = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert checkpoint["best"]["env_steps"] == best_steps  # a resumed run keeps the choice
