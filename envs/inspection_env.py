@@ -78,7 +78,7 @@ class InspectionEnv(ParallelEnv):
     ``wind.drift_gain × wind (km/h)`` cells.
 
     **Observation space** ``Box(-1, 1, (D,), float32)`` with named slices, see
-    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 49 + 4k, where k =
+    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 75 + 4k, where k =
     min(sensing.neighbors, N - 1).
 
     **Rewards** (the paper's Algorithm 2, constants from ``rewards:``) per step:
@@ -183,7 +183,8 @@ class InspectionEnv(ParallelEnv):
             clearance_dir=np.zeros((n, 3)), wind_now=np.zeros((n, 3)),
             outcome=np.zeros(n, dtype=np.int64), crash=np.zeros(n, dtype=np.int64),
             goal=np.zeros((n, 3)),
-            occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step),
+            occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step,
+                                      scn.sensing.ray_range),
         )
         st.paths = [[p] for p in st.pos.tolist()]
         self._state = st

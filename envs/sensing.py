@@ -14,6 +14,8 @@ battery              1     remaining charge / capacity
 wind                 3     wind at the UAV / ``WIND_SCALE_KMH``, clipped
 clearance            1     distance to the nearest obstacle / sensor range (1 = nothing near)
 clearance_direction  3     unit vector towards that obstacle (0 when out of range)
+rays                 26    along each of the 26 directions (unit steps), the free cells before
+                           the first blocked one / ``ray_range``: 1 = clear that far
 occupancy            26    1 where the neighbouring cell ``p + step * offset`` is blocked
                            (within ``radius + 0.5`` of an obstacle, or outside the world)
 neighbors            4 k   for the k nearest other UAVs: offset / neighbor_range (3) and
@@ -49,7 +51,7 @@ class ObsLayout:
         return {
             "position": 3, "last_move": 3, "target_vector": 3, "target_local": 3,
             "target_distance": 1, "battery": 1, "wind": 3, "clearance": 1,
-            "clearance_direction": 3, "occupancy": 26, "neighbors": 4 * self.k,
+            "clearance_direction": 3, "rays": 26, "occupancy": 26, "neighbors": 4 * self.k,
             "targets_left": 1, "time": 1,
         }  # fmt: skip
 
@@ -89,7 +91,8 @@ class OccupancySensor:
     padded with blocked cells so that anything outside the world reads as blocked too.
     """
 
-    def __init__(self, grid: ClearanceGrid, radius: float, step: float) -> None:
+    def __init__(self, grid: ClearanceGrid, radius: float, step: float,
+                 ray_range: int = 8) -> None:
         pad = int(np.ceil(step)) + 2
         blocked = np.pad(grid.dist < radius + 0.5, pad, constant_values=True)
         self._flat = blocked.ravel()
@@ -97,10 +100,23 @@ class OccupancySensor:
         self._strides = np.array([blocked.shape[1] * blocked.shape[2], blocked.shape[2], 1])
         self._offsets = NEIGHBOR_OFFSETS * step  # (26, 3)
         self._limit = np.asarray(blocked.shape) - 1
+        unit = NEIGHBOR_OFFSETS / np.linalg.norm(NEIGHBOR_OFFSETS, axis=1, keepdims=True)
+        reach = np.arange(1, ray_range + 1, dtype=float)
+        self._ray_points = unit[:, None, :] * reach[None, :, None]  # (26, R, 3)
+        self._ray_range = ray_range
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
         """(N, 26) float32: 1 where the neighbouring cell in each direction is blocked."""
-        pts = positions[:, None, :] + self._offsets[None]
+        return self._blocked(positions[:, None, :] + self._offsets[None])
+
+    def rays(self, positions: np.ndarray) -> np.ndarray:
+        """(N, 26): free samples (one per cell of distance) along each unit direction before
+        the first blocked one, up to ``ray_range``, divided by it (1.0: clear that far)."""
+        hit = self._blocked(positions[:, None, None, :] + self._ray_points[None])  # (N, 26, R)
+        first = np.where(hit.any(axis=2), hit.argmax(axis=2), self._ray_range)
+        return first * (1.0 / self._ray_range)
+
+    def _blocked(self, pts: np.ndarray) -> np.ndarray:
         idx = np.floor(pts).astype(np.intp) + self._pad
         np.maximum(idx, 0, out=idx)  # far outside the world: still a padded (blocked) cell
         np.minimum(idx, self._limit, out=idx)
@@ -151,6 +167,7 @@ def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor, bounds: np
     obs[:, sl["wind"]] = _clip1(s.wind_kmh * (1.0 / WIND_SCALE_KMH))
     obs[:, sl["clearance"].start] = s.clearance * (1.0 / clearance_range)
     obs[:, sl["clearance_direction"]] = s.clearance_dir
+    obs[:, sl["rays"]] = occupancy.rays(s.positions)
     obs[:, sl["occupancy"]] = occupancy(s.positions)
     if layout.k:
         obs[:, sl["neighbors"]] = neighbor_features(s.positions, s.alive, layout.k,

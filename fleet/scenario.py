@@ -363,9 +363,11 @@ class Episode(_Strict):
 
 class Sensing(_Strict):
     """``neighbors``: how many nearest other UAVs each observation lists; ``clearance_range``:
-    the clearance sensor saturates at this distance; ``neighbor_range`` scales their offsets."""
+    the clearance sensor saturates at this distance; ``neighbor_range`` scales their offsets;
+    ``ray_range``: how many cells the 26 range rays look ahead."""
 
     neighbors: int = Field(3, ge=0)
+    ray_range: int = Field(8, ge=1, le=32)
     clearance_range: float = Field(8.0, gt=0)
     neighbor_range: float = Field(20.0, gt=0)
 

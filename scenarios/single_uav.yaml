@@ -12,10 +12,10 @@ obstacles:
   fixed: []                       # obstacles present in every episode (box, cylinder, capsule, sphere)
   random:                         # generators drawn each episode
     - kind: buildings
-      count: [8, 16]              # how many, inclusive range (paper's code: randint(level, 2 level))
-      footprint: [3, 16]          # side lengths range
+      count: [6, 12]              # how many, inclusive range (paper's code: randint(level, 2 level))
+      footprint: [2, 20]          # side lengths range (paper's code: half-extents 1..10)
       height: [9, 13]             # heights range (paper's code: 9..13)
-      region: {low: [35, 10], high: [75, 90]}   # where building centres may lie (x, y)
+      region: {low: [10, 10], high: [90, 90]}   # where building centres may lie (x, y; paper's code)
       yaw: [0, 0]                 # rotation about z, degrees
 
 uavs:
@@ -84,7 +84,7 @@ curriculum:                       # each stage = this file + its overrides; the 
     - name: sparse
       promote_at: 0.9
       overrides:
-        obstacles: {random: [{kind: buildings, count: [3, 6], footprint: [3, 12], height: [9, 13], region: {low: [35, 10], high: [75, 90]}}]}
+        obstacles: {random: [{kind: buildings, count: [3, 6], footprint: [2, 14], height: [9, 13], region: {low: [10, 10], high: [90, 90]}}]}
         wind: {speed_kmh: 20.0}
     - name: plant
       promote_at: 1.0

@@ -448,7 +448,7 @@ def test_env__observation_slices_are_named():
     slices = env.obs_layout.slices
     assert list(slices) == [
         "position", "last_move", "target_vector", "target_local", "target_distance",
-        "battery", "wind", "clearance", "clearance_direction", "occupancy", "neighbors",
+        "battery", "wind", "clearance", "clearance_direction", "rays", "occupancy", "neighbors",
         "targets_left", "time",
     ]  # fmt: skip
     assert env.obs_layout.k == 2  # min(neighbors, N - 1)
@@ -624,3 +624,22 @@ def test_env__render_modes():
     assert env.render() is None
     with pytest.raises(ValueError, match="render_mode"):
         InspectionEnv(SCENARIO_DIR / "single_uav.yaml", render_mode="ascii")
+
+
+def test_env__rays_see_a_wall_ahead():
+    """The range rays count the free cells before the first blocked one along each direction:
+    3 free cells ahead in +x read 3 / ray_range there, and 1 (clear) behind."""
+    env, obs, _ = make_env(
+        uavs={"count": 1, "positions": [[10.5, 20.5, 5.5]]},
+        obstacles={"fixed": [{"shape": "box", "center": [16.0, 20.0, 5.0], "size": [2, 30, 10]}]},
+        sensing={"ray_range": 8},
+    )
+    rays = _slice(env, obs["uav_0"], "rays")
+    from fleet.envs.sensing import NEIGHBOR_OFFSETS
+
+    ahead = int(np.flatnonzero((NEIGHBOR_OFFSETS == [1, 0, 0]).all(axis=1))[0])
+    behind = int(np.flatnonzero((NEIGHBOR_OFFSETS == [-1, 0, 0]).all(axis=1))[0])
+    # the wall's face is at x = 15; cells within radius + 0.5 of it are blocked: x >= 14
+    assert rays[ahead] == pytest.approx(3 / 8)
+    assert rays[behind] == 1.0
+    assert np.all((rays >= 0) & (rays <= 1))
