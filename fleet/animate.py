@@ -89,9 +89,10 @@ def _caption(flight: Flight, t: int) -> str:
     battery = " ".join(f"{100 * b:.0f}%" for b in flight.battery[t][:8])
     more = " …" if len(flight.battery[t]) > 8 else ""
     done = int(flight.inspected[t].sum())
+    end = f"   {', '.join(flight.outcomes)}" if t == flight.steps and flight.outcomes else ""
     return (
         f"step {t}/{flight.steps}   targets {done}/{len(flight.inspected[t])}   "
-        f"wind {speed:.0f} km/h towards {heading:.0f}°\nbattery {battery}{more}"
+        f"wind {speed:.0f} km/h towards {heading:.0f}°\nbattery {battery}{more}{end}"
     )
 
 

@@ -260,19 +260,50 @@ def cmd_compare(args: argparse.Namespace) -> int:
         f"{', '.join(map(str, args.seeds))} on {args.backend} ({args.jobs} at once) -> {out}"
     )
     t0 = time.monotonic()
-    results = run_compare(
-        spec, out, backend=args.backend, jobs=args.jobs, address=args.address, log=log
-    )
-    command = (
-        "fleet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-        if sys.argv[1:]
-        else ("fleet compare")
-    )
+    try:
+        results = run_compare(
+            spec, out, backend=args.backend, jobs=args.jobs, address=args.address, log=log
+        )
+    except KeyboardInterrupt:
+        print(
+            f"fleet compare: interrupted; run the same command with --out {out} to continue "
+            "(finished runs are kept, the others resume from their checkpoints)",
+            file=sys.stderr,
+        )
+        return 130
+    command = _compare_command(args, out)
     write_report(spec, results, out, command, time.monotonic() - t0)
     if not args.quiet:
         print((out / "table.md").read_text(), end="")
         print(f"report: {out / 'report.md'} (learning_curves.png, table.md, results.json)")
     return 0
+
+
+def _compare_command(args: argparse.Namespace, out: Path) -> str:
+    """The command line that reproduces this compare (for the report)."""
+    seeds = args.seeds
+    seed_text = str(len(seeds)) if seeds == list(range(len(seeds))) else ",".join(map(str, seeds))
+    parts = [
+        "fleet",
+        "compare",
+        str(args.scenario),
+        "--learners",
+        ",".join(args.learners),
+        "--seeds",
+        seed_text,
+    ]
+    for option in ("steps", "episodes", "n_envs"):
+        if getattr(args, option) is not None:
+            parts += [f"--{option.replace('_', '-')}", str(getattr(args, option))]
+    parts += ["--eval-episodes", str(args.eval_episodes), "--jobs", str(args.jobs)]
+    if not args.oracle:
+        parts.append("--no-oracle")
+    if args.backend != "local":
+        parts += ["--backend", args.backend]
+    if args.address:
+        parts += ["--address", args.address]
+    parts += ["--out", str(out)]
+    return " ".join(shlex.quote(p) for p in parts)
 
 
 # ---------------------------------------------------------------------- render
@@ -327,10 +358,10 @@ def cmd_render(args: argparse.Namespace) -> int:
     from fleet.scenario import load_scenario
 
     run = load_run(args.run_dir)
-    scenario = run.scenario.final
+    scenario, name = run.scenario.final, str(args.run_dir)
     if args.scenario is not None:
-        scenario = load_scenario(args.scenario).final
-        run.check_scenario(scenario, str(args.scenario))
+        scenario, name = load_scenario(args.scenario).final, str(args.scenario)
+    run.check_scenario(scenario, name)
     seed = args.seed if args.seed is not None else eval_seed(run.seed, args.episode)
     out = args.out or args.run_dir / "flight.gif"
     t0 = time.monotonic()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -80,6 +81,8 @@ def run_job(job: RunJob) -> dict[str, Any]:
         overrides = {"learner": job.learner, "seed": job.seed, "eval_episodes": 0, **job.budget}
         settings = resolve_settings(scenario, overrides)
         resume = (out / "checkpoint.pt").exists()
+        if not resume and out.exists():  # killed before its first checkpoint: start afresh
+            shutil.rmtree(out)
         Trainer(scenario, settings, out, resume=resume, quiet=True).run()
     run = load_run(out)
     result = evaluate_run(run, episodes=job.eval_episodes, oracle=job.oracle, keep=4)
@@ -255,10 +258,26 @@ def check_folder(spec: CompareSpec, out: Path) -> None:
         raise RunError(f"{path}: unreadable (not JSON)") from None
     new = spec.key()
     for key in new:
-        if old.get(key) != new[key]:
+        if key == "scenario":  # tolerant of scenario keys a newer fleet added
+            where = _first_difference(old.get(key), new[key], key)
+        else:
+            where = None if old.get(key) == new[key] else key
+        if where is not None:
             raise RunError(
-                f"{out}: holds a compare with other {key.replace('_', ' ')}; use another --out"
+                f"{out}: holds a compare with another {where.replace('_', ' ')}; use another --out"
             )
+
+
+def _first_difference(old: Any, new: Any, path: str) -> str | None:
+    """Dotted path of the first value that differs (keys only one side has are skipped: a newer
+    fleet may add scenario keys with defaults), None when they agree."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for k in old.keys() & new.keys():
+            where = _first_difference(old[k], new[k], f"{path}.{k}")
+            if where is not None:
+                return where
+        return None
+    return None if old == new else path
 
 
 def run_compare(
@@ -394,9 +413,11 @@ def _report_md(
     name = spec.scenario.get("name", "scenario")
     budget = ", ".join(f"{k} {v}" for k, v in spec.budget.items() if v) or "the scenario's"
     n = len(spec.seeds)
-    clear = [ln for ln in lines if "wins" in ln]
+    wins = sum("wins" in ln for ln in lines)
+    ties = sum("a tie" in ln for ln in lines)
     head = (
-        f"{len(clear)} of {len(lines)} compared metrics have a clear winner."
+        f"Of {len(lines)} metrics where higher or lower is better: {wins} with a clear winner, "
+        f"{len(lines) - wins - ties} with overlapping intervals (no clear winner), {ties} tied."
         if lines
         else "Nothing to compare (one learner)."
     )

@@ -85,6 +85,13 @@ def count_turns(moves: np.ndarray) -> int:
 
 def obstacle_from_dict(d: dict[str, Any]) -> Obstacle:
     """An :class:`Obstacle` from its scene dict (``env.scene()["obstacles"]``)."""
+    extra = {}
+    if d["shape"] == "mesh":
+        extra = {
+            "file": d["file"],
+            "scale": float(d.get("scale", 1.0)),
+            "position": tuple(float(v) for v in d.get("position", (0.0, 0.0, 0.0))),
+        }
     return Obstacle(
         d["shape"],
         tuple(float(v) for v in d["center"]),
@@ -92,6 +99,7 @@ def obstacle_from_dict(d: dict[str, Any]) -> Obstacle:
         float(d.get("yaw", 0.0)),
         tuple(float(v) for v in d.get("axis", (0.0, 0.0, 1.0))),
         d.get("kind", ""),
+        **extra,
     )
 
 
@@ -144,9 +152,8 @@ class Lattice:
             win = [np.searchsorted(x, [lo[a] - cap, hi[a] + cap]) for a, x in enumerate(self.axes)]
             if any(i1 <= i0 for i0, i1 in win):
                 continue
-            sd = grid_signed_distance(
-                ob, *(x[i0:i1] for x, (i0, i1) in zip(self.axes, win, strict=True))
-            )
+            axes = [x[i0:i1] for x, (i0, i1) in zip(self.axes, win, strict=True)]
+            sd = grid_signed_distance(ob, *axes, cap=cap)
             view = dist[win[0][0] : win[0][1], win[1][0] : win[1][1], win[2][0] : win[2][1]]
             np.minimum(view, sd, out=view)
         return dist

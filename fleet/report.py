@@ -16,11 +16,12 @@ import numpy as np
 from fleet.evaluate import METRICS, Metric, bootstrap_mean
 from fleet.plots import moving_average
 
-#: +1: higher is better, -1: lower is better, 0: neither (descriptive)
+#: +1: higher is better, -1: lower is better, 0: neither (descriptive: a UAV that crashes early
+#: flies a short path on little energy)
 DIRECTION: dict[str, int] = {
     "reached_rate": 1, "crashed_rate": -1, "crash_obstacle_rate": -1, "crash_uav_rate": -1,
     "crash_ground_rate": -1, "battery_rate": -1, "timeout_rate": -1, "targets_inspected": 1,
-    "mean_return": 1, "path_length": 0, "turns": 0, "energy": -1, "first_leg_length": 0,
+    "mean_return": 1, "path_length": 0, "turns": 0, "energy": 0, "first_leg_length": 0,
     "oracle_length": 0, "length_ratio": -1, "first_leg_turns": 0, "oracle_turns": 0,
     "turns_ratio": -1,
 }  # fmt: skip

@@ -19,7 +19,7 @@ import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
 from fleet.envs import InspectionEnv
-from fleet.evaluate import METRICS, EvalResult, evaluate
+from fleet.evaluate import EvalResult, Metric, evaluate
 from fleet.scenario import Scenario
 from fleet.train import CHECKPOINT_FORMAT, RunError, atomic_write_bytes, load_run_config
 
@@ -62,7 +62,8 @@ class LoadedRun:
         if dim != self.dims["obs_dim"]:
             raise RunError(
                 f"{name}: observations of {dim} values, but the policy in {self.run_dir} "
-                f"expects {self.dims['obs_dim']} (sensing.neighbors differs)"
+                f"expects {self.dims['obs_dim']} (other sensing settings, or a run of another "
+                "fleet version)"
             )
 
 
@@ -109,6 +110,7 @@ def evaluate_run(
     curriculum stage), on the unseen evaluation seeds of ``seed`` (default: the run's seed,
     the same plants as the run's own final evaluation)."""
     scn = (scenario or run.scenario).final
+    run.check_scenario(scn, scn.source if scenario is not None else str(run.run_dir))
     return evaluate(
         run.policy(),
         scn,
@@ -120,12 +122,15 @@ def evaluate_run(
     )
 
 
-def eval_payload(result: EvalResult, meta: dict[str, Any]) -> dict[str, Any]:
+def eval_payload(
+    result: EvalResult, meta: dict[str, Any], metrics: dict[str, Metric] | None = None
+) -> dict[str, Any]:
     """What ``eval/metrics.json`` holds: ``meta``, every metric with its interval, episodes."""
+    metrics = result.metrics() if metrics is None else metrics
     return {
         **meta,
         "episodes": len(result.episodes),
-        "metrics": {k: m.to_json() for k, m in result.metrics().items()},
+        "metrics": {k: m.to_json() for k, m in metrics.items()},
         "rates": result.rates(),
         "per_episode": [
             {"seed": ep.seed, **ep.record.to_json(), "flights": [f.to_json() for f in ep.flights]}
@@ -142,8 +147,9 @@ def write_eval(
     from fleet.report import eval_table
 
     out.mkdir(parents=True, exist_ok=True)
-    payload = eval_payload(result, meta)
-    table = eval_table(result.metrics(), shared)
+    metrics = result.metrics()
+    payload = eval_payload(result, meta, metrics)
+    table = eval_table(metrics, shared)
     atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1).encode())
     atomic_write_bytes(out / "table.md", f"# {title}\n\n{table}\n".encode())
     flights = [
@@ -171,7 +177,7 @@ def export_trajectories(path: Path, result: EvalResult, meta: dict[str, Any]) ->
                 "energy": rec.energy[i],
                 "positions": np.asarray(ep.paths[i]).tolist(),
                 "actions": ep.actions[i] if ep.actions else [],
-                **{f"{key}": v for key, v in ep.flights[i].to_json().items()},
+                **ep.flights[i].to_json(),
             }
             for i in range(len(rec.outcomes))
         ]
@@ -191,14 +197,3 @@ def export_trajectories(path: Path, result: EvalResult, meta: dict[str, Any]) ->
     if path.parent != Path():
         path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, json.dumps(data).encode())
-
-
-__all__ = [
-    "METRICS",
-    "LoadedRun",
-    "eval_payload",
-    "evaluate_run",
-    "export_trajectories",
-    "load_run",
-    "write_eval",
-]

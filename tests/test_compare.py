@@ -1,0 +1,185 @@
+"""``fleet compare``: the report, skipping and resuming runs, and the Ray backend.
+
+One compare of 2 learners x 2 seeds on ``tests/data/runs_tiny.yaml`` (300 steps per run, 4
+evaluation episodes, 2 worker processes) is shared by the module.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from fleet.cli import main
+
+DATA = Path(__file__).resolve().parent / "data"
+TINY = DATA / "runs_tiny.yaml"
+BASE = [
+    "compare",
+    str(TINY),
+    "--learners",
+    "shared,independent",
+    "--steps",
+    "300",
+    "--eval-episodes",
+    "4",
+    "--jobs",
+    "2",
+    "--quiet",
+]
+RUNS = ("shared__0", "shared__1", "independent__0", "independent__1")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("compare") / "report"
+    assert main([*BASE, "--seeds", "2", "--out", str(out)]) == 0
+    return out
+
+
+def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, f"exit code {code}, stderr: {err!r}"
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, lines
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
+    return lines[0]
+
+
+def _metrics(out: Path) -> dict[str, dict]:
+    return {
+        name: r["metrics"]
+        for name, r in json.loads((out / "results.json").read_text())["runs"].items()
+    }
+
+
+def _stamps(out: Path) -> dict[str, tuple[int, int]]:
+    return {
+        name: (
+            (out / "runs" / name / "summary.json").stat().st_mtime_ns,
+            (out / "runs" / name / "eval" / "metrics.json").stat().st_mtime_ns,
+        )
+        for name in RUNS
+    }
+
+
+def test_compare_writes_the_report(report):
+    for name in ("report.md", "table.md", "results.json", "learning_curves.png", "compare.json"):
+        assert (report / name).is_file(), name
+    png = (report / "learning_curves.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    for name in RUNS:
+        run = report / "runs" / name
+        for f in ("summary.json", "model.pt", "metrics.jsonl", "eval/metrics.json"):
+            assert (run / f).is_file(), f"{name}/{f}"
+    text = (report / "report.md").read_text()
+    assert "shared" in text and "independent" in text
+    assert "overlap" in text or "wins" in text
+    assert "![learning curves](learning_curves.png)" in text
+    table = (report / "table.md").read_text()
+    assert "| metric | shared | independent |" in table
+    assert table.count("[") >= 10  # value [low, high] per learner and metric
+    results = json.loads((report / "results.json").read_text())
+    assert sorted(results["runs"]) == sorted(RUNS)
+    for name, run in results["runs"].items():
+        m = run["metrics"]
+        total = sum(m[f"{k}_rate"] for k in ("reached", "crashed", "battery", "timeout"))
+        assert total == pytest.approx(1.0), name
+        assert run["summary"]["env_steps"] == 300
+    for learner in ("shared", "independent"):
+        over = results["over_seeds"][learner]["reached_rate"]
+        assert over["low"] <= over["value"] <= over["high"]
+
+
+def test_rerun_skips_finished_runs(report, capsys):
+    before, metrics = _stamps(report), _metrics(report)
+    assert main([*BASE[:-1], "--seeds", "2", "--out", str(report)]) == 0
+    assert "skipping 4 finished runs" in capsys.readouterr().out
+    assert _stamps(report) == before
+    assert _metrics(report) == metrics
+
+
+def test_rerun_resumes_a_run_without_summary(report):
+    """A run killed after its last checkpoint: no summary; the rerun resumes it."""
+    metrics = _metrics(report)
+    stamps = _stamps(report)
+    run = report / "runs" / "independent__1"
+    (run / "summary.json").unlink()
+    (run / "eval" / "metrics.json").unlink()
+    assert (run / "checkpoint.pt").is_file()
+    assert main([*BASE, "--seeds", "2", "--out", str(report)]) == 0
+    assert (run / "summary.json").is_file()
+    after = _stamps(report)
+    for name in RUNS:
+        if name != "independent__1":
+            assert after[name] == stamps[name], name
+    assert _metrics(report) == metrics  # the resumed run ends where it was
+
+
+def test_rerun_with_another_budget_is_refused(report, capsys):
+    _fails_with_one_line(
+        [*BASE[:4], "--steps", "400", "--seeds", "2", "--out", str(report)],
+        capsys,
+        str(report),
+        "budget",
+    )
+
+
+def test_ray_backend_gives_the_same_numbers(report, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    assert main([*BASE, "--seeds", "1", "--backend", "ray", "--out", str(out)]) == 0
+    local, ray = _metrics(report), _metrics(out)
+    assert sorted(ray) == ["independent__0", "shared__0"]
+    for name in ray:
+        assert ray[name] == local[name], name
+
+
+def test_ray_backend_without_ray(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    out = tmp_path / "r"
+    line = _fails_with_one_line(
+        [*BASE, "--seeds", "1", "--backend", "ray", "--out", str(out)],
+        capsys,
+        "pip install",
+        "fleet-inspect[ray]",
+    )
+    assert "Ray" in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--learners", "shared,foo"),
+        ("--learners", ""),
+        ("--seeds", "0"),
+        ("--seeds", "1,1"),
+        ("--jobs", "0"),
+        ("--backend", "slurm"),
+    ],
+)
+def test_bad_options(tmp_path, capsys, option, value):
+    _fails_with_one_line(
+        ["compare", str(TINY), option, value, "--out", str(tmp_path / "r")], capsys, option
+    )
+    assert not (tmp_path / "r").exists()
+
+
+def test_address_needs_the_ray_backend(tmp_path, capsys):
+    _fails_with_one_line(
+        ["compare", str(TINY), "--address", "auto", "--out", str(tmp_path / "r")],
+        capsys,
+        "--address",
+    )
+
+
+def test_missing_scenario(tmp_path, capsys):
+    _fails_with_one_line(["compare", str(tmp_path / "nowhere.yaml")], capsys, "nowhere.yaml")

@@ -1,0 +1,321 @@
+"""``fleet eval``: the table, the export, the oracle, and bad input.
+
+Runs use ``tests/data/runs_tiny.yaml`` (30 x 30 x 12, two UAVs, three shared points, 30-step
+episodes, a 32-32 Q-network); one 300-step run is trained for the whole module.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fleet.cli import main
+from fleet.envs import InspectionEnv, outcome_name
+from fleet.envs import geometry as geo
+from fleet.envs.collision import CollisionWorld
+from fleet.evaluate import METRICS, bootstrap_ratio, eval_seed
+from fleet.oracle import Lattice, Oracle, count_turns, octile
+from fleet.runs import load_run
+from fleet.scenario import load_scenario
+
+DATA = Path(__file__).resolve().parent / "data"
+TINY = DATA / "runs_tiny.yaml"
+OUTCOMES = ("reached", "crashed", "battery", "timeout")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("eval") / "run"
+    assert main(["train", str(TINY), "--steps", "300", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, f"exit code {code}, stderr: {err!r}"
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, lines
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
+    return lines[0]
+
+
+def _write_scenario(path: Path, **changes) -> Path:
+    data = yaml.safe_load(TINY.read_text())
+    data.update(changes)
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+# ---------------------------------------------------------------------- the table
+def test_eval_table_is_consistent(run_dir, tmp_path, capsys):
+    out = tmp_path / "ev"
+    assert main(["eval", str(run_dir), "--episodes", "6", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for label in METRICS.values():
+        assert label in printed
+    data = json.loads((out / "metrics.json").read_text())
+    m = {k: v["value"] for k, v in data["metrics"].items()}
+    assert data["episodes"] == 6 and len(data["per_episode"]) == 6
+    assert sum(m[f"{k}_rate"] for k in OUTCOMES) == pytest.approx(1.0)
+    split = m["crash_obstacle_rate"] + m["crash_uav_rate"] + m["crash_ground_rate"]
+    assert split == pytest.approx(m["crashed_rate"])
+    for key, v in data["metrics"].items():
+        if v["value"] is not None and v["low"] is not None:
+            assert v["low"] - 1e-9 <= v["value"] <= v["high"] + 1e-9, key
+    assert 0 <= m["targets_inspected"] <= 3
+    assert m["path_length"] > 0 and m["energy"] > 0 and m["turns"] >= 0
+    for ep in data["per_episode"]:
+        for f in ep["flights"]:
+            if f["oracle_length"] is not None and f["first_leg_length"] is not None:
+                # calm air is the oracle's world; light wind may shorten a leg a little
+                assert f["first_leg_length"] >= 0.9 * f["oracle_length"]
+    table = (out / "table.md").read_text()
+    assert "95% CI" in table and "[" in table
+    assert (out / "paths.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_eval_repeats_the_runs_own_evaluation(run_dir, tmp_path):
+    """Same policy, same unseen plants (training.eval_episodes = 4): the same rates."""
+    out = tmp_path / "ev"
+    assert (
+        main(["eval", str(run_dir), "--episodes", "4", "--out", str(out), "--quiet", "--no-oracle"])
+        == 0
+    )
+    rates = json.loads((out / "metrics.json").read_text())["rates"]
+    summary = json.loads((run_dir / "summary.json").read_text())["eval"]
+    for key, value in rates.items():
+        assert summary[key] == pytest.approx(value), key
+
+
+def test_bootstrap_interval():
+    m = bootstrap_ratio(np.array([1.0, 1.0, 1.0]), np.array([2.0, 2.0, 2.0]))
+    assert (m.value, m.low, m.high) == (0.5, 0.5, 0.5)
+    m = bootstrap_ratio(np.arange(50.0), np.ones(50))
+    assert m.low < 24.5 < m.high and m.value == pytest.approx(24.5)
+    assert bootstrap_ratio(np.zeros(3), np.zeros(3)).value is None
+
+
+# ---------------------------------------------------------------------- export
+def test_export_round_trips_and_replays(run_dir, tmp_path):
+    traj = tmp_path / "traj.json"
+    assert (
+        main(
+            [
+                "eval",
+                str(run_dir),
+                "--episodes",
+                "3",
+                "--out",
+                str(tmp_path / "ev"),
+                "--export",
+                str(traj),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    data = json.loads(traj.read_text())
+    assert json.loads(json.dumps(data)) == data
+    assert data["format"] == "fleet-trajectories" and data["version"] == 1
+    assert len(data["episodes"]) == 3
+    run = load_run(run_dir)
+    scenario = run.scenario.final
+    policy = run.policy()
+    for k, ep in enumerate(data["episodes"]):
+        assert ep["seed"] == eval_seed(run.seed, k)
+        env = InspectionEnv(scenario)
+        obs, _ = env.reset(seed=ep["seed"])
+        agents = env.possible_agents
+        uavs = {u["agent"]: u for u in ep["uavs"]}
+        first = policy(np.stack([obs[a] for a in agents])[None])[0]
+        for i, a in enumerate(agents):  # the exported actions are the greedy policy's
+            assert uavs[a]["actions"][0] == int(first[i])
+        t = 0
+        while env.agents:
+            env.step({a: uavs[a]["actions"][t] for a in env.agents})
+            t += 1
+        assert t == ep["steps"]
+        for a, path in zip(agents, env.paths(), strict=True):
+            np.testing.assert_array_equal(np.array(uavs[a]["positions"]), path)
+            assert len(uavs[a]["actions"]) == len(path) - 1
+        for a in agents:
+            assert uavs[a]["outcome"] == outcome_name(env.agent_info(a)["outcome"])
+        assert ep["scene"] == json.loads(json.dumps(env.scene()))
+
+
+# ---------------------------------------------------------------------- bad input
+def test_eval_not_a_run_folder(tmp_path, capsys):
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    _fails_with_one_line(["eval", str(plain)], capsys, str(plain), "not a run")
+    _fails_with_one_line(["eval", str(tmp_path / "absent")], capsys, "not a run")
+
+
+def test_eval_run_without_model(run_dir, tmp_path, capsys):
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    (partial / "config.json").write_text((run_dir / "config.json").read_text())
+    _fails_with_one_line(["eval", str(partial)], capsys, "model.pt")
+
+
+def test_eval_on_a_plant_with_another_n(run_dir, tmp_path, capsys):
+    other = _write_scenario(
+        tmp_path / "three.yaml", uavs={"count": 3, "start": {"low": [2, 2, 2], "high": [8, 28, 5]}}
+    )
+    _fails_with_one_line(
+        ["eval", str(run_dir), "--scenario", str(other)], capsys, str(other), "3 UAVs", "2"
+    )
+
+
+def test_eval_on_another_plant_with_the_same_n(run_dir, tmp_path):
+    other = _write_scenario(
+        tmp_path / "calm.yaml",
+        name="calm_tiny",
+        wind={"speed_kmh": 0.0, "gusts": {"sigma_kmh": 0.0, "tau_steps": 20.0}},
+    )
+    assert main(["eval", str(run_dir), "--scenario", str(other), "--episodes", "2", "--quiet"]) == 0
+    data = json.loads((run_dir / "eval__calm_tiny" / "metrics.json").read_text())
+    assert data["scenario"] == "calm_tiny" and data["episodes"] == 2
+
+
+# ---------------------------------------------------------------------- oracle
+BOUNDS = (30.0, 30.0, 12.0)
+RADIUS = 0.4
+
+
+def _flight(obstacles, start, target, radius=0.5, bounds=BOUNDS):
+    oracle = Oracle(obstacles, bounds, RADIUS, 1.0, np.array([target]), radius)
+    return oracle.flight(np.array(start, dtype=float))
+
+
+@pytest.mark.parametrize(
+    "delta", [(10, 0, 0), (0, -7, 0), (0, 0, 6), (6, 6, 6), (-5, 5, 0), (5, 0, -5)]
+)
+def test_oracle_flies_straight_in_an_empty_world(delta):
+    start = np.array([10.5, 12.5, 5.5])
+    target = start + np.array(delta, dtype=float)
+    best = _flight([], start, target)
+    assert best.length == pytest.approx(np.linalg.norm(delta))
+    assert best.length == pytest.approx(octile(np.array(delta, dtype=float)))
+    assert best.turns == 0
+    np.testing.assert_allclose(best.positions[0], start)
+    np.testing.assert_allclose(best.positions[-1], target)
+
+
+def test_oracle_length_is_octile_with_fewest_turns_in_an_empty_world():
+    start = np.array([2.5, 3.5, 1.5])
+    delta = np.array([12.0, 5.0, 2.0])  # 2 body diagonals, 3 face diagonals, 7 axis moves
+    best = _flight([], start, start + delta)
+    assert best.length == pytest.approx(2 * math.sqrt(3) + 3 * math.sqrt(2) + 7)
+    assert best.turns == 2
+    assert count_turns(best.moves) == best.turns
+
+
+def _assert_clear(path: np.ndarray, obstacles) -> None:
+    """Every node and every move of ``path`` keeps the UAV's sphere off every obstacle."""
+    for ob in obstacles:
+        assert np.all(geo.signed_distance(ob, path) >= RADIUS)
+    world = CollisionWorld(obstacles, 1, RADIUS)
+    for a, b in itertools.pairwise(path):
+        world.sweep(a[None], b[None], np.array([True]))
+        assert not world.hits_obstacles()[0], f"move {a} -> {b} hits an obstacle"
+
+
+def test_oracle_goes_around_a_wall():
+    wall = geo.box((15.0, 15.0, 6.0), (2.0, 20.0, 12.0))  # x 14..16, y 5..25, full height
+    start, target = np.array([5.5, 15.5, 5.5]), np.array([25.5, 15.5, 5.5])
+    best = _flight([wall], start, target)
+    assert best is not None
+    straight = octile(target - start)
+    assert best.length > straight + 5.0  # had to go round an end of the wall
+    assert best.turns >= 2
+    _assert_clear(best.positions, [wall])
+    assert np.abs(best.positions[:, 1] - 15.5).max() >= 10.0  # past y = 5 or y = 25
+
+
+def test_oracle_never_passes_through_obstacles_of_a_generated_plant():
+    env = InspectionEnv(load_scenario(DATA / "runs_tiny.yaml"))
+    for seed in range(3):
+        env.reset(seed=seed)
+        layout, scn = env.layout, env.scenario
+        oracle = Oracle(
+            layout.obstacles,
+            scn.world.bounds,
+            scn.uavs.radius,
+            1.0,
+            layout.targets,
+            scn.targets.radius,
+        )
+        for start in layout.starts:
+            best = oracle.flight(start)
+            assert best is not None  # layouts are certified solvable
+            _assert_clear(best.positions, layout.obstacles)
+            d = np.linalg.norm(layout.targets - best.positions[-1], axis=1).min()
+            assert d <= scn.targets.radius + 1e-9
+
+
+def test_oracle_lattice_at_step_1_is_the_envs_clearance_grid():
+    env = InspectionEnv(load_scenario("scenarios/fleet_inspection.yaml"))
+    env.reset(seed=3)
+    layout, scn = env.layout, env.scenario
+    lat = Lattice(layout.obstacles, scn.world.bounds, scn.uavs.radius, 1.0, layout.starts[0])
+    cap = min(layout.grid.cap, scn.uavs.radius + 2.0)
+    np.testing.assert_allclose(
+        np.minimum(lat.clearance, cap), np.minimum(layout.grid.dist, cap), atol=1e-5
+    )
+
+
+def _brute_force(lat: Lattice, start: int, goals: set[int]) -> tuple[float, int]:
+    """Dijkstra over (node, last move) with cost (length, turns), lexicographic."""
+    best: dict[tuple[int, int], tuple[float, int]] = {(start, -1): (0.0, 0)}
+    heap = [(0.0, 0, start, -1)]
+    while heap:
+        length, turns, u, d_prev = heapq.heappop(heap)
+        if best.get((u, d_prev), (math.inf, 0)) < (length - 1e-9, turns):
+            continue
+        if u in goals:
+            return length, turns
+        for d, off in enumerate(lat.offsets):
+            if not lat.edge_clear(u, d):
+                continue
+            cost = (round(length + lat.lengths[d], 9), turns + (d_prev not in (-1, d)))
+            if cost < best.get((u + off, d), (math.inf, 0)):
+                best[(u + off, d)] = cost
+                heapq.heappush(heap, (*cost, u + off, d))
+    return math.inf, 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_oracle_matches_a_brute_force_search(seed):
+    rng = np.random.default_rng(seed)
+    bounds = (14.0, 12.0, 6.0)
+    obstacles = [
+        geo.box(
+            (rng.uniform(4, 10), rng.uniform(3, 9), 2.0),
+            (rng.uniform(1, 3), rng.uniform(2, 6), 4.0),
+            rng.uniform(0, 90),
+        )
+        for _ in range(3)
+    ]
+    start, target = np.array([1.5, 1.5, 1.5]), np.array([12.5, 10.5, 2.5])
+    oracle = Oracle(obstacles, bounds, RADIUS, 1.0, target[None], 1.5)
+    best = oracle.flight(start)
+    lat = oracle.lattice(start)
+    goal, _ = lat.goals(target[None], 1.5)
+    goals = {i for i, g in enumerate(goal) if g}
+    length, turns = _brute_force(lat, lat.index(start), goals)
+    assert best.length == pytest.approx(length)
+    assert best.turns == turns
+    _assert_clear(best.positions, obstacles)
