@@ -29,9 +29,14 @@ battery:
 episode:
   max_steps: 30
 
+sensing:
+  ray_range: 2                    # the walls of this small box are never far: short rays
+
 training:
   n_envs: 4
   eval_episodes: 50
+  validate_every: 500             # keep the best greedy snapshot: DQN's policy swings
+  validate_episodes: 20
   dqn:
     hidden: [64, 64]
     lr: 0.001
