@@ -13,17 +13,9 @@ import sys
 import time
 from pathlib import Path
 
-from fleet.cli import CliError, _positive_int
+from fleet.cli import CliError, _positive_int, int_at_least
 
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
-    return value
+_non_negative_int = int_at_least(0)
 
 
 def _seeds(text: str) -> list[int]:

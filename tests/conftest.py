@@ -106,3 +106,21 @@ def random_actions(env: InspectionEnv, rng: np.random.Generator) -> dict[str, in
 def scenario_path(request) -> Path:
     """Each shipped scenario file in turn."""
     return request.param
+
+
+def fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
+    """``fleet argv`` exits 2 with one line on stderr (no traceback) holding every needle."""
+    from fleet.cli import main
+
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors exit from inside parse_args
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, f"exit code {code}, stderr: {err!r}"
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got {lines!r}"
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
+    return lines[0]

@@ -18,6 +18,7 @@ import matplotlib.image
 import pytest
 import torch
 import yaml
+from conftest import fails_with_one_line
 
 from fleet.cli import main
 
@@ -189,30 +190,14 @@ def test_top_level_help_in_process(capsys):
 
 
 # ---------------------------------------------------------------------- bad input
-def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
-    """``fleet argv`` exits 2 with one line on stderr that contains every needle."""
-    try:
-        code = main(argv)
-    except SystemExit as exc:  # argparse's own errors exit from inside parse_args
-        code = exc.code
-    err = capsys.readouterr().err
-    assert code == 2, f"exit code {code}, stderr: {err!r}"
-    assert "Traceback" not in err
-    lines = err.splitlines()
-    assert len(lines) == 1, f"expected one line on stderr, got {lines!r}"
-    for needle in needles:
-        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
-    return lines[0]
-
-
 def test_unknown_learner(tmp_path, capsys):
-    _fails_with_one_line(_argv(TINY, "--learner foo", tmp_path / "r"), capsys, "--learner", "foo")
+    fails_with_one_line(_argv(TINY, "--learner foo", tmp_path / "r"), capsys, "--learner", "foo")
     assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.parametrize("budget", ["--steps 0", "--episodes 0", "--steps -5", "--steps many"])
 def test_budget_must_be_positive(tmp_path, capsys, budget):
-    _fails_with_one_line(_argv(TINY, budget, tmp_path / "r"), capsys, budget.split()[0])
+    fails_with_one_line(_argv(TINY, budget, tmp_path / "r"), capsys, budget.split()[0])
     assert not (tmp_path / "r").exists()
 
 
@@ -222,13 +207,13 @@ def test_scenario_with_unknown_key(tmp_path, capsys):
         uavs={"count": 1, "colour": "red", "start": {"low": [2, 2, 2], "high": [8, 28, 6]}},
     )
     argv = _argv(path, out=tmp_path / "r")
-    _fails_with_one_line(argv, capsys, str(path), "uavs.colour", "unknown key")
+    fails_with_one_line(argv, capsys, str(path), "uavs.colour", "unknown key")
     assert not (tmp_path / "r").exists()
 
 
 def test_scenario_with_bad_value(tmp_path, capsys):
     path = _write_scenario(tmp_path / "bad.yaml", episode={"max_steps": 0})
-    _fails_with_one_line(["train", str(path)], capsys, str(path), "episode.max_steps")
+    fails_with_one_line(["train", str(path)], capsys, str(path), "episode.max_steps")
 
 
 @pytest.mark.parametrize(
@@ -244,29 +229,29 @@ def test_scenario_with_bad_value(tmp_path, capsys):
 )
 def test_scenario_with_bad_training_key(tmp_path, capsys, training, key):
     path = _write_scenario(tmp_path / "bad.yaml", training=training)
-    _fails_with_one_line(_argv(path, out=tmp_path / "r"), capsys, str(path), key)
+    fails_with_one_line(_argv(path, out=tmp_path / "r"), capsys, str(path), key)
     assert not (tmp_path / "r").exists()
 
 
 def test_seed_must_not_be_negative(tmp_path, capsys):
-    _fails_with_one_line(_argv(TINY, "--seed -1", tmp_path / "r"), capsys, "seed")
+    fails_with_one_line(_argv(TINY, "--seed -1", tmp_path / "r"), capsys, "seed")
     assert not (tmp_path / "r").exists()
 
 
 def test_out_that_is_a_file(tmp_path, capsys):
     path = tmp_path / "afile"
     path.write_text("x")
-    _fails_with_one_line(_argv(TINY, "--steps 10", path), capsys, str(path))
+    fails_with_one_line(_argv(TINY, "--steps 10", path), capsys, str(path))
     assert path.read_text() == "x"
 
 
 def test_missing_scenario_file(tmp_path, capsys):
     missing = tmp_path / "nowhere.yaml"
-    _fails_with_one_line(["train", str(missing)], capsys, str(missing))
+    fails_with_one_line(["train", str(missing)], capsys, str(missing))
 
 
 def test_scenario_or_resume_required(capsys):
-    _fails_with_one_line(["train"], capsys, "SCENARIO")
+    fails_with_one_line(["train"], capsys, "SCENARIO")
 
 
 def _tiny_run(out: Path) -> Path:
@@ -278,29 +263,29 @@ def _tiny_run(out: Path) -> Path:
 def test_resume_of_unreadable_checkpoint(tmp_path, capsys):
     run = _tiny_run(tmp_path / "run")
     (run / "checkpoint.pt").write_bytes(os.urandom(64) + b"\x00garbage\xff" * 10)
-    _fails_with_one_line(["train", "--resume", str(run)], capsys, "checkpoint.pt", "unreadable")
+    fails_with_one_line(["train", "--resume", str(run)], capsys, "checkpoint.pt", "unreadable")
 
 
 def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
     plain = tmp_path / "plain"
     plain.mkdir()
     (plain / "notes.txt").write_text("not a run")
-    _fails_with_one_line(["train", "--resume", str(plain)], capsys, str(plain), "not a run")
-    _fails_with_one_line(["train", "--resume", str(tmp_path / "absent")], capsys, "not a run")
-    _fails_with_one_line(["train", "--resume", str(plain / "notes.txt")], capsys, "not a run")
+    fails_with_one_line(["train", "--resume", str(plain)], capsys, str(plain), "not a run")
+    fails_with_one_line(["train", "--resume", str(tmp_path / "absent")], capsys, "not a run")
+    fails_with_one_line(["train", "--resume", str(plain / "notes.txt")], capsys, "not a run")
 
 
 def test_resume_with_a_scenario_or_a_changed_learner(tmp_path, capsys):
     run = _tiny_run(tmp_path / "run")
-    _fails_with_one_line(["train", str(TINY), "--resume", str(run)], capsys, "--resume")
+    fails_with_one_line(["train", str(TINY), "--resume", str(run)], capsys, "--resume")
     argv = _argv(None, f"--resume {run} --learner independent")
-    _fails_with_one_line(argv, capsys, "--learner", "resum")
+    fails_with_one_line(argv, capsys, "--learner", "resum")
 
 
 def test_out_folder_that_already_holds_a_run(tmp_path, capsys):
     run = _tiny_run(tmp_path / "run")
     before = (run / "metrics.jsonl").read_bytes()
-    _fails_with_one_line(_argv(TINY, "--steps 20", run), capsys, str(run), "--resume")
+    fails_with_one_line(_argv(TINY, "--steps 20", run), capsys, str(run), "--resume")
     assert (run / "metrics.jsonl").read_bytes() == before  # the old run is untouched
 
 
@@ -308,13 +293,13 @@ def test_out_folder_that_already_holds_a_run(tmp_path, capsys):
 def test_device_cuda_without_cuda(tmp_path, capsys):
     out = tmp_path / "r"
     argv = _argv(TINY, "--steps 20 --device cuda", out)
-    _fails_with_one_line(argv, capsys, "--device cuda", "CUDA")
+    fails_with_one_line(argv, capsys, "--device cuda", "CUDA")
     assert not out.exists()
 
 
 def test_device_that_torch_does_not_know(tmp_path, capsys):
     out = tmp_path / "r"
-    _fails_with_one_line(_argv(TINY, "--steps 20 --device tpu", out), capsys, "--device tpu")
+    fails_with_one_line(_argv(TINY, "--steps 20 --device tpu", out), capsys, "--device tpu")
     assert not out.exists()
 
 

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import fails_with_one_line
 
 from fleet.cli import main
 
@@ -37,20 +38,6 @@ def report(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("compare") / "report"
     assert main([*BASE, "--seeds", "2", "--out", str(out)]) == 0
     return out
-
-
-def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
-    assert code == 2, f"exit code {code}, stderr: {err!r}"
-    lines = err.splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, lines
-    for needle in needles:
-        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
-    return lines[0]
 
 
 def _metrics(out: Path) -> dict[str, dict]:
@@ -124,7 +111,7 @@ def test_rerun_resumes_a_run_without_summary(report):
 
 
 def test_rerun_with_another_budget_is_refused(report, capsys):
-    _fails_with_one_line(
+    fails_with_one_line(
         [*BASE[:4], "--steps", "400", "--seeds", "2", "--out", str(report)],
         capsys,
         str(report),
@@ -145,7 +132,7 @@ def test_ray_backend_gives_the_same_numbers(report, tmp_path):
 def test_ray_backend_without_ray(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     out = tmp_path / "r"
-    line = _fails_with_one_line(
+    line = fails_with_one_line(
         [*BASE, "--seeds", "1", "--backend", "ray", "--out", str(out)],
         capsys,
         "pip install",
@@ -167,14 +154,14 @@ def test_ray_backend_without_ray(tmp_path, capsys, monkeypatch):
     ],
 )
 def test_bad_options(tmp_path, capsys, option, value):
-    _fails_with_one_line(
+    fails_with_one_line(
         ["compare", str(TINY), option, value, "--out", str(tmp_path / "r")], capsys, option
     )
     assert not (tmp_path / "r").exists()
 
 
 def test_address_needs_the_ray_backend(tmp_path, capsys):
-    _fails_with_one_line(
+    fails_with_one_line(
         ["compare", str(TINY), "--address", "auto", "--out", str(tmp_path / "r")],
         capsys,
         "--address",
@@ -182,4 +169,4 @@ def test_address_needs_the_ray_backend(tmp_path, capsys):
 
 
 def test_missing_scenario(tmp_path, capsys):
-    _fails_with_one_line(["compare", str(tmp_path / "nowhere.yaml")], capsys, "nowhere.yaml")
+    fails_with_one_line(["compare", str(tmp_path / "nowhere.yaml")], capsys, "nowhere.yaml")

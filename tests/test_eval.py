@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import fails_with_one_line
 
 from fleet.cli import main
 from fleet.envs import InspectionEnv, outcome_name
@@ -35,20 +36,6 @@ def run_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("eval") / "run"
     assert main(["train", str(TINY), "--steps", "300", "--out", str(out), "--quiet"]) == 0
     return out
-
-
-def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
-    assert code == 2, f"exit code {code}, stderr: {err!r}"
-    lines = err.splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, lines
-    for needle in needles:
-        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
-    return lines[0]
 
 
 def _write_scenario(path: Path, **changes) -> Path:
@@ -159,22 +146,22 @@ def test_export_round_trips_and_replays(run_dir, tmp_path):
 def test_eval_not_a_run_folder(tmp_path, capsys):
     plain = tmp_path / "plain"
     plain.mkdir()
-    _fails_with_one_line(["eval", str(plain)], capsys, str(plain), "not a run")
-    _fails_with_one_line(["eval", str(tmp_path / "absent")], capsys, "not a run")
+    fails_with_one_line(["eval", str(plain)], capsys, str(plain), "not a run")
+    fails_with_one_line(["eval", str(tmp_path / "absent")], capsys, "not a run")
 
 
 def test_eval_run_without_model(run_dir, tmp_path, capsys):
     partial = tmp_path / "partial"
     partial.mkdir()
     (partial / "config.json").write_text((run_dir / "config.json").read_text())
-    _fails_with_one_line(["eval", str(partial)], capsys, "model.pt")
+    fails_with_one_line(["eval", str(partial)], capsys, "model.pt")
 
 
 def test_eval_on_a_plant_with_another_n(run_dir, tmp_path, capsys):
     other = _write_scenario(
         tmp_path / "three.yaml", uavs={"count": 3, "start": {"low": [2, 2, 2], "high": [8, 28, 5]}}
     )
-    _fails_with_one_line(
+    fails_with_one_line(
         ["eval", str(run_dir), "--scenario", str(other)], capsys, str(other), "3 UAVs", "2"
     )
 

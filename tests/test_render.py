@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fails_with_one_line
 from PIL import Image
 
 from fleet.animate import fly, frame_steps
@@ -38,20 +39,6 @@ def run_dir(tmp_path_factory) -> Path:
         == 0
     )
     return out
-
-
-def _fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
-    assert code == 2, f"exit code {code}, stderr: {err!r}"
-    lines = err.splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, lines
-    for needle in needles:
-        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
-    return lines[0]
 
 
 def test_render_writes_an_animated_gif(run_dir, tmp_path, capsys):
@@ -107,23 +94,23 @@ def test_frame_steps_keep_first_and_last():
 
 def test_render_mp4_without_ffmpeg(run_dir, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("fleet.animate.shutil.which", lambda name: None)
-    _fails_with_one_line(
+    fails_with_one_line(
         ["render", str(run_dir), "--out", str(tmp_path / "f.mp4")], capsys, "ffmpeg", ".gif"
     )
     assert not (tmp_path / "f.mp4").exists()
 
 
 def test_render_unknown_format(run_dir, tmp_path, capsys):
-    _fails_with_one_line(
+    fails_with_one_line(
         ["render", str(run_dir), "--out", str(tmp_path / "f.png")], capsys, ".png", ".gif"
     )
 
 
 def test_render_not_a_run_folder(tmp_path, capsys):
-    _fails_with_one_line(["render", str(tmp_path)], capsys, str(tmp_path), "not a run")
+    fails_with_one_line(["render", str(tmp_path)], capsys, str(tmp_path), "not a run")
 
 
 def test_render_episode_and_seed_exclude_each_other(run_dir, capsys):
-    _fails_with_one_line(
+    fails_with_one_line(
         ["render", str(run_dir), "--episode", "1", "--seed", "3"], capsys, "--seed"
     )
