@@ -95,6 +95,7 @@ training:                         # settings for `fleet train` (README "Training
   steps: 150000                   # env steps (about 5-8 minutes on 2 cores)
   n_envs: 8
   eval_episodes: 200
+  validate_episodes: 100          # greedy episodes per validation (held-out plants)
   dqn:
     hidden: [256, 256]
     gamma: 0.95
