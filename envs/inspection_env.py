@@ -267,7 +267,7 @@ class InspectionEnv(ParallelEnv):
             d0 = _norm(goal - self._require_state().layout.starts)
             radius = self.scenario.targets.radius
             progress *= np.minimum(d0 / np.maximum(d_new, radius), rw.proximity_cap)
-        reward = rw.climb_weight * np.abs(new[:, 2] - goal[:, 2]) + progress
+        reward = rw.climb_weight * np.abs(new[:, 2] - goal[:, 2]) + progress + rw.step
         reward += self._idle[idx]
         reward[~acting] = 0.0
         return reward

@@ -97,9 +97,10 @@ class OccupancySensor:
         blocked = np.pad(grid.dist < radius + 0.5, pad, constant_values=True)
         self._flat = blocked.ravel()
         self._pad = pad
-        self._strides = np.array([blocked.shape[1] * blocked.shape[2], blocked.shape[2], 1])
+        # float strides: the flat index is one BLAS matmul (exact: indices stay far below 2**53)
+        self._strides = np.array([blocked.shape[1] * blocked.shape[2], blocked.shape[2], 1.0])
         self._offsets = NEIGHBOR_OFFSETS * step  # (26, 3)
-        self._limit = np.asarray(blocked.shape) - 1
+        self._limit = np.asarray(blocked.shape, dtype=float) - 1.0
         unit = NEIGHBOR_OFFSETS / np.linalg.norm(NEIGHBOR_OFFSETS, axis=1, keepdims=True)
         reach = np.arange(1, ray_range + 1, dtype=float)
         self._ray_points = unit[:, None, :] * reach[None, :, None]  # (26, R, 3)
@@ -112,15 +113,17 @@ class OccupancySensor:
     def rays(self, positions: np.ndarray) -> np.ndarray:
         """(N, 26): free samples (one per cell of distance) along each unit direction before
         the first blocked one, up to ``ray_range``, divided by it (1.0: clear that far)."""
-        hit = self._blocked(positions[:, None, None, :] + self._ray_points[None])  # (N, 26, R)
-        first = np.where(hit.any(axis=2), hit.argmax(axis=2), self._ray_range)
-        return first * (1.0 / self._ray_range)
+        n = len(positions)
+        hit = np.ones((n, 26, self._ray_range + 1), dtype=bool)  # last column: "nothing hit"
+        hit[..., :-1] = self._blocked(positions[:, None, None, :] + self._ray_points[None])
+        return hit.argmax(axis=2) * (1.0 / self._ray_range)
 
     def _blocked(self, pts: np.ndarray) -> np.ndarray:
-        idx = np.floor(pts).astype(np.intp) + self._pad
-        np.maximum(idx, 0, out=idx)  # far outside the world: still a padded (blocked) cell
-        np.minimum(idx, self._limit, out=idx)
-        return self._flat[idx @ self._strides]
+        cells = np.floor(pts)
+        cells += self._pad
+        np.maximum(cells, 0.0, out=cells)  # far outside the world: still a padded (blocked) cell
+        np.minimum(cells, self._limit, out=cells)
+        return self._flat[(cells @ self._strides).astype(np.intp)]
 
 
 def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,

@@ -341,7 +341,8 @@ class Battery(_Strict):
 class Rewards(_Strict):
     """Rewards of the paper's Algorithm 2. Each step: ``climb_weight * |z - z_target|``
     (a penalty when negative) + ``target_weight * (d_prev - d)`` (times ``d0 / d``, capped at
-    ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move; then
+    ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move, and
+    ``step`` on every step (a time cost; 0 in the paper); then
     ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
     UAV the fleet's mean reward."""
 
@@ -354,6 +355,7 @@ class Rewards(_Strict):
     timeout: float = -30.0
     battery_empty: float = -30.0
     idle: float = -1.0
+    step: float = 0.0
     team: bool = False
 
 

@@ -643,3 +643,13 @@ def test_env__rays_see_a_wall_ahead():
     assert rays[ahead] == pytest.approx(3 / 8)
     assert rays[behind] == 1.0
     assert np.all((rays >= 0) & (rays <= 1))
+
+
+def test_env__step_cost_is_paid_every_step():
+    """rewards.step is added to every acting UAV's reward on every step (a time cost)."""
+    plain, _, _ = make_env(rewards={**NO_SHAPING})
+    costly, _, _ = make_env(rewards={**NO_SHAPING, "step": -0.5})
+    up = {"uav_0": action_of((0, 0, 1))}
+    _, r_plain, _, _, _ = plain.step(up)
+    _, r_costly, _, _, _ = costly.step(up)
+    assert r_costly["uav_0"] == pytest.approx(r_plain["uav_0"] - 0.5)
