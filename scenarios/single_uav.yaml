@@ -63,6 +63,7 @@ rewards:                          # the paper's Algorithm 2
   timeout: -30.0
   battery_empty: -30.0
   idle: -1.0                      # penalty for a step without a commanded move
+  step: -1.0                      # a cost on every step (not in the paper): dithering behind a building costs
   team: false                     # true: every UAV gets the fleet's mean reward
 
 episode:
