@@ -25,8 +25,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -109,20 +107,12 @@ def time_rollout(make: Callable[[], object], budget_s: float, seed: int = 0) -> 
 
 
 def machine() -> str:
-    import fcl  # noqa: F401 - imported for its version below
-    import pettingzoo
-
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count()
     from importlib.metadata import version
 
-    return (
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs ({usable} usable); "
-        f"Python {platform.python_version()}, numpy {np.__version__}, "
-        f"python-fcl {version('python-fcl')}, pettingzoo {pettingzoo.__version__}"
-    )
+    import pettingzoo
+    from machine import machine_line
+
+    return machine_line(f"python-fcl {version('python-fcl')}, pettingzoo {pettingzoo.__version__}")
 
 
 def main(argv: list[str] | None = None) -> int:

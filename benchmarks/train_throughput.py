@@ -31,8 +31,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -192,15 +190,9 @@ def time_envs(scenario, n_envs: int, env_steps: int, warm: int, seed: int = 0) -
 
 
 def machine() -> str:
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count()
-    return (
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs ({usable} "
-        f"usable), torch {torch.__version__} with {torch.get_num_threads()} thread(s), "
-        f"Python {platform.python_version()}, numpy {np.__version__}"
-    )
+    from machine import machine_line
+
+    return machine_line(f"torch {torch.__version__} with {torch.get_num_threads()} thread(s)")
 
 
 def main(argv: list[str] | None = None) -> int:
