@@ -72,6 +72,7 @@ class Collector:
         self.envs = [InspectionEnv(self.scenario, stage=self.stage) for _ in self.seeds]
         env = self.envs[0]
         self.agents = env.possible_agents
+        self._row = {a: i for i, a in enumerate(self.agents)}  # agent name -> row of the arrays
         self.n_envs, self.n_agents = len(self.envs), len(self.agents)
         self.obs_dim = env.obs_layout.dim
         self.obs = np.zeros((self.n_envs, self.n_agents, self.obs_dim), dtype=np.float32)
@@ -121,7 +122,7 @@ class Collector:
         acts = actions.tolist()
         for e, env in enumerate(self.envs):
             live = env.agents
-            index = {a: self.agents.index(a) for a in live} if self.n_agents > 1 else {live[0]: 0}
+            index = {a: self._row[a] for a in live}
             o, r, te, tr, info = env.step({a: acts[e][i] for a, i in index.items()})
             for a, i in index.items():
                 self.obs[e, i] = o[a]
@@ -129,8 +130,9 @@ class Collector:
             run = self._running[e]
             run.returns += reward[e]
             run.steps += 1
-            self.mask[e] = [a in env.agents for a in self.agents] if self.n_agents > 1 else [
-                bool(env.agents)]
+            self.mask[e] = False
+            for a in env.agents:
+                self.mask[e, self._row[a]] = True
             if not env.agents:
                 finished.append(self._record(e, info))
         next_obs = self.obs.copy()

@@ -239,6 +239,7 @@ def evaluate(
     n_envs = max(1, min(n_envs, episodes))
     envs = [InspectionEnv(scenario) for _ in range(n_envs)]
     agents = envs[0].possible_agents
+    row = {a: i for i, a in enumerate(agents)}
     n, dim = len(agents), envs[0].obs_layout.dim
     obs = np.zeros((n_envs, n, dim), dtype=np.float32)
     result: dict[int, EvalEpisode] = {}
@@ -272,11 +273,11 @@ def evaluate(
             if k is None:
                 continue
             live = list(env.agents)
-            chosen = {a: int(actions[e, agents.index(a)]) for a in live}
+            chosen = {a: int(actions[e, row[a]]) for a in live}
             o, r, _, _, info = env.step(chosen)
             steps[e] += 1
             for a in live:
-                i = agents.index(a)
+                i = row[a]
                 obs[e, i] = o[a]
                 returns[e, i] += r[a]
                 actions_of[e][i].append(chosen[a])
