@@ -56,6 +56,10 @@ class DQNConfig:
     double_dqn: bool = True
     """Choose the bootstrap action with the online net, evaluate it with the target net."""
 
+    dueling: bool = False
+    """Dueling head (Wang et al., 2016): the network's last layer gives a state value V and
+    action advantages A, and ``Q = V + A - mean(A)``."""
+
     target_update: TargetUpdateKind = "soft"
     """``soft``: Polyak averaging after every gradient step; ``hard``: copy every
     ``target_every`` gradient steps."""
@@ -95,7 +99,7 @@ class DQNConfig:
         _check_choice("learner", self.learner, LearnerKind)
         _check_choice("target_update", self.target_update, TargetUpdateKind)
         _check_choice("loss", self.loss, LossKind)
-        for name in ("agent_id", "double_dqn"):
+        for name in ("agent_id", "double_dqn", "dueling"):
             _check(isinstance(getattr(self, name), bool), name, "must be true or false")
         _check_hidden(self.hidden)
         _check_range("gamma", self.gamma, low=0.0, high=1.0, low_open=True)

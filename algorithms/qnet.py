@@ -31,6 +31,8 @@ class QNet(nn.Module):
         shared: one network for all UAVs (True) or one per UAV (False).
         agent_id: append a one-hot UAV id to the input of a shared network (only used when
             ``shared`` and ``n_agents > 1``).
+        dueling: the last layer gives ``1 + A`` outputs, a state value and A advantages, and
+            ``Q = V + A - mean(A)`` (Wang et al., 2016).
         device: where the parameters live.
     """
 
@@ -43,15 +45,17 @@ class QNet(nn.Module):
         *,
         shared: bool,
         agent_id: bool,
+        dueling: bool = False,
         device: torch.device | str = "cpu",
     ) -> None:
         super().__init__()
         self.obs_dim, self.n_actions, self.n_agents = obs_dim, n_actions, n_agents
         self.shared = shared
+        self.dueling = dueling
         self.uses_agent_id = shared and agent_id and n_agents > 1
         self.mlp = MultiAgentMLP(
             n_agent_inputs=obs_dim + (n_agents if self.uses_agent_id else 0),
-            n_agent_outputs=n_actions,
+            n_agent_outputs=n_actions + (1 if dueling else 0),
             n_agents=n_agents,
             centralized=False,
             share_params=shared,
@@ -66,7 +70,7 @@ class QNet(nn.Module):
 
     def forward(self, obs: Tensor) -> Tensor:
         """Q-values through TorchRL's ``MultiAgentMLP``: ``(..., N, D) -> (..., N, A)``."""
-        return self.mlp(self._with_agent_id(obs))
+        return self._head(self.mlp(self._with_agent_id(obs)))
 
     @torch.no_grad()
     def q_values(self, obs: Tensor) -> Tensor:
@@ -80,9 +84,17 @@ class QNet(nn.Module):
         """
         x = self._with_agent_id(obs)
         if self.shared:
-            return self._run_layers(x, _shared_linear)
+            return self._head(self._run_layers(x, _shared_linear))
         # (B, N, D) -> (N, B, D): one batched matmul per layer over the N stacked networks.
-        return self._run_layers(x.transpose(0, 1), _stacked_linear).transpose(0, 1)
+        out = self._run_layers(x.transpose(0, 1), _stacked_linear).transpose(0, 1)
+        return self._head(out)
+
+    def _head(self, out: Tensor) -> Tensor:
+        """The network's last layer as Q-values (dueling: value + centred advantages)."""
+        if not self.dueling:
+            return out
+        value, advantage = out[..., :1], out[..., 1:]
+        return value + advantage - advantage.mean(dim=-1, keepdim=True)
 
     def _run_layers(self, x: Tensor, linear: Callable[[Tensor, Tensor, Tensor], Tensor]) -> Tensor:
         params = self.mlp.params
@@ -123,6 +135,7 @@ def make_qnet(
         cfg.hidden,
         shared=cfg.learner == "shared",
         agent_id=cfg.agent_id,
+        dueling=cfg.dueling,
         device=device,
     )
 

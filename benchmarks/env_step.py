@@ -11,7 +11,9 @@ FCL collision and clearance queries included.
 
 Actions are uniform random (seeded), one per flying agent; an agent-step is one agent acting in
 one ``env.step``. "step only" times ``env.step`` alone; "incl. reset" adds the time of the
-``env.reset`` calls (a new solvable layout each episode) that the rollout needed.
+``env.reset`` calls (a new solvable layout each episode) that the rollout needed. Random
+flights end fast (crashes), so "UAVs flying per step" is well below N at N >= 16: the table
+reports it, because the fixed cost of a step weighs more when fewer UAVs share it.
 
 When ``mpe2`` is installed, MPE2's ``simple_spread_v3`` (discrete actions, ``max_cycles``
 large) is timed the same way at the same N, as a peer.
@@ -47,6 +49,12 @@ class Timing:
     step_s: float
     reset_s: float
     resets: int
+    steps: int = 0
+
+    @property
+    def flying(self) -> float:
+        """Mean number of agents acting per ``env.step`` (random flights end early)."""
+        return self.agent_steps / max(self.steps, 1)
 
     @property
     def per_s(self) -> float:
@@ -82,7 +90,7 @@ def time_rollout(make: Callable[[], object], budget_s: float, seed: int = 0) -> 
     env = make()
     rng = np.random.default_rng(seed)
     n_actions = env.action_space(env.possible_agents[0]).n
-    agent_steps, step_s, reset_s, resets = 0, 0.0, 0.0, 0
+    agent_steps, step_s, reset_s, resets, steps = 0, 0.0, 0.0, 0, 0
     clock = time.perf_counter
     t0 = clock()
     env.reset(seed=seed)
@@ -102,8 +110,9 @@ def time_rollout(make: Callable[[], object], budget_s: float, seed: int = 0) -> 
         env.step(actions)
         step_s += clock() - t0
         agent_steps += len(actions)
+        steps += 1
     env.close()
-    return Timing(agent_steps, step_s, reset_s, resets)
+    return Timing(agent_steps, step_s, reset_s, resets, steps)
 
 
 def machine() -> str:
@@ -158,9 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         "| N | fleet agent-steps/s (step only) | fleet incl. reset | µs/agent-step "
-        "| mpe2 simple_spread agent-steps/s | target (step only) |"
+        "| UAVs flying per step | mpe2 simple_spread agent-steps/s | target (step only) |"
     )
-    print("|---:|---:|---:|---:|---:|:---|")
+    print("|---:|---:|---:|---:|---:|---:|:---|")
     for n, fleet, mpe in rows:
         target = TARGETS.get(n)
         mark = (
@@ -171,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         mpe_cell = f"{mpe.per_s:,.0f}" if mpe else "(mpe2 not installed)"
         print(
             f"| {n} | {fleet.per_s:,.0f} | {fleet.per_s_with_reset:,.0f} | "
-            f"{fleet.us_per_agent_step:.1f} | {mpe_cell} | {mark} |"
+            f"{fleet.us_per_agent_step:.1f} | {fleet.flying:.1f} | {mpe_cell} | {mark} |"
         )
     print(
         "\nfleet episodes per N (random actions end flights fast, so resets are frequent): "

@@ -19,6 +19,7 @@ from . import kinematics as kin
 from . import wind as wnd
 from .collision import CollisionWorld
 from .layout import Layout, generate_layout
+from .navigation import GeodesicField
 from .sensing import ObsLayout, OccupancySensor, Sensed, observe
 
 OUTCOMES = ("reached", "crashed", "battery", "timeout")
@@ -63,7 +64,9 @@ class _State:
     outcome: np.ndarray  # (N,) int code, see OUTCOME_CODE (0 = still flying)
     crash: np.ndarray  # (N,) int code, index into CRASH_KINDS (0 = none)
     goal: np.ndarray  # (N, 3) each UAV's current target
+    goal_index: np.ndarray  # (N,) int, index of that target
     occupancy: OccupancySensor
+    geodesic: GeodesicField | None  # rewards.distance: geodesic
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
 
@@ -83,9 +86,10 @@ class InspectionEnv(ParallelEnv):
 
     **Rewards** (the paper's Algorithm 2, constants from ``rewards:``) per step:
     ``climb_weight·|z − z_target| + target_weight·(d_prev − d)`` (× ``d0/d`` with
-    ``proximity_scaling``) ``+ idle`` when hovering; plus ``reach`` on reaching a target,
-    ``crash`` on a crash, ``timeout`` at the step limit, ``battery_empty`` when the battery is
-    empty. ``team: true`` gives every acting UAV the mean of their rewards.
+    ``proximity_scaling``; ``d`` straight or, with ``distance: geodesic``, around the obstacles)
+    ``+ idle`` when hovering ``+ step + energy × battery used``; plus ``reach`` on reaching a
+    target, ``crash`` on a crash, ``timeout`` at the step limit, ``battery_empty`` when the
+    battery is empty. ``team: true`` gives every acting UAV the mean of their rewards.
 
     **Start state** a freshly generated, certified-solvable layout each episode
     (:mod:`fleet.envs.layout`); starts and targets at cell centres with clearance.
@@ -127,6 +131,7 @@ class InspectionEnv(ParallelEnv):
         self.obs_layout = ObsLayout(min(self.scenario.sensing.neighbors, n - 1))
         self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_layout.dim,), dtype=np.float32)
         self._act_space = spaces.Discrete(kin.N_ACTIONS)
+        self._all_rows = np.arange(n)
         self._rng = np.random.default_rng()
         self._figure = None
 
@@ -175,16 +180,19 @@ class InspectionEnv(ParallelEnv):
         layout = generate_layout(scn, self._rng, self._plant.layout)
         wind = self._plant.wind.reset(self._rng)
         st = _State(
-            layout=layout, collisions=CollisionWorld(layout.obstacles, n, scn.uavs.radius),
+            layout=layout,
+            collisions=CollisionWorld(layout.obstacles, n, scn.uavs.radius, layout.grid),
             wind=wind, pos=layout.starts.copy(), alive=np.ones(n, dtype=bool),
             battery=np.full(n, scn.battery.capacity), energy=np.zeros(n),
             last_offsets=np.zeros((n, 3)), inspected=np.zeros(len(layout.targets), dtype=bool),
             inspected_by=np.zeros(n, dtype=np.int64), clearance=np.zeros(n),
             clearance_dir=np.zeros((n, 3)), wind_now=np.zeros((n, 3)),
             outcome=np.zeros(n, dtype=np.int64), crash=np.zeros(n, dtype=np.int64),
-            goal=np.zeros((n, 3)),
+            goal=np.zeros((n, 3)), goal_index=np.zeros(n, dtype=np.intp),
             occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step,
                                       scn.sensing.ray_range),
+            geodesic=(GeodesicField(layout.free, layout.targets)
+                      if scn.rewards.distance == "geodesic" else None),
         )
         st.paths = [[p] for p in st.pos.tolist()]
         self._state = st
@@ -201,7 +209,7 @@ class InspectionEnv(ParallelEnv):
         live = acting.nonzero()[0].tolist()
         everyone = len(live) == len(acting)
         idx = self._action_indices(actions, live)
-        old, goal = st.pos, st.goal
+        old, goal, goal_index = st.pos, st.goal, st.goal_index
         shift = kin.commanded_moves(idx, scn.uavs.step) + wnd.drift(st.wind_now, scn.wind)
         used = self._energy(idx, st.wind_now)
         if not everyone:
@@ -211,20 +219,27 @@ class InspectionEnv(ParallelEnv):
         st.battery, empty = bat.drain(st.battery, used)
         st.energy += used
         st.pos = new
-        st.last_offsets[acting] = kin.ACTION_OFFSETS[idx[acting]]
+        if everyone:
+            st.last_offsets = kin.ACTION_OFFSETS[idx]
+        else:
+            st.last_offsets[acting] = kin.ACTION_OFFSETS[idx[acting]]
         st.t += 1
         crash = self._crashes(old, new, acting)
-        reward = self._shaping(old, new, goal, idx, acting)
-        reward += self._arrivals(acting & (crash == NO_CRASH))
-        ended = self._episode_ends(acting, crash, empty)
-        reward += self._end_bonus[st.outcome * ended]
+        crashed = bool(crash.any())
+        reward = self._shaping(old, new, goal, goal_index, idx, acting, used)
+        arrived, target_d2, inspected = self._arrivals(
+            acting & (crash == NO_CRASH) if crashed else acting)
+        reward += arrived
+        if crashed or inspected or empty.any() or st.t >= scn.episode.max_steps:
+            ended = self._episode_ends(acting, crash, empty)
+            reward += self._end_bonus[st.outcome * ended]
         if scn.rewards.team and live:
             reward = np.where(acting, reward[acting].mean(), 0.0)
         self._plant.wind.step(st.wind, self._rng)
         rows = new.tolist()
         for i in live:
             st.paths[i].append(rows[i])
-        self._sense()
+        self._sense(target_d2)
         return self._pack(live, reward)
 
     def _action_indices(self, actions: dict[str, int], live: list[int]) -> np.ndarray:
@@ -258,44 +273,59 @@ class InspectionEnv(ParallelEnv):
         kind[acting & (kind == NO_CRASH) & st.collisions.hits_obstacles()] = CRASH_CODE["obstacle"]
         return kind
 
-    def _shaping(self, old, new, goal, idx, acting) -> np.ndarray:
-        """Per-step reward (N,): climb term + progress towards the goal + idle penalty."""
+    def _distances(self, points: np.ndarray, goal: np.ndarray,
+                   goal_index: np.ndarray) -> np.ndarray:
+        """(N,) distance from each of ``points`` to its goal, as ``rewards.distance`` says."""
+        field = self._require_state().geodesic
+        if field is None:
+            return _norm(goal - points)
+        return field(points, goal_index) * self.scenario.uavs.step
+
+    def _shaping(self, old, new, goal, goal_index, idx, acting, used) -> np.ndarray:
+        """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time
+        and energy costs."""
         rw = self.scenario.rewards
-        d_old, d_new = _norm(goal - old), _norm(goal - new)
+        d_old = self._distances(old, goal, goal_index)
+        d_new = self._distances(new, goal, goal_index)
         progress = rw.target_weight * (d_old - d_new)
         if rw.proximity_scaling:
-            d0 = _norm(goal - self._require_state().layout.starts)
+            d0 = self._distances(self._require_state().layout.starts, goal, goal_index)
             radius = self.scenario.targets.radius
             progress *= np.minimum(d0 / np.maximum(d_new, radius), rw.proximity_cap)
         reward = rw.climb_weight * np.abs(new[:, 2] - goal[:, 2]) + progress + rw.step
         reward += self._idle[idx]
+        if rw.energy:
+            reward += rw.energy * used
         reward[~acting] = 0.0
         return reward
 
-    def _arrivals(self, flying: np.ndarray) -> np.ndarray:
-        """Mark targets reached this step; reward (N,) for the UAVs that reached them."""
+    def _arrivals(self, flying: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Mark targets reached this step; reward (N,) for the UAVs that reached them, the
+        squared distances (N, K) from every UAV to every target, and whether any UAV reached
+        one."""
         st, scn = self._require_state(), self.scenario
         reward = np.zeros(len(flying))
         targets = st.layout.targets
         diff = st.pos[:, None, :] - targets[None]
-        d2 = np.einsum("nkc,nkc->nk", diff, diff)  # (N, K)
-        d2[~flying] = np.inf
-        within = d2 <= scn.targets.radius**2
+        dist2 = np.einsum("nkc,nkc->nk", diff, diff)  # (N, K)
+        within = dist2 <= scn.targets.radius**2
+        within &= flying[:, None]
         if not within.any():
-            return reward
+            return reward, dist2, False
+        d2 = np.where(flying[:, None], dist2, np.inf)
         if scn.targets.mode == "common":
             hit = within[:, 0]
             reward[hit] = scn.rewards.reach
             st.inspected_by[hit] += 1
             st.inspected[0] = True
             st.outcome[hit] = OUTCOME_CODE["reached"]
-            return reward
+            return reward, dist2, True
         for k in (~st.inspected & within.any(axis=0)).nonzero()[0].tolist():
             i = int(d2[:, k].argmin())  # the nearest UAV gets it first
             st.inspected[k] = True
             st.inspected_by[i] += 1
             reward[i] += scn.rewards.reach
-        return reward
+        return reward, dist2, True
 
     def _episode_ends(self, acting, crash, empty) -> np.ndarray:
         """Set outcomes of UAVs whose flight ended this step; (N,) bool of those UAVs."""
@@ -314,38 +344,48 @@ class InspectionEnv(ParallelEnv):
         return ended
 
     # ---------------------------------------------------------------- sensing
-    def _sense(self) -> None:
-        """Wind, clearance and current goal at the new positions (used by obs and next step)."""
+    def _sense(self, target_d2: np.ndarray | None = None) -> None:
+        """Wind, clearance and current goal at the new positions (used by obs and next step);
+        ``target_d2``: squared distances (N, K) to the targets there, when already known."""
         st, scn = self._require_state(), self.scenario
         st.wind_now = self._plant.wind(st.pos, st.t, st.wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
             st.pos, st.alive, scn.sensing.clearance_range)
-        st.goal = self._current_targets()
+        self._choose_targets(target_d2)
 
-    def _current_targets(self) -> np.ndarray:
-        """(N, 3) the target each UAV is flying to: the nearest one not yet inspected."""
+    def _choose_targets(self, target_d2: np.ndarray | None) -> None:
+        """Set each UAV's current target (``goal``, ``goal_index``): the nearest one not yet
+        inspected."""
         st = self._require_state()
         targets = st.layout.targets
         if len(targets) == 1:
-            if st.goal[0, 0] != targets[0, 0] or st.t == 0:
+            if st.t == 0 or st.goal[0, 0] != targets[0, 0]:
                 st.goal = np.repeat(targets, len(st.pos), axis=0)
-            return st.goal
+            return
         left = (~st.inspected).nonzero()[0]
         if len(left) == 0:
             left = np.arange(len(targets))
-        diff = st.pos[:, None, :] - targets[None, left, :]
-        d2 = np.einsum("nkc,nkc->nk", diff, diff)
-        return targets[left[d2.argmin(axis=1)]]
+        if target_d2 is None:
+            diff = st.pos[:, None, :] - targets[None]
+            target_d2 = np.einsum("nkc,nkc->nk", diff, diff)
+        st.goal_index = left[target_d2[:, left].argmin(axis=1)]
+        st.goal = targets[st.goal_index]
 
-    def _observations(self) -> np.ndarray:
+    def _observations(self, rows: list[int] | None = None) -> np.ndarray:
+        """Observations (len(rows), D) of the UAVs ``rows`` (default: all, in order)."""
         st, scn = self._require_state(), self.scenario
+        n = len(st.pos)
+        everyone = rows is None or len(rows) == n
+        pick = slice(None) if everyone else rows
         sensed = Sensed(
-            positions=st.pos, last_offsets=st.last_offsets, targets=st.goal,
-            battery_frac=st.battery / scn.battery.capacity, wind_kmh=st.wind_now,
-            clearance=st.clearance, clearance_dir=st.clearance_dir, alive=st.alive,
+            positions=st.pos[pick], last_offsets=st.last_offsets[pick], targets=st.goal[pick],
+            battery_frac=st.battery[pick] / scn.battery.capacity, wind_kmh=st.wind_now[pick],
+            clearance=st.clearance[pick], clearance_dir=st.clearance_dir[pick],
             # common mode: the one target stays to be reached by every UAV still flying
             targets_left=1.0 if scn.targets.mode == "common" else float(1 - st.inspected.mean()),
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
+            fleet=st.pos, fleet_alive=st.alive,
+            rows=self._all_rows if everyone else np.asarray(rows),
         )
         return observe(sensed, self.obs_layout, st.occupancy, self._bounds,
                        scn.sensing.clearance_range, scn.sensing.neighbor_range)
@@ -369,12 +409,12 @@ class InspectionEnv(ParallelEnv):
 
     def _pack(self, rows: list[int], reward: np.ndarray):
         st = self._require_state()
-        obs = self._observations()
+        obs = self._observations(rows)
         names = self.possible_agents
         rew, out = reward.tolist(), st.outcome.tolist()
         terminal = OUTCOME_CODE["timeout"]
         result = (
-            {names[i]: obs[i] for i in rows},
+            {names[i]: row for i, row in zip(rows, obs, strict=True)},
             {names[i]: rew[i] for i in rows},
             {names[i]: out[i] != 0 and out[i] != terminal for i in rows},
             {names[i]: out[i] == terminal for i in rows},

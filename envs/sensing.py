@@ -27,6 +27,7 @@ time                 1     fraction of the step limit used
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -70,25 +71,33 @@ class ObsLayout:
 
 @dataclass
 class Sensed:
-    """Everything the observation is made from, all agents at once."""
+    """Everything the observation is made from, for the M observing UAVs at once."""
 
-    positions: np.ndarray  # (N, 3)
-    last_offsets: np.ndarray  # (N, 3)
-    targets: np.ndarray  # (N, 3) each UAV's current target
-    battery_frac: np.ndarray  # (N,)
-    wind_kmh: np.ndarray  # (N, 3)
-    clearance: np.ndarray  # (N,) cells, capped at range
-    clearance_dir: np.ndarray  # (N, 3)
-    alive: np.ndarray  # (N,) bool
+    positions: np.ndarray  # (M, 3)
+    last_offsets: np.ndarray  # (M, 3)
+    targets: np.ndarray  # (M, 3) each UAV's current target
+    battery_frac: np.ndarray  # (M,)
+    wind_kmh: np.ndarray  # (M, 3)
+    clearance: np.ndarray  # (M,) cells, capped at range
+    clearance_dir: np.ndarray  # (M, 3)
     targets_left: float
     time_frac: float
+    fleet: np.ndarray  # (N, 3) every UAV's position
+    fleet_alive: np.ndarray  # (N,) bool: who still flies (and can be a neighbour)
+    rows: np.ndarray  # (M,) int: the observers' indices in the fleet
 
 
 class OccupancySensor:
-    """Occupancy of the 26 neighbouring cells, from the clearance grid rasterised at reset.
+    """Occupancy of the 26 neighbouring cells and the 26 range rays, from the clearance grid
+    rasterised at reset.
 
     A cell is blocked when its centre is within ``radius + 0.5`` of an obstacle; the grid is
     padded with blocked cells so that anything outside the world reads as blocked too.
+
+    Every sample point is ``p + o`` for a fixed offset ``o``, and a cell index is separable
+    per axis: ``floor(p_c + o_c)``. The offsets' coordinates take few distinct values (57 for
+    8-cell rays), so each step floors ``3 × 57`` numbers per UAV instead of ``3 × 235`` and
+    gathers the flat cell indices from them.
     """
 
     def __init__(self, grid: ClearanceGrid, radius: float, step: float,
@@ -97,53 +106,86 @@ class OccupancySensor:
         blocked = np.pad(grid.dist < radius + 0.5, pad, constant_values=True)
         self._flat = blocked.ravel()
         self._pad = pad
-        # float strides: the flat index is one BLAS matmul (exact: indices stay far below 2**53)
-        self._strides = np.array([blocked.shape[1] * blocked.shape[2], blocked.shape[2], 1.0])
-        self._offsets = NEIGHBOR_OFFSETS * step  # (26, 3)
-        self._limit = np.asarray(blocked.shape, dtype=float) - 1.0
+        self._ray_range = ray_range
         unit = NEIGHBOR_OFFSETS / np.linalg.norm(NEIGHBOR_OFFSETS, axis=1, keepdims=True)
         reach = np.arange(1, ray_range + 1, dtype=float)
-        self._ray_points = unit[:, None, :] * reach[None, :, None]  # (26, R, 3)
-        self._ray_range = ray_range
+        rays = (unit[:, None, :] * reach[None, :, None]).reshape(-1, 3)  # (26 R, 3)
+        points = np.concatenate((rays, NEIGHBOR_OFFSETS * step))  # (26 R + 26, 3)
+        self._values = np.unique(points)  # (M,) distinct coordinates
+        col = np.searchsorted(self._values, points)  # (P, 3) columns into the per-axis table
+        # ray samples, then one "always blocked" sample per ray (column M: the padded corner)
+        m = len(self._values)
+        ray_cols = np.concatenate((col[: 26 * ray_range].reshape(26, ray_range, 3),
+                                   np.full((26, 1, 3), m)), axis=1).reshape(-1, 3)
+        self._cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (26 (R + 1) + 26, 3)
+        self._strides = np.array([blocked.shape[1] * blocked.shape[2], blocked.shape[2], 1])
+        self._limit = (np.asarray(blocked.shape) - 1)[:, None]  # (3, 1)
+
+    def sense(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rays (N, 26) and occupancy (N, 26) at ``positions`` (N, 3), see :meth:`rays` and
+        :meth:`__call__`."""
+        n, r = len(positions), self._ray_range
+        blocked = self._blocked(positions)
+        rays = blocked[:, : 26 * (r + 1)].reshape(n, 26, r + 1).argmax(axis=2) * (1.0 / r)
+        return rays, blocked[:, 26 * (r + 1) :]
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
-        """(N, 26) float32: 1 where the neighbouring cell in each direction is blocked."""
-        return self._blocked(positions[:, None, :] + self._offsets[None])
+        """(N, 26) bool: where the neighbouring cell in each direction is blocked."""
+        return self.sense(positions)[1]
 
     def rays(self, positions: np.ndarray) -> np.ndarray:
         """(N, 26): free samples (one per cell of distance) along each unit direction before
         the first blocked one, up to ``ray_range``, divided by it (1.0: clear that far)."""
-        n = len(positions)
-        hit = np.ones((n, 26, self._ray_range + 1), dtype=bool)  # last column: "nothing hit"
-        hit[..., :-1] = self._blocked(positions[:, None, None, :] + self._ray_points[None])
-        return hit.argmax(axis=2) * (1.0 / self._ray_range)
+        return self.sense(positions)[0]
 
-    def _blocked(self, pts: np.ndarray) -> np.ndarray:
-        cells = np.floor(pts)
+    def _blocked(self, positions: np.ndarray) -> np.ndarray:
+        """(N, P) bool: whether the cell holding each sample point is blocked."""
+        n, m = len(positions), len(self._values)
+        table = np.zeros((n, 3, m + 1), dtype=np.intp)  # column m stays 0: a padded cell
+        cells = np.floor(positions[:, :, None] + self._values)  # (N, 3, M)
         cells += self._pad
-        np.maximum(cells, 0.0, out=cells)  # far outside the world: still a padded (blocked) cell
+        np.maximum(cells, 0.0, out=cells)  # far outside: still a padded (blocked) cell
         np.minimum(cells, self._limit, out=cells)
-        return self._flat[(cells @ self._strides).astype(np.intp)]
+        np.multiply(cells, self._strides[:, None], out=table[:, :, :m], casting="unsafe")
+        c = self._cols
+        return self._flat[table[:, 0, c[:, 0]] + table[:, 1, c[:, 1]] + table[:, 2, c[:, 2]]]
 
 
 def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
-                      scale: float) -> np.ndarray:
-    """(N, 4k): offsets to the k nearest other alive UAVs (scaled, clipped) and presence."""
-    n = len(positions)
+                      scale: float, rows: np.ndarray | None = None) -> np.ndarray:
+    """(M, 4k): for the UAVs ``rows`` (M,) (default: all N), offsets to the k nearest other
+    alive UAVs of ``positions`` (N, 3) (scaled, clipped) and presence."""
+    rows = np.arange(len(positions)) if rows is None else np.asarray(rows)
+    n = len(rows)
     out = np.zeros((n, k, 4), dtype=np.float32)
     if k == 0:
         return out.reshape(n, 0)
-    diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
-    dist = np.linalg.norm(diff, axis=2)
-    dist[:, ~alive] = np.inf
-    np.fill_diagonal(dist, np.inf)
-    order = np.argsort(dist, axis=1, kind="stable")[:, :k]
-    near_d = np.take_along_axis(dist, order, axis=1)
-    present = np.isfinite(near_d)
-    offs = np.take_along_axis(diff, order[..., None], axis=1)
-    out[..., :3] = np.where(present[..., None], np.clip(offs / scale, -1, 1), 0.0)
+    diff = positions[None, :, :] - positions[rows, None, :]  # [i, j] = p_j - p_rows[i]
+    dist2 = np.einsum("ijc,ijc->ij", diff, diff)
+    dist2[:, ~alive] = np.inf
+    dist2[np.arange(n), rows] = np.inf  # itself
+    order = np.argsort(dist2, axis=1, kind="stable")[:, :k]  # nearest first, ties by index
+    at = np.arange(n)[:, None]
+    present = np.isfinite(dist2[at, order])
+    offs = np.minimum(np.maximum(diff[at, order] * (1.0 / scale), -1.0), 1.0)
+    out[..., :3] = offs * present[..., None]
     out[..., 3] = present
     return out.reshape(n, 4 * k)
+
+
+@functools.lru_cache(maxsize=64)
+def _head_affine(bounds: tuple[float, float, float],
+                 clearance_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Scale and offset (21,) that turn ``(p, move, delta, delta, |delta|, battery, wind,
+    clearance, clearance direction)`` into the slices position … clearance_direction."""
+    b = np.asarray(bounds)
+    scale = np.concatenate((
+        2.0 / b, np.ones(3), 1.0 / b, np.full(3, 1.0 / LOCAL_SCALE),
+        [1.0 / np.sqrt(b @ b), 1.0], np.full(3, 1.0 / WIND_SCALE_KMH), [1.0 / clearance_range],
+        np.ones(3)))
+    offset = np.zeros(21)
+    offset[:3] = -1.0
+    return scale, offset
 
 
 def _clip1(x: np.ndarray) -> np.ndarray:
@@ -161,20 +203,18 @@ def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor, bounds: np
     sl = layout.slices
     delta = s.targets - s.positions
     dist = np.sqrt(np.einsum("nc,nc->n", delta, delta))
-    head = np.concatenate(  # position, last_move, target_vector, target_local
-        (2.0 * s.positions / bounds - 1.0, s.last_offsets, delta / bounds,
-         delta * (1.0 / LOCAL_SCALE)), axis=1)
-    obs[:, : sl["target_local"].stop] = _clip1(head)
-    obs[:, sl["target_distance"].start] = dist * (1.0 / np.sqrt(bounds @ bounds))
-    obs[:, sl["battery"].start] = s.battery_frac
-    obs[:, sl["wind"]] = _clip1(s.wind_kmh * (1.0 / WIND_SCALE_KMH))
-    obs[:, sl["clearance"].start] = s.clearance * (1.0 / clearance_range)
-    obs[:, sl["clearance_direction"]] = s.clearance_dir
-    obs[:, sl["rays"]] = occupancy.rays(s.positions)
-    obs[:, sl["occupancy"]] = occupancy(s.positions)
+    # position … clearance_direction: one affine map and one clip of the raw values
+    head = np.concatenate((s.positions, s.last_offsets, delta, delta, dist[:, None],
+                           s.battery_frac[:, None], s.wind_kmh, s.clearance[:, None],
+                           s.clearance_dir), axis=1)
+    scale, offset = _head_affine(tuple(bounds.tolist()), float(clearance_range))
+    head *= scale
+    head += offset
+    obs[:, : sl["clearance_direction"].stop] = _clip1(head)
+    obs[:, sl["rays"]], obs[:, sl["occupancy"]] = occupancy.sense(s.positions)
     if layout.k:
-        obs[:, sl["neighbors"]] = neighbor_features(s.positions, s.alive, layout.k,
-                                                    neighbor_range)
+        obs[:, sl["neighbors"]] = neighbor_features(s.fleet, s.fleet_alive, layout.k,
+                                                    neighbor_range, s.rows)
     obs[:, sl["targets_left"].start] = s.targets_left
     obs[:, sl["time"].start] = s.time_frac
     return obs

@@ -342,12 +342,16 @@ class Rewards(_Strict):
     """Rewards of the paper's Algorithm 2. Each step: ``climb_weight * |z - z_target|``
     (a penalty when negative) + ``target_weight * (d_prev - d)`` (times ``d0 / d``, capped at
     ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move, and
-    ``step`` on every step (a time cost; 0 in the paper); then
+    ``step`` on every step (a time cost; 0 in the paper), ``energy`` per unit of battery
+    used in the step (0 in the paper); then
     ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
-    UAV the fleet's mean reward."""
+    UAV the fleet's mean reward. ``distance``: ``euclidean`` (the paper) measures ``d`` in a
+    straight line; ``geodesic`` counts the moves around the obstacles
+    (:mod:`fleet.envs.navigation`)."""
 
     climb_weight: float = -0.07
     target_weight: float = 2.0
+    distance: Literal["euclidean", "geodesic"] = "euclidean"
     proximity_scaling: bool = False
     proximity_cap: float = Field(5.0, ge=1)
     reach: float = 500.0
@@ -356,6 +360,7 @@ class Rewards(_Strict):
     battery_empty: float = -30.0
     idle: float = -1.0
     step: float = 0.0
+    energy: float = 0.0
     team: bool = False
 
 

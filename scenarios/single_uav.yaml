@@ -55,7 +55,8 @@ battery:
 
 rewards:                          # the paper's Algorithm 2
   climb_weight: -0.07             # x |z - z_target| each step
-  target_weight: 2.0              # x distance gained towards the target each step
+  target_weight: 8.0              # x distance gained towards the target each step (default 2; README "Training")
+  distance: euclidean             # euclidean (the paper): straight line; geodesic: moves around the obstacles
   proximity_scaling: false        # multiply the target term by d0 / d (the paper's code), capped
   proximity_cap: 5.0
   reach: 500.0
@@ -64,6 +65,7 @@ rewards:                          # the paper's Algorithm 2
   battery_empty: -30.0
   idle: -1.0                      # penalty for a step without a commanded move
   step: -1.0                      # a cost on every step (not in the paper): dithering behind a building costs
+  energy: 0.0                     # a cost per unit of battery used (not in the paper)
   team: false                     # true: every UAV gets the fleet's mean reward
 
 episode:

@@ -106,6 +106,7 @@ def test_config_defaults_are_valid_and_snapshot_is_plain():
         ("target_update", "polyak"),
         ("hidden", (64, 0)),
         ("double_dqn", 1),
+        ("dueling", "yes"),
         ("n_step", 2.5),
     ],
 )
@@ -133,6 +134,20 @@ def test_qnet_maps_batched_obs_to_q_values(learner, n_agents):
     obs = torch.randn(4, n_agents, D)
     q = net(obs)
     assert q.shape == (4, n_agents, A)
+    torch.testing.assert_close(net.q_values(obs), q.detach())  # fast path, same function
+
+
+@pytest.mark.parametrize("learner", ["shared", "independent"])
+def test_dueling_head_is_value_plus_centred_advantages(learner):
+    n = 2
+    net = make_qnet(D, A, n, DQNConfig(learner=learner, hidden=(16,), dueling=True))
+    obs = torch.randn(5, n, D)
+    raw = net.mlp(net._with_agent_id(obs))  # the last layer: 1 value + A advantages
+    assert raw.shape == (5, n, A + 1)
+    value, adv = raw[..., :1], raw[..., 1:]
+    q = net(obs)
+    torch.testing.assert_close(q, value + adv - adv.mean(dim=-1, keepdim=True))
+    torch.testing.assert_close(q.mean(dim=-1), value.squeeze(-1))  # advantages centre on V
     torch.testing.assert_close(net.q_values(obs), q.detach())  # fast path, same function
 
 

@@ -653,3 +653,16 @@ def test_env__step_cost_is_paid_every_step():
     _, r_plain, _, _, _ = plain.step(up)
     _, r_costly, _, _, _ = costly.step(up)
     assert r_costly["uav_0"] == pytest.approx(r_plain["uav_0"] - 0.5)
+
+
+@pytest.mark.parametrize("move", [(0, 0, 1), (1, 1, 0), (0, 0, 0)])
+def test_env__energy_cost_is_paid_per_unit_of_battery_used(move):
+    """rewards.energy × the energy the step used (what the battery lost) joins the reward."""
+    plain, _, _ = make_env(rewards={**NO_SHAPING})
+    costly, _, _ = make_env(rewards={**NO_SHAPING, "energy": -0.25})
+    action = {"uav_0": action_of(move)}
+    _, r_plain, _, _, _ = plain.step(action)
+    _, r_costly, _, _, info = costly.step(action)
+    used = info["uav_0"]["energy"]
+    assert used > 0
+    assert r_costly["uav_0"] == pytest.approx(r_plain["uav_0"] - 0.25 * used)
