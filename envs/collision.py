@@ -29,6 +29,7 @@ from .geometry import ClearanceGrid, Obstacle, fcl_object
 
 HALF_DIAGONAL = math.sqrt(3.0) / 2.0  # farthest a point lies from its cell's centre
 FILTER_MIN = 3  # fewer active UAVs: placing every capsule costs less than the filter
+_MARGIN = 1e-4  # the filters err this much on the side of asking FCL (float32 grid rounding)
 _PARKED = np.array([-1.0e4, -1.0e4, -1.0e4])  # where finished UAVs are kept out of the way
 _IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 _FLIP_Q = np.array([0.0, 1.0, 0.0, 0.0])
@@ -66,7 +67,7 @@ class _PaddedClearance:
     read at points with one index computation."""
 
     def __init__(self, grid: ClearanceGrid) -> None:
-        padded = np.pad(grid.dist.astype(float), 1, constant_values=-np.inf)
+        padded = np.pad(grid.dist, 1, constant_values=-np.inf)  # float32, as the grid
         self._flat = padded.ravel()
         self._strides = np.array([padded.shape[1] * padded.shape[2], padded.shape[2], 1.0])
         self._limit = np.asarray(padded.shape, dtype=float) - 1.0
@@ -89,7 +90,8 @@ class CollisionWorld:
     def __init__(self, obstacles: list[Obstacle], n: int, radius: float,
                  grid: ClearanceGrid | None = None) -> None:
         self.radius = radius
-        self._clear = _PaddedClearance(grid) if grid is not None else None
+        self._grid = grid
+        self._clear: _PaddedClearance | None = None  # built when the filter first runs
         self._placed = np.zeros(n, dtype=bool)  # capsules not parked
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (end, its clearance)
         self._obstacle_objs = [fcl_object(o) for o in obstacles]
@@ -120,7 +122,7 @@ class CollisionWorld:
         """Place each active UAV's capsule over its move ``start`` -> ``end`` (N, 3), where
         it can touch something (see the module docstring); park the others."""
         needed = active.copy()
-        if self._clear is not None and np.count_nonzero(active) >= FILTER_MIN:
+        if self._grid is not None and np.count_nonzero(active) >= FILTER_MIN:
             needed &= self._may_touch(start, end, active)
         change = needed | self._placed
         rows = change.nonzero()[0].tolist()
@@ -147,22 +149,25 @@ class CollisionWorld:
     def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> np.ndarray:
         """(N,) bool: the move may touch an obstacle or another active UAV's move (exact
         bounds, see the module docstring; True wherever the bounds cannot tell)."""
+        if self._clear is None:
+            self._clear = _PaddedClearance(self._grid)
+        lookup = self._clear
         delta = end - start
         half = 0.5 * np.sqrt(np.einsum("nc,nc->n", delta, delta))
         # a step starts where the last one ended: reuse that lookup
         last = self._last
-        at_start = last[1] if last is not None and last[0] is start else self._clear(start)
-        at_end = self._clear(end)
+        at_start = last[1] if last is not None and last[0] is start else lookup(start)
+        at_end = lookup(end)
         self._last = (end, at_end)
         clear = np.minimum(at_start, at_end)
-        near = clear - HALF_DIAGONAL - half <= self.radius
+        near = clear - HALF_DIAGONAL - half <= self.radius + _MARGIN
         rows = active.nonzero()[0]
         if len(rows) > 1:  # pairs of active UAVs whose moves may touch
             mid = 0.5 * (start[rows] + end[rows])
             diff = mid[:, None, :] - mid[None, :, :]
             reach = half[rows]
             gap = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff)) - reach[:, None] - reach[None, :]
-            close = gap <= 2.0 * self.radius
+            close = gap <= 2.0 * self.radius + _MARGIN
             np.fill_diagonal(close, False)
             near[rows] |= close.any(axis=1)
         return near

@@ -285,8 +285,12 @@ class InspectionEnv(ParallelEnv):
         """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time
         and energy costs."""
         rw = self.scenario.rewards
-        d_old = self._distances(old, goal, goal_index)
-        d_new = self._distances(new, goal, goal_index)
+        if self._require_state().geodesic is None:  # both distances in one pass
+            gap = goal[None] - np.stack((old, new))
+            d_old, d_new = np.sqrt(np.einsum("snc,snc->sn", gap, gap))
+        else:
+            d_old = self._distances(old, goal, goal_index)
+            d_new = self._distances(new, goal, goal_index)
         progress = rw.target_weight * (d_old - d_new)
         if rw.proximity_scaling:
             d0 = self._distances(self._require_state().layout.starts, goal, goal_index)

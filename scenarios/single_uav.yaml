@@ -109,6 +109,7 @@ training:                         # settings for `fleet train` (README "Training
     train_every: 4                # env steps per gradient step
     n_step: 1
     double_dqn: true
+    dueling: true                 # value + advantage head: no collapse on the seeds tried (README)
     target_update: soft
     tau: 0.005
     eps_anneal_steps: 15000
