@@ -273,6 +273,7 @@ class Trainer:
         self.best: dict[str, Any] = {"score": None, "env_steps": None, "rates": None,
                                      "qnet": None}
         self._next_validation = self.settings.validate_every
+        self._validated_at: int | None = None  # env steps of the last validation (this process)
         self.stats = WindowStats(self.settings.window)
         if resume:
             self._resume()
@@ -415,6 +416,7 @@ class Trainer:
     def _validate_policy(self) -> None:
         """Greedy episodes on validation seeds; keep the Q-network that does best."""
         s = self.settings
+        self._validated_at = self.learner.env_steps
         while self._next_validation <= self.learner.env_steps:
             self._next_validation += s.validate_every
         rates = evaluate(self.greedy_policy(), self.scenario.final, s.validate_episodes, s.seed,
@@ -481,7 +483,7 @@ class Trainer:
 
     def _validation_due_at_end(self) -> bool:
         final = self.curriculum.stage in (None, self.scenario.n_stages - 1)
-        return final and self.best["env_steps"] != self.learner.env_steps
+        return final and self._validated_at != self.learner.env_steps
 
     def _save_model(self) -> None:
         c = self.collector

@@ -315,13 +315,17 @@ def test_validation_picks_the_model(tmp_path: Path):
     scores: list[tuple[float, int]] = []
     original = trainer._validate_policy
 
+    validated_at: list[int] = []
+
     def spy() -> None:
         original()
         scores.append((trainer.best["score"], trainer.best["env_steps"]))
+        validated_at.append(trainer.learner.env_steps)
 
     trainer._validate_policy = spy
     summary = trainer.run()
     assert len(scores) >= 5  # every 100 steps from 100 to 600, and once at the end at most
+    assert len(set(validated_at)) == len(validated_at)  # the same weights are never validated twice
     best_steps = summary["model"]["env_steps"]
     assert best_steps == scores[-1][1] and summary["model"]["validation"] is not None
     model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
