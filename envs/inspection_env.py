@@ -285,12 +285,8 @@ class InspectionEnv(ParallelEnv):
         """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time
         and energy costs."""
         rw = self.scenario.rewards
-        if self._require_state().geodesic is None:  # both distances in one pass
-            gap = goal[None] - np.stack((old, new))
-            d_old, d_new = np.sqrt(np.einsum("snc,snc->sn", gap, gap))
-        else:
-            d_old = self._distances(old, goal, goal_index)
-            d_new = self._distances(new, goal, goal_index)
+        d_old = self._distances(old, goal, goal_index)
+        d_new = self._distances(new, goal, goal_index)
         progress = rw.target_weight * (d_old - d_new)
         if rw.proximity_scaling:
             d0 = self._distances(self._require_state().layout.starts, goal, goal_index)
@@ -386,7 +382,8 @@ class InspectionEnv(ParallelEnv):
             battery_frac=st.battery[pick] / scn.battery.capacity, wind_kmh=st.wind_now[pick],
             clearance=st.clearance[pick], clearance_dir=st.clearance_dir[pick],
             # common mode: the one target stays to be reached by every UAV still flying
-            targets_left=1.0 if scn.targets.mode == "common" else float(1 - st.inspected.mean()),
+            targets_left=(1.0 if scn.targets.mode == "common"
+                          else 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)),
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
             fleet=st.pos, fleet_alive=st.alive,
             rows=self._all_rows if everyone else np.asarray(rows),

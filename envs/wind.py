@@ -59,7 +59,9 @@ def step_gust(state: WindState, params: Wind, rng: np.random.Generator) -> None:
         return
     decay = np.exp(-1.0 / params.gusts.tau_steps)
     noise = rng.standard_normal(2) * sigma * np.sqrt(1.0 - decay**2)
-    state.gust[:2] = state.gust[:2] * decay + noise
+    gust = state.gust[:2]  # a view: updated in place
+    gust *= decay
+    gust += noise
 
 
 def wind_at(positions: np.ndarray, state: WindState, params: Wind) -> np.ndarray:
