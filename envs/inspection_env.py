@@ -279,7 +279,7 @@ class InspectionEnv(ParallelEnv):
         field = self._require_state().geodesic
         if field is None:
             return _norm(goal - points)
-        return field(points, goal_index) * self.scenario.uavs.step
+        return field(points, goal_index)  # unit-cell moves: cells, like the straight line
 
     def _shaping(self, old, new, goal, goal_index, idx, acting, used) -> np.ndarray:
         """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time

@@ -1,7 +1,8 @@
 """Geodesic distance to a target: steps through the plant's free space, found by grid search.
 
 :func:`geodesic_steps` runs a breadth-first search over the unit grid from a target's cell with
-the UAV's own 26 moves: ``steps[c]`` is the fewest moves from cell ``c`` to the target through
+the 26 unit moves between neighbouring cells: ``steps[c]`` is the fewest such moves (a
+distance in cells, whatever ``uavs.step`` is) from cell ``c`` to the target through
 *certified free* cells (:func:`fleet.envs.layout.certified_free`). A blocked cell next to the
 search gets its free neighbour's count + 1 (it does not pass the search on), so a UAV that
 grazes an obstacle still reads a sensible value; cells the search never reaches read

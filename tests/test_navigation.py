@@ -111,3 +111,18 @@ def test_geodesic_reward__moving_towards_the_wall_gains_nothing_going_round_it_g
     # geodesic: the way round the wall's near end (y = 5) is the real progress
     assert rewards["geodesic", "sideways"] == pytest.approx(2.0)
     assert rewards["geodesic", "straight"] <= 0.0
+
+
+@pytest.mark.parametrize("step", [1.0, 2.0])
+def test_geodesic_reward__counts_cells_like_the_straight_line_in_open_air(step: float):
+    """Away from obstacles both distances agree on a straight move: step cells gained."""
+    gained = {}
+    for distance in ("euclidean", "geodesic"):
+        scn = make_scenario(uavs={"step": step}, targets={"points": [[35.5, 5.5, 5.5]]}, rewards={
+            "distance": distance, "climb_weight": 0.0, "idle": 0.0, "step": 0.0})
+        env = InspectionEnv(scn)
+        env.reset(seed=0)
+        _, rew, *_ = env.step({"uav_0": action_of((1, 0, 0))})
+        gained[distance] = rew["uav_0"]
+    assert gained["geodesic"] == pytest.approx(2.0 * step)  # target_weight 2 x step cells
+    assert gained["euclidean"] == pytest.approx(gained["geodesic"])
