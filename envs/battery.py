@@ -6,6 +6,8 @@ import numpy as np
 
 from fleet.scenario import Battery
 
+_ZERO = np.array(0.0)  # a 0-d constant: faster than a Python float in ufuncs on small arrays
+
 
 def step_energy(commanded: np.ndarray, wind_kmh: np.ndarray, params: Battery) -> np.ndarray:
     """Energy (N,) used in one step with commanded displacement (N, 3) in wind (N, 3, km/h).
@@ -31,8 +33,8 @@ def step_energy(commanded: np.ndarray, wind_kmh: np.ndarray, params: Battery) ->
 
 def drain(level: np.ndarray, used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """New battery levels (clipped at 0) and a flag (N,) for batteries that are now empty."""
-    new = np.maximum(level - used, 0.0)
-    return new, new <= 0.0
+    new = np.maximum(level - used, _ZERO)
+    return new, new <= _ZERO
 
 
 class EnergyModel:
@@ -51,8 +53,13 @@ class EnergyModel:
                          where=length[:, None] > 0)
         self._against = -unit * (params.headwind * length)[:, None]  # (A, 3)
 
-    def __call__(self, actions: np.ndarray, wind_kmh: np.ndarray) -> np.ndarray:
-        p = self._params
-        head = np.maximum(np.einsum("nc,nc->n", self._against[actions], wind_kmh), 0.0)
-        calm = p.wind_hover * np.sqrt(wind_kmh[:, 0] ** 2 + wind_kmh[:, 1] ** 2)
-        return self._still[actions] + head + calm
+    def calm(self, wind_kmh: np.ndarray) -> np.ndarray:
+        """(N,) the energy term of the horizontal wind alone (``wind_hover`` × its speed)."""
+        return self._params.wind_hover * np.sqrt(wind_kmh[:, 0] ** 2 + wind_kmh[:, 1] ** 2)
+
+    def __call__(self, actions: np.ndarray, wind_kmh: np.ndarray,
+                 calm: np.ndarray | None = None) -> np.ndarray:
+        """Energy (N,) of ``actions`` (N,) in ``wind_kmh`` (N, 3); ``calm``: :meth:`calm` of
+        that wind, when already known."""
+        head = np.maximum(np.einsum("nc,nc->n", self._against[actions], wind_kmh), _ZERO)
+        return self._still[actions] + head + (self.calm(wind_kmh) if calm is None else calm)

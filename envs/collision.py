@@ -11,8 +11,8 @@ Two exact filters keep FCL's work to the UAVs that can touch something:
 - with the episode's clearance grid (exact distances at cell centres, 1-Lipschitz), a move
   ``a -> b`` of length ``L`` whose cells both read more than ``radius + L/2 + sqrt(3)/2``
   cannot touch an obstacle; two moves whose midpoints are more than ``L_i/2 + L_j/2 + 2 radius``
-  apart cannot touch each other. Such a UAV's capsule stays parked out of the way (the
-  filter runs when at least ``FILTER_MIN`` UAVs fly: for fewer, placing them all is cheaper);
+  apart cannot touch each other. Such a UAV's capsule stays parked out of the way, and when
+  every capsule is parked FCL is not asked at all (the common step: UAVs fly clear);
 - the clearance sensor is an FCL distance query (``fcl.distance``) from each UAV's sphere to
   the obstacles whose bounding boxes are within the sensor range, nearest box first, stopping
   once the next box is farther than the distance found.
@@ -28,8 +28,9 @@ import numpy as np
 from .geometry import ClearanceGrid, Obstacle, fcl_object
 
 HALF_DIAGONAL = math.sqrt(3.0) / 2.0  # farthest a point lies from its cell's centre
-FILTER_MIN = 3  # fewer active UAVs: placing every capsule costs less than the filter
 _MARGIN = 1e-4  # the filters err this much on the side of asking FCL (float32 grid rounding)
+_ZERO = np.array(0.0)
+_HALF = np.array(0.5)  # 0-d constants: faster than Python floats in ufuncs on small arrays
 _PARKED = np.array([-1.0e4, -1.0e4, -1.0e4])  # where finished UAVs are kept out of the way
 _IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 _FLIP_Q = np.array([0.0, 1.0, 0.0, 0.0])
@@ -62,23 +63,41 @@ def _towards_obstacle(p: list[float], nearest) -> tuple[float, float, float]:
     return (best[0] * inv, best[1] * inv, best[2] * inv)
 
 
-class _PaddedClearance:
-    """The clearance grid as a flat array padded with ``-inf`` (outside the world: no bound),
-    read at points with one index computation."""
+class _CellLookup:
+    """Flat indices of the unit cells holding points, into the clearance grid (``grid.dist``
+    raveled, no copy), and what the grid and a sensing mask read there.
+
+    Points outside the world are clamped to its border cells: such a UAV has left the world
+    or hit the ground this step (a crash by itself), so what the filters read for it does
+    not matter."""
 
     def __init__(self, grid: ClearanceGrid) -> None:
-        padded = np.pad(grid.dist, 1, constant_values=-np.inf)  # float32, as the grid
-        self._flat = padded.ravel()
-        self._strides = np.array([padded.shape[1] * padded.shape[2], padded.shape[2], 1.0])
-        self._limit = np.asarray(padded.shape, dtype=float) - 1.0
+        shape = grid.dist.shape
+        self.shape = shape
+        self.dist = grid.dist.ravel()  # float32, as the grid
+        self._strides = np.array([shape[1] * shape[2], shape[2], 1.0])
+        self._top = np.asarray(shape, dtype=float) - 1.0
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """(M,) clearance at the cell centre holding each point (M, 3); -inf outside."""
+    def cells(self, points: np.ndarray, inside: bool = False) -> np.ndarray:
+        """(M,) flat cell index of each point (M, 3); ``inside``: every point lies in the
+        world (skips the clamping)."""
         cells = np.floor(points)
-        cells += 1.0
-        np.maximum(cells, 0.0, out=cells)
-        np.minimum(cells, self._limit, out=cells)
-        return self._flat[(cells @ self._strides).astype(np.intp)]
+        if not inside:
+            cells = np.minimum(np.maximum(cells, _ZERO), self._top)
+        return (cells @ self._strides).astype(np.intp)
+
+
+def _sensing_mask(shape: tuple[int, int, int], lo: np.ndarray, hi: np.ndarray,
+                  reach: float) -> np.ndarray:
+    """Flat (X·Y·Z,) bool: cells holding a point within ``reach`` of an obstacle's bounding
+    box ``lo``..``hi`` (every such cell is True; some farther ones are too)."""
+    mask = np.zeros(shape, dtype=bool)
+    top = np.asarray(shape)
+    for a, b in zip(lo, hi, strict=True):
+        i0 = np.clip(np.floor(a - reach).astype(int), 0, top)
+        i1 = np.clip(np.floor(b + reach).astype(int) + 1, 0, top)
+        mask[i0[0] : i1[0], i0[1] : i1[1], i0[2] : i1[2]] = True
+    return mask.ravel()
 
 
 class CollisionWorld:
@@ -91,9 +110,15 @@ class CollisionWorld:
                  grid: ClearanceGrid | None = None) -> None:
         self.radius = radius
         self._grid = grid
-        self._clear: _PaddedClearance | None = None  # built when the filter first runs
+        self._cells = _CellLookup(grid) if grid is not None else None
+        self._sensing: tuple[float, np.ndarray] | None = None  # (reach, _sensing_mask)
         self._placed = np.zeros(n, dtype=bool)  # capsules not parked
-        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (end, its clearance)
+        self._n_placed = 0
+        # the last move's end: (points, their cells, the clearance there), reused by the
+        # next move (it starts there) and by the clearance sensor (it senses there)
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._near_uav = np.array(2.0 * radius + _MARGIN)
+        self._near_obstacle = np.array(radius + _MARGIN + HALF_DIAGONAL)
         self._obstacle_objs = [fcl_object(o) for o in obstacles]
         self._obstacles = fcl.DynamicAABBTreeCollisionManager()
         if self._obstacle_objs:
@@ -118,16 +143,18 @@ class CollisionWorld:
                                                  enable_signed_distance=True)
 
     # -------------------------------------------------------------- swept volumes
-    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> None:
+    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
+              inside: bool = False) -> bool:
         """Place each active UAV's capsule over its move ``start`` -> ``end`` (N, 3), where
-        it can touch something (see the module docstring); park the others."""
-        needed = active.copy()
-        if self._grid is not None and np.count_nonzero(active) >= FILTER_MIN:
-            needed &= self._may_touch(start, end, active)
+        it can touch something (see the module docstring); park the others. ``inside``: every
+        ``end`` lies in the world. Whether any capsule is placed (else nothing can touch)."""
+        needed = active
+        if self._cells is not None:
+            needed = active & self._may_touch(start, end, active, inside)
         change = needed | self._placed
+        if not change.any():
+            return False
         rows = change.nonzero()[0].tolist()
-        if not rows:
-            return
         a_all, b_all = start.tolist(), end.tolist()
         for i, on in zip(rows, needed[rows].tolist(), strict=True):
             geom, obj = self._capsules[i], self._uav_objs[i]
@@ -143,31 +170,34 @@ class CollisionWorld:
             geom.computeLocalAABB()
             obj.setQuatRotation(_quat_z_to(dx, dy, dz, length))
             obj.setTranslation(np.array(((ax + bx) * 0.5, (ay + by) * 0.5, (az + bz) * 0.5)))
-        self._placed = needed
+        self._placed = needed.copy()
+        self._n_placed = np.count_nonzero(needed)
         self._uavs.update()
+        return self._n_placed > 0
 
-    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> np.ndarray:
+    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
+                   inside: bool = False) -> np.ndarray:
         """(N,) bool: the move may touch an obstacle or another active UAV's move (exact
         bounds, see the module docstring; True wherever the bounds cannot tell)."""
-        if self._clear is None:
-            self._clear = _PaddedClearance(self._grid)
-        lookup = self._clear
+        lookup = self._cells
         delta = end - start
-        half = 0.5 * np.sqrt(np.einsum("nc,nc->n", delta, delta))
-        # a step starts where the last one ended: reuse that lookup
-        last = self._last
-        at_start = last[1] if last is not None and last[0] is start else lookup(start)
-        at_end = lookup(end)
-        self._last = (end, at_end)
-        clear = np.minimum(at_start, at_end)
-        near = clear - HALF_DIAGONAL - half <= self.radius + _MARGIN
+        half = np.sqrt(np.einsum("nc,nc->n", delta, delta)) * _HALF
+        last = self._last  # a step starts where the last one ended: reuse that lookup
+        if last is not None and last[0] is start:
+            at_start = last[2]
+        else:
+            at_start = lookup.dist[lookup.cells(start)]
+        cells = lookup.cells(end, inside)
+        at_end = lookup.dist[cells]
+        self._last = (end, cells, at_end)
+        near = np.minimum(at_start, at_end) - half <= self._near_obstacle
         rows = active.nonzero()[0]
         if len(rows) > 1:  # pairs of active UAVs whose moves may touch
-            mid = 0.5 * (start[rows] + end[rows])
+            mid = (start[rows] + end[rows]) * _HALF
             diff = mid[:, None, :] - mid[None, :, :]
             reach = half[rows]
             gap = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff)) - reach[:, None] - reach[None, :]
-            close = gap <= 2.0 * self.radius + _MARGIN
+            close = gap <= self._near_uav
             np.fill_diagonal(close, False)
             near[rows] |= close.any(axis=1)
         return near
@@ -175,7 +205,7 @@ class CollisionWorld:
     def hits_obstacles(self) -> np.ndarray:
         """(N,) bool: the swept capsule touches an obstacle."""
         hit = np.zeros(len(self._capsules), dtype=bool)
-        if not self._obstacle_objs or not self._placed.any():
+        if not self._obstacle_objs or self._n_placed == 0:
             return hit
         data = fcl.CollisionData(request=self._request)
         self._uavs.collide(self._obstacles, data, fcl.defaultCollisionCallback)
@@ -189,7 +219,7 @@ class CollisionWorld:
     def hits_uavs(self) -> np.ndarray:
         """(N,) bool: the swept capsule touches another UAV's."""
         hit = np.zeros(len(self._capsules), dtype=bool)
-        if np.count_nonzero(self._placed) < 2:
+        if self._n_placed < 2:
             return hit
         data = fcl.CollisionData(request=self._request)
         self._uavs.collide(data, fcl.defaultCollisionCallback)
@@ -201,45 +231,68 @@ class CollisionWorld:
         return hit
 
     # -------------------------------------------------------------- clearance sensor
-    def clearance(self, positions: np.ndarray, active: np.ndarray,
-                  max_range: float) -> tuple[np.ndarray, np.ndarray]:
+    def clearance(self, positions: np.ndarray, active: np.ndarray, max_range: float,
+                  live: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Distance (N,) from each UAV's surface to the nearest obstacle, capped at
-        ``max_range``, and the unit direction (N, 3) towards it (zero when out of range)."""
+        ``max_range``, and the unit direction (N, 3) towards it (zero when out of range);
+        ``live``: the indices where ``active`` is True, when already known."""
         n = len(positions)
-        dist = np.full(n, max_range)
+        dist = np.array([max_range] * n)
         direction = np.zeros((n, 3))
-        if not self._obstacle_objs:
+        which = active.nonzero()[0].tolist() if live is None else live
+        if not self._obstacle_objs or not which:
             return dist, direction
-        which = active.nonzero()[0]
-        at = positions[which, None]
-        gap = np.maximum(self._aabb_lo[None] - at, at - self._aabb_hi[None])
-        np.maximum(gap, 0.0, out=gap)
-        box = np.sqrt(np.einsum("nmc,nmc->nm", gap, gap)) - self.radius  # lower bounds
-        rows, cols = (box < max_range).nonzero()
-        if len(rows) == 0:
+        which = self._in_reach(positions, which, max_range + self.radius)
+        if not which:
             return dist, direction
-        box, rows = box[rows, cols], which[rows]
-        pos, bound = positions.tolist(), box.tolist()
-        order = np.lexsort((bound, rows)).tolist()  # by UAV, nearest box first
-        rows_l, cols_l = rows.tolist(), cols.tolist()
-        best: dict[int, tuple[float, fcl.DistanceResult, int]] = {}
-        for o in order:
-            i, j = rows_l[o], cols_l[o]
-            found = best.get(i)
-            if found is not None and bound[o] >= found[0]:
-                continue  # this box (and every later one of UAV i) is farther than found
-            obj = self._spheres[i]
-            if found is None:
-                obj.setTranslation(positions[i])
-            result = fcl.DistanceResult()
-            d = fcl.distance(self._obstacle_objs[j], obj, self._dist_request, result)
-            if found is None or d < found[0]:
-                best[i] = (d, result, j)
-        for i, (d, result, j) in best.items():
-            if d < max_range:
+        at = (positions if len(which) == n else positions[which])[:, None]
+        gap = np.maximum(np.maximum(self._aabb_lo - at, at - self._aabb_hi), _ZERO)
+        box2 = np.einsum("nmc,nmc->nm", gap, gap)  # squared lower bounds of the centre's
+        box2[box2 >= (max_range + self.radius) ** 2] = np.inf  # distance to each obstacle
+        order = np.argsort(box2, axis=1).tolist()  # per UAV, nearest box first
+        bounds2, pos = box2.tolist(), positions.tolist()
+        for i, cols, b2 in zip(which, order, bounds2, strict=True):
+            found = self._nearest(i, positions[i], cols, b2)
+            if found is not None and found[0] < max_range:
+                d, result, j = found
                 dist[i] = max(d, 0.0)
                 nearest = result.nearest_points
                 if self._is_mesh[j]:  # a mesh: FCL gives the sphere's point in the sphere's
                     nearest = nearest[:1]  # frame, use the mesh's
                 direction[i] = _towards_obstacle(pos[i], nearest)
         return dist, direction
+
+    def _in_reach(self, positions: np.ndarray, which: list[int], reach: float) -> list[int]:
+        """The UAVs of ``which`` whose cell may hold a point within ``reach`` of an obstacle's
+        bounding box (the others sense nothing in range)."""
+        if self._cells is None:
+            return which
+        if self._sensing is None or self._sensing[0] != reach:
+            self._sensing = (reach, _sensing_mask(self._cells.shape, self._aabb_lo,
+                                                  self._aabb_hi, reach))
+        last = self._last  # sensing where the last move ended: its cells are known
+        cells = last[1] if last is not None and last[0] is positions else None
+        if cells is None:
+            cells = self._cells.cells(positions)
+        near = self._sensing[1][cells].tolist()
+        return [i for i in which if near[i]]
+
+    def _nearest(self, i: int, position: np.ndarray, cols: list[int],
+                 bounds2: list[float]) -> tuple[float, fcl.DistanceResult, int] | None:
+        """FCL distance from UAV ``i``'s sphere at ``position`` to the nearest obstacle, trying
+        ``cols`` in order of their squared lower bounds ``bounds2`` (inf: out of range)."""
+        found = None
+        obj = self._spheres[i]
+        for j in cols:
+            b2 = bounds2[j]
+            if b2 == math.inf:
+                break  # this box and every later one are out of range
+            if found is not None and math.sqrt(b2) - self.radius >= found[0]:
+                break  # farther than the distance found
+            if found is None:
+                obj.setTranslation(position)
+            result = fcl.DistanceResult()
+            d = fcl.distance(self._obstacle_objs[j], obj, self._dist_request, result)
+            if found is None or d < found[0]:
+                found = (d, result, j)
+        return found

@@ -20,7 +20,7 @@ from . import wind as wnd
 from .collision import CollisionWorld
 from .layout import Layout, generate_layout
 from .navigation import GeodesicField
-from .sensing import ObsLayout, OccupancySensor, Sensed, observe
+from .sensing import ObsLayout, OccupancySensor, Sensed, head_affine, observe
 
 OUTCOMES = ("reached", "crashed", "battery", "timeout")
 OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still flying
@@ -67,6 +67,12 @@ class _State:
     goal_index: np.ndarray  # (N,) int, index of that target
     occupancy: OccupancySensor
     geodesic: GeodesicField | None  # rewards.distance: geodesic
+    live: list[int] = field(default_factory=list)  # indices of the UAVs still flying
+    drift: np.ndarray | None = None  # (N, 3) wind drift of the next step (0 once finished)
+    calm: np.ndarray | None = None  # (N,) the wind's energy term of the next step
+    goal_dist: np.ndarray | None = None  # (N,) straight-line distance to the goal now
+    left: np.ndarray | None = None  # indices of the targets not yet inspected
+    inside: bool = True  # every UAV is in the world (none left it or hit the ground)
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
 
@@ -154,7 +160,14 @@ class InspectionEnv(ParallelEnv):
         # bonus added when a flight ends, indexed by outcome code
         self._end_bonus = np.array([0.0, 0.0, rw.crash, rw.battery_empty, rw.timeout])
         self._idle = np.where(np.arange(kin.N_ACTIONS) == kin.HOVER, rw.idle, 0.0)
+        # 0-d constants: faster than Python floats in ufuncs on small arrays
+        self._climb, self._progress = np.array(rw.climb_weight), np.array(rw.target_weight)
+        self._step_cost = np.array(rw.step)
+        self._reach2 = np.array(scn.targets.radius**2)
+        self._moves = kin.ACTION_OFFSETS * scn.uavs.step  # (27, 3) commanded displacement
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
+        self._head_affine = head_affine(self._bounds, scn.battery.capacity,
+                                        scn.sensing.clearance_range)
         self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
         self._plant = resolve_plant(scn)  # the scenario's layout generator and wind model
         self.stage, self.scenario = stage, scn
@@ -195,6 +208,7 @@ class InspectionEnv(ParallelEnv):
                       if scn.rewards.distance == "geodesic" else None),
         )
         st.paths = [[p] for p in st.pos.tolist()]
+        st.live = list(range(n))
         self._state = st
         self.agents = list(self.possible_agents)
         self._sense()
@@ -205,32 +219,28 @@ class InspectionEnv(ParallelEnv):
     # ---------------------------------------------------------------- step
     def step(self, actions: dict[str, int]):
         st, scn = self._require_state(), self.scenario
-        acting = st.alive.copy()
-        live = acting.nonzero()[0].tolist()
+        acting, live = st.alive, st.live  # both are replaced, never changed, when flights end
         everyone = len(live) == len(acting)
         idx = self._action_indices(actions, live)
         old, goal, goal_index = st.pos, st.goal, st.goal_index
-        shift = kin.commanded_moves(idx, scn.uavs.step) + wnd.drift(st.wind_now, scn.wind)
-        used = self._energy(idx, st.wind_now)
+        shift = self._moves[idx] + st.drift  # finished UAVs: hover, no drift
+        used = self._energy(idx, st.wind_now, st.calm)
         if not everyone:
-            shift[~acting] = 0.0
             used[~acting] = 0.0
-        new = kin.move(old, shift, 0.0)
+        new = old + shift
         st.battery, empty = bat.drain(st.battery, used)
-        st.energy += used
+        st.energy = st.energy + used
         st.pos = new
-        if everyone:
-            st.last_offsets = kin.ACTION_OFFSETS[idx]
-        else:
-            st.last_offsets[acting] = kin.ACTION_OFFSETS[idx[acting]]
+        st.last_offsets = kin.ACTION_OFFSETS[idx]  # finished UAVs are never observed again
         st.t += 1
         crash = self._crashes(old, new, acting)
-        crashed = bool(crash.any())
-        reward = self._shaping(old, new, goal, goal_index, idx, acting, used)
-        arrived, target_d2, inspected = self._arrivals(
-            acting & (crash == NO_CRASH) if crashed else acting)
-        reward += arrived
-        if crashed or inspected or empty.any() or st.t >= scn.episode.max_steps:
+        target_d2 = self._target_d2(new)
+        reward = self._shaping(old, new, goal, goal_index, idx, acting, used, target_d2)
+        flying = acting if crash is None else acting & (crash == NO_CRASH)
+        inspected = self._arrivals(flying, target_d2, reward, everyone and crash is None)
+        if crash is not None or inspected or empty.any() or st.t >= scn.episode.max_steps:
+            if crash is None:
+                crash = np.zeros(len(acting), dtype=np.int64)
             ended = self._episode_ends(acting, crash, empty)
             reward += self._end_bonus[st.outcome * ended]
         if scn.rewards.team and live:
@@ -258,20 +268,33 @@ class InspectionEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         return self._state
 
-    def _crashes(self, old: np.ndarray, new: np.ndarray, acting: np.ndarray) -> np.ndarray:
-        """(N,) crash code per UAV (index into CRASH_KINDS; NO_CRASH = none)."""
+    def _crashes(self, old: np.ndarray, new: np.ndarray,
+                 acting: np.ndarray) -> np.ndarray | None:
+        """(N,) crash code per UAV (index into CRASH_KINDS; NO_CRASH = none), or None when no
+        UAV crashed."""
         st, scn = self._require_state(), self.scenario
         r = scn.uavs.radius
-        kind = np.zeros(len(new), dtype=np.int64)
-        low, high = new < r, new > self._bounds - r
-        if (low | high).any():  # rare: one reduction on the common path
-            kind[acting & (low | high).any(axis=1)] = CRASH_CODE["out_of_bounds"]
-            kind[acting & low[:, 2]] = CRASH_CODE["ground"]
-        st.collisions.sweep(old, new, acting)
+        kind = None
+        outside = (new < r) | (new > self._bounds - r)
+        st.inside = not outside.any()
+        if not st.inside:  # rare: one reduction on the common path
+            kind = np.zeros(len(new), dtype=np.int64)
+            kind[acting & outside.any(axis=1)] = CRASH_CODE["out_of_bounds"]
+            kind[acting & (new[:, 2] < r)] = CRASH_CODE["ground"]
+        world = st.collisions
+        if not world.sweep(old, new, acting, inside=kind is None):
+            return kind if kind is not None and kind.any() else None
+        if kind is None:
+            kind = np.zeros(len(new), dtype=np.int64)
         if scn.uavs.mutual_collisions and len(new) > 1:
-            kind[acting & (kind == NO_CRASH) & st.collisions.hits_uavs()] = CRASH_CODE["uav"]
-        kind[acting & (kind == NO_CRASH) & st.collisions.hits_obstacles()] = CRASH_CODE["obstacle"]
-        return kind
+            kind[acting & (kind == NO_CRASH) & world.hits_uavs()] = CRASH_CODE["uav"]
+        kind[acting & (kind == NO_CRASH) & world.hits_obstacles()] = CRASH_CODE["obstacle"]
+        return kind if kind.any() else None
+
+    def _target_d2(self, points: np.ndarray) -> np.ndarray:
+        """(N, K) squared distances from ``points`` (N, 3) to the episode's targets."""
+        diff = points[:, None, :] - self._require_state().layout.targets[None]
+        return np.einsum("nkc,nkc->nk", diff, diff)
 
     def _distances(self, points: np.ndarray, goal: np.ndarray,
                    goal_index: np.ndarray) -> np.ndarray:
@@ -281,51 +304,56 @@ class InspectionEnv(ParallelEnv):
             return _norm(goal - points)
         return field(points, goal_index)  # unit-cell moves: cells, like the straight line
 
-    def _shaping(self, old, new, goal, goal_index, idx, acting, used) -> np.ndarray:
+    def _shaping(self, old, new, goal, goal_index, idx, acting, used,
+                 target_d2) -> np.ndarray:
         """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time
         and energy costs."""
-        rw = self.scenario.rewards
-        d_old = self._distances(old, goal, goal_index)
-        d_new = self._distances(new, goal, goal_index)
-        progress = rw.target_weight * (d_old - d_new)
+        st, rw = self._require_state(), self.scenario.rewards
+        if st.geodesic is None:  # straight line: |goal - old| is known from the last sense
+            d_old = st.goal_dist
+            d_new = np.sqrt(target_d2[self._all_rows, goal_index])
+        else:
+            d_old = self._distances(old, goal, goal_index)
+            d_new = self._distances(new, goal, goal_index)
+        progress = self._progress * (d_old - d_new)
         if rw.proximity_scaling:
-            d0 = self._distances(self._require_state().layout.starts, goal, goal_index)
+            d0 = self._distances(st.layout.starts, goal, goal_index)
             radius = self.scenario.targets.radius
             progress *= np.minimum(d0 / np.maximum(d_new, radius), rw.proximity_cap)
-        reward = rw.climb_weight * np.abs(new[:, 2] - goal[:, 2]) + progress + rw.step
-        reward += self._idle[idx]
+        climb = self._climb * np.abs(new[:, 2] - goal[:, 2])
+        reward = climb + progress + self._step_cost + self._idle[idx]
         if rw.energy:
             reward += rw.energy * used
-        reward[~acting] = 0.0
+        if len(st.live) < len(acting):
+            reward[~acting] = 0.0
         return reward
 
-    def _arrivals(self, flying: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Mark targets reached this step; reward (N,) for the UAVs that reached them, the
-        squared distances (N, K) from every UAV to every target, and whether any UAV reached
-        one."""
+    def _arrivals(self, flying: np.ndarray, dist2: np.ndarray, reward: np.ndarray,
+                  all_fly: bool) -> bool:
+        """Mark the targets within reach of the ``flying`` UAVs as reached, add their bonus to
+        ``reward`` (N,); ``dist2`` (N, K): squared distances to every target; ``all_fly``:
+        every UAV is flying. Whether any UAV reached a target."""
         st, scn = self._require_state(), self.scenario
-        reward = np.zeros(len(flying))
-        targets = st.layout.targets
-        diff = st.pos[:, None, :] - targets[None]
-        dist2 = np.einsum("nkc,nkc->nk", diff, diff)  # (N, K)
-        within = dist2 <= scn.targets.radius**2
-        within &= flying[:, None]
+        within = dist2 <= self._reach2
+        if not all_fly:
+            within &= flying[:, None]
         if not within.any():
-            return reward, dist2, False
-        d2 = np.where(flying[:, None], dist2, np.inf)
+            return False
         if scn.targets.mode == "common":
             hit = within[:, 0]
-            reward[hit] = scn.rewards.reach
+            reward[hit] += scn.rewards.reach
             st.inspected_by[hit] += 1
             st.inspected[0] = True
             st.outcome[hit] = OUTCOME_CODE["reached"]
-            return reward, dist2, True
+            return True
+        d2 = np.where(flying[:, None], dist2, np.inf)
         for k in (~st.inspected & within.any(axis=0)).nonzero()[0].tolist():
             i = int(d2[:, k].argmin())  # the nearest UAV gets it first
             st.inspected[k] = True
             st.inspected_by[i] += 1
             reward[i] += scn.rewards.reach
-        return reward, dist2, True
+        st.left = None  # recomputed at the next sense
+        return True
 
     def _episode_ends(self, acting, crash, empty) -> np.ndarray:
         """Set outcomes of UAVs whose flight ended this step; (N,) bool of those UAVs."""
@@ -341,6 +369,7 @@ class InspectionEnv(ParallelEnv):
             out[acting & (out == 0)] = OUTCOME_CODE["timeout"]
         ended = acting & (out != 0)
         st.alive = acting & ~ended
+        st.live = st.alive.nonzero()[0].tolist()
         return ended
 
     # ---------------------------------------------------------------- sensing
@@ -348,39 +377,49 @@ class InspectionEnv(ParallelEnv):
         """Wind, clearance and current goal at the new positions (used by obs and next step);
         ``target_d2``: squared distances (N, K) to the targets there, when already known."""
         st, scn = self._require_state(), self.scenario
-        st.wind_now = self._plant.wind(st.pos, st.t, st.wind)
+        st.wind_now = wind = self._plant.wind(st.pos, st.t, st.wind)
+        st.drift = wnd.drift(wind, scn.wind)
+        if len(st.live) < len(st.pos):
+            st.drift[~st.alive] = 0.0
+        st.calm = self._energy.calm(wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
-            st.pos, st.alive, scn.sensing.clearance_range)
+            st.pos, st.alive, scn.sensing.clearance_range, live=st.live)
+        if target_d2 is None:
+            target_d2 = self._target_d2(st.pos)
         self._choose_targets(target_d2)
+        st.goal_dist = np.sqrt(target_d2[self._all_rows, st.goal_index])
 
-    def _choose_targets(self, target_d2: np.ndarray | None) -> None:
+    def _choose_targets(self, target_d2: np.ndarray) -> None:
         """Set each UAV's current target (``goal``, ``goal_index``): the nearest one not yet
-        inspected."""
+        inspected; ``target_d2`` (N, K): squared distances to the targets."""
         st = self._require_state()
         targets = st.layout.targets
         if len(targets) == 1:
-            if st.t == 0 or st.goal[0, 0] != targets[0, 0]:
+            if st.t == 0:
                 st.goal = np.repeat(targets, len(st.pos), axis=0)
             return
-        left = (~st.inspected).nonzero()[0]
-        if len(left) == 0:
-            left = np.arange(len(targets))
-        if target_d2 is None:
-            diff = st.pos[:, None, :] - targets[None]
-            target_d2 = np.einsum("nkc,nkc->nk", diff, diff)
-        st.goal_index = left[target_d2[:, left].argmin(axis=1)]
+        if st.left is None:
+            left = (~st.inspected).nonzero()[0]
+            st.left = left if len(left) else np.arange(len(targets))
+        left = st.left
+        if len(left) == len(targets):
+            st.goal_index = target_d2.argmin(axis=1)
+        else:
+            st.goal_index = left[target_d2[:, left].argmin(axis=1)]
         st.goal = targets[st.goal_index]
 
     def _observations(self, rows: list[int] | None = None) -> np.ndarray:
         """Observations (len(rows), D) of the UAVs ``rows`` (default: all, in order)."""
         st, scn = self._require_state(), self.scenario
-        n = len(st.pos)
-        everyone = rows is None or len(rows) == n
-        pick = slice(None) if everyone else rows
+        everyone = rows is None or len(rows) == len(st.pos)
+        delta = st.goal - st.pos
+        # the raw values of the slices position … clearance_direction, every UAV at once
+        head = np.concatenate((st.pos, st.last_offsets, delta, delta, st.goal_dist[:, None],
+                               st.battery[:, None], st.wind_now, st.clearance[:, None],
+                               st.clearance_dir), axis=1)
         sensed = Sensed(
-            positions=st.pos[pick], last_offsets=st.last_offsets[pick], targets=st.goal[pick],
-            battery_frac=st.battery[pick] / scn.battery.capacity, wind_kmh=st.wind_now[pick],
-            clearance=st.clearance[pick], clearance_dir=st.clearance_dir[pick],
+            head=head if everyone else head[rows],
+            positions=st.pos if everyone else st.pos[rows], inside=st.inside,
             # common mode: the one target stays to be reached by every UAV still flying
             targets_left=(1.0 if scn.targets.mode == "common"
                           else 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)),
@@ -388,8 +427,8 @@ class InspectionEnv(ParallelEnv):
             fleet=st.pos, fleet_alive=st.alive,
             rows=self._all_rows if everyone else np.asarray(rows),
         )
-        return observe(sensed, self.obs_layout, st.occupancy, self._bounds,
-                       scn.sensing.clearance_range, scn.sensing.neighbor_range)
+        return observe(sensed, self.obs_layout, st.occupancy, self._head_affine,
+                       scn.sensing.neighbor_range)
 
     def _infos(self, which: list[int]) -> dict[str, dict[str, Any]]:
         st = self._require_state()
@@ -421,7 +460,8 @@ class InspectionEnv(ParallelEnv):
             {names[i]: out[i] == terminal for i in rows},
             self._infos(rows),
         )
-        self.agents = [names[i] for i in st.alive.nonzero()[0].tolist()]
+        if len(self.agents) != len(st.live):
+            self.agents = [names[i] for i in st.live]
         return result
 
     # ---------------------------------------------------------------- views

@@ -27,7 +27,6 @@ time                 1     fraction of the step limit used
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -39,6 +38,8 @@ from .kinematics import ACTION_OFFSETS, HOVER
 LOCAL_SCALE = 8.0
 WIND_SCALE_KMH = 60.0
 NEIGHBOR_OFFSETS = np.delete(ACTION_OFFSETS, HOVER, axis=0)  # (26, 3)
+_ZERO = np.array(0.0)  # 0-d constants: faster than Python floats in ufuncs on small arrays
+_ONE, _MINUS_ONE = np.array(1.0), np.array(-1.0)
 
 
 @dataclass(frozen=True)
@@ -73,13 +74,10 @@ class ObsLayout:
 class Sensed:
     """Everything the observation is made from, for the M observing UAVs at once."""
 
+    head: np.ndarray  # (M, 21) raw: p, last move, delta, delta, |delta|, battery, wind,
+    #                   clearance, clearance direction (delta = target - p)
     positions: np.ndarray  # (M, 3)
-    last_offsets: np.ndarray  # (M, 3)
-    targets: np.ndarray  # (M, 3) each UAV's current target
-    battery_frac: np.ndarray  # (M,)
-    wind_kmh: np.ndarray  # (M, 3)
-    clearance: np.ndarray  # (M,) cells, capped at range
-    clearance_dir: np.ndarray  # (M, 3)
+    inside: bool  # every one of positions lies in the world
     targets_left: float
     time_frac: float
     fleet: np.ndarray  # (N, 3) every UAV's position
@@ -102,32 +100,37 @@ class OccupancySensor:
 
     def __init__(self, grid: ClearanceGrid, radius: float, step: float,
                  ray_range: int = 8) -> None:
-        pad = int(np.ceil(step)) + 2
+        # wide enough that every sample of a UAV inside the world falls in the array
+        pad = int(np.ceil(step)) + ray_range + 2
         blocked = np.pad(grid.dist < radius + 0.5, pad, constant_values=True)
         self._flat = blocked.ravel()
-        self._pad = pad
         self._ray_range = ray_range
+        self._inv_range = np.array(1.0 / ray_range)
         unit = NEIGHBOR_OFFSETS / np.linalg.norm(NEIGHBOR_OFFSETS, axis=1, keepdims=True)
         reach = np.arange(1, ray_range + 1, dtype=float)
         rays = (unit[:, None, :] * reach[None, :, None]).reshape(-1, 3)  # (26 R, 3)
         points = np.concatenate((rays, NEIGHBOR_OFFSETS * step))  # (26 R + 26, 3)
-        self._values = np.unique(points)  # (M,) distinct coordinates
-        col = np.searchsorted(self._values, points)  # (P, 3) columns into the per-axis table
+        values = np.unique(points)  # (M,) distinct coordinates
+        self._values = values + pad  # padded cell index = floor(p + value)
+        col = np.searchsorted(values, points)  # (P, 3) columns into the per-axis table
         # ray samples, then one "always blocked" sample per ray (column M: the padded corner)
-        m = len(self._values)
+        m = len(values)
         ray_cols = np.concatenate((col[: 26 * ray_range].reshape(26, ray_range, 3),
                                    np.full((26, 1, 3), m)), axis=1).reshape(-1, 3)
-        self._cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (26 (R + 1) + 26, 3)
-        self._strides = np.array([blocked.shape[1] * blocked.shape[2], blocked.shape[2], 1])
-        self._limit = (np.asarray(blocked.shape) - 1)[:, None]  # (3, 1)
+        cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (26 (R + 1) + 26, 3)
+        self._cols = tuple(np.ascontiguousarray(cols[:, c]) for c in range(3))
+        self._strides = np.array([[blocked.shape[1] * blocked.shape[2]], [blocked.shape[2]],
+                                  [1.0]])
+        self._limit = (np.asarray(blocked.shape, dtype=float) - 1)[:, None]  # (3, 1)
 
-    def sense(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sense(self, positions: np.ndarray,
+              inside: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Rays (N, 26) and occupancy (N, 26) at ``positions`` (N, 3), see :meth:`rays` and
-        :meth:`__call__`."""
+        :meth:`__call__`; ``inside``: every position lies in the world."""
         n, r = len(positions), self._ray_range
-        blocked = self._blocked(positions)
-        rays = blocked[:, : 26 * (r + 1)].reshape(n, 26, r + 1).argmax(axis=2) * (1.0 / r)
-        return rays, blocked[:, 26 * (r + 1) :]
+        blocked = self._blocked(positions, inside)
+        first = blocked[:, : 26 * (r + 1)].reshape(n, 26, r + 1).argmax(axis=2)
+        return first * self._inv_range, blocked[:, 26 * (r + 1) :]
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
         """(N, 26) bool: where the neighbouring cell in each direction is blocked."""
@@ -138,80 +141,73 @@ class OccupancySensor:
         the first blocked one, up to ``ray_range``, divided by it (1.0: clear that far)."""
         return self.sense(positions)[0]
 
-    def _blocked(self, positions: np.ndarray) -> np.ndarray:
+    def _blocked(self, positions: np.ndarray, inside: bool = False) -> np.ndarray:
         """(N, P) bool: whether the cell holding each sample point is blocked."""
         n, m = len(positions), len(self._values)
+        cells = np.floor(positions[:, :, None] + self._values)  # (N, 3, M) padded cell index
+        if not inside:  # far outside: still a padded (blocked) cell
+            cells = np.minimum(np.maximum(cells, _ZERO), self._limit)
         table = np.zeros((n, 3, m + 1), dtype=np.intp)  # column m stays 0: a padded cell
-        cells = np.floor(positions[:, :, None] + self._values)  # (N, 3, M)
-        cells += self._pad
-        np.maximum(cells, 0.0, out=cells)  # far outside: still a padded (blocked) cell
-        np.minimum(cells, self._limit, out=cells)
-        np.multiply(cells, self._strides[:, None], out=table[:, :, :m], casting="unsafe")
-        c = self._cols
-        return self._flat[table[:, 0, c[:, 0]] + table[:, 1, c[:, 1]] + table[:, 2, c[:, 2]]]
+        table[:, :, :m] = cells * self._strides
+        c0, c1, c2 = self._cols
+        return self._flat[table[:, 0, c0] + table[:, 1, c1] + table[:, 2, c2]]
 
 
 def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
                       scale: float, rows: np.ndarray | None = None) -> np.ndarray:
     """(M, 4k): for the UAVs ``rows`` (M,) (default: all N), offsets to the k nearest other
-    alive UAVs of ``positions`` (N, 3) (scaled, clipped) and presence."""
+    alive UAVs of ``positions`` (N, 3) (scaled, clipped) and presence (ties: lower index
+    first)."""
     rows = np.arange(len(positions)) if rows is None else np.asarray(rows)
     n = len(rows)
     out = np.zeros((n, k, 4), dtype=np.float32)
-    if k == 0:
-        return out.reshape(n, 0)
-    diff = positions[None, :, :] - positions[rows, None, :]  # [i, j] = p_j - p_rows[i]
+    others = alive.nonzero()[0]  # candidates, in index order
+    if k == 0 or len(others) == 0:
+        return out.reshape(n, 4 * k)
+    diff = positions[None, others, :] - positions[rows, None, :]  # [i, j] = p_others[j] - p_i
     dist2 = np.einsum("ijc,ijc->ij", diff, diff)
-    dist2[:, ~alive] = np.inf
-    dist2[np.arange(n), rows] = np.inf  # itself
+    dist2[rows[:, None] == others[None, :]] = np.inf  # itself
     order = np.argsort(dist2, axis=1, kind="stable")[:, :k]  # nearest first, ties by index
     at = np.arange(n)[:, None]
     present = np.isfinite(dist2[at, order])
-    offs = np.minimum(np.maximum(diff[at, order] * (1.0 / scale), -1.0), 1.0)
-    out[..., :3] = offs * present[..., None]
-    out[..., 3] = present
+    m = order.shape[1]  # fewer than k candidates: the rest stays absent (zeros)
+    offs = diff[at, order]
+    offs *= 1.0 / scale
+    np.maximum(offs, -1.0, out=offs)
+    np.minimum(offs, 1.0, out=offs)
+    offs *= present[..., None]
+    out[:, :m, :3] = offs
+    out[:, :m, 3] = present
     return out.reshape(n, 4 * k)
 
 
-@functools.lru_cache(maxsize=64)
-def _head_affine(bounds: tuple[float, float, float],
-                 clearance_range: float) -> tuple[np.ndarray, np.ndarray]:
-    """Scale and offset (21,) that turn ``(p, move, delta, delta, |delta|, battery, wind,
-    clearance, clearance direction)`` into the slices position … clearance_direction."""
-    b = np.asarray(bounds)
+def head_affine(bounds: np.ndarray, capacity: float,
+                clearance_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Scale and offset (21,) that turn the raw head of :class:`Sensed` into the slices
+    position … clearance_direction (before clipping to [-1, 1])."""
+    b = np.asarray(bounds, dtype=float)
     scale = np.concatenate((
         2.0 / b, np.ones(3), 1.0 / b, np.full(3, 1.0 / LOCAL_SCALE),
-        [1.0 / np.sqrt(b @ b), 1.0], np.full(3, 1.0 / WIND_SCALE_KMH), [1.0 / clearance_range],
-        np.ones(3)))
+        [1.0 / np.sqrt(b @ b), 1.0 / capacity], np.full(3, 1.0 / WIND_SCALE_KMH),
+        [1.0 / clearance_range], np.ones(3)))
     offset = np.zeros(21)
     offset[:3] = -1.0
     return scale, offset
 
 
-def _clip1(x: np.ndarray) -> np.ndarray:
-    return np.minimum(np.maximum(x, -1.0), 1.0)
+def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor,
+            affine: tuple[np.ndarray, np.ndarray], neighbor_range: float) -> np.ndarray:
+    """Observation matrix (M, layout.dim) float32; ``affine``: :func:`head_affine`.
 
-
-def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor, bounds: np.ndarray,
-            clearance_range: float, neighbor_range: float) -> np.ndarray:
-    """Observation matrix (N, layout.dim) float32.
-
-    Adjacent slices are written together (one clip, one copy) to keep the per-step cost low.
+    Adjacent slices are written together (one affine map, one clip) to keep the per-step cost
+    low.
     """
-    n = len(s.positions)
-    obs = np.empty((n, layout.dim), dtype=np.float32)
+    obs = np.empty((len(s.head), layout.dim), dtype=np.float32)
     sl = layout.slices
-    delta = s.targets - s.positions
-    dist = np.sqrt(np.einsum("nc,nc->n", delta, delta))
-    # position … clearance_direction: one affine map and one clip of the raw values
-    head = np.concatenate((s.positions, s.last_offsets, delta, delta, dist[:, None],
-                           s.battery_frac[:, None], s.wind_kmh, s.clearance[:, None],
-                           s.clearance_dir), axis=1)
-    scale, offset = _head_affine(tuple(bounds.tolist()), float(clearance_range))
-    head *= scale
-    head += offset
-    obs[:, : sl["clearance_direction"].stop] = _clip1(head)
-    obs[:, sl["rays"]], obs[:, sl["occupancy"]] = occupancy.sense(s.positions)
+    scale, offset = affine
+    obs[:, : sl["clearance_direction"].stop] = np.minimum(
+        np.maximum(s.head * scale + offset, _MINUS_ONE), _ONE)
+    obs[:, sl["rays"]], obs[:, sl["occupancy"]] = occupancy.sense(s.positions, s.inside)
     if layout.k:
         obs[:, sl["neighbors"]] = neighbor_features(s.fleet, s.fleet_alive, layout.k,
                                                     neighbor_range, s.rows)

@@ -26,6 +26,8 @@ import numpy as np
 from fleet.scenario import Scenario, Wind
 
 _Z_MIN = 0.5  # the profile is held constant below half a cell
+_Z_MIN_0D = np.array(_Z_MIN)
+_HORIZONTAL, _VERTICAL = np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -105,6 +107,14 @@ class PowerLawWind:
         out[:, :2] = profile[:, None] * state[:2]
         out[:, 2] = state[2]
         return out
+
+    def with_gust(self, positions: np.ndarray, state: np.ndarray,
+                  gust: np.ndarray) -> np.ndarray:
+        """``self(positions, t, state) + gust``, the same numbers in fewer operations."""
+        z = np.maximum(positions[:, 2:], _Z_MIN_0D)
+        profile = (z / self.params.reference_height) ** self.params.shear_exponent
+        # horizontal: profile * base + gust; vertical: 0 * profile + (base + gust)
+        return profile * (state * _HORIZONTAL) + (state * _VERTICAL + gust)
 
 
 @dataclass(frozen=True)
@@ -230,6 +240,9 @@ class GustyWind:
     def __init__(self, model: Any, scenario: Scenario) -> None:
         self.model = model
         self.params = scenario.wind
+        gusts = self.params.gusts
+        self._decay = np.exp(-1.0 / gusts.tau_steps)  # as step_gust, computed once
+        self._noise = np.sqrt(1.0 - self._decay**2)
         bx, by, _ = scenario.world.bounds
         self._reference = np.array([[bx / 2, by / 2, self.params.reference_height]])
 
@@ -246,7 +259,18 @@ class GustyWind:
         return WindState(base=base, gust=gust, model=inner)
 
     def step(self, state: WindState, rng: np.random.Generator) -> None:
-        step_gust(state, self.params, rng)
+        """:func:`step_gust`, with its constants computed once."""
+        sigma = self.params.gusts.sigma_kmh
+        if sigma <= 0:
+            return
+        noise = rng.standard_normal(2)
+        noise *= sigma
+        noise *= self._noise
+        gust = state.gust[:2]  # a view: updated in place
+        gust *= self._decay
+        gust += noise
 
     def __call__(self, positions: np.ndarray, t: int, state: WindState) -> np.ndarray:
+        if type(self.model) is PowerLawWind:  # the built-in profile in one expression
+            return self.model.with_gust(positions, state.model, state.gust)
         return self.model(positions, t, state.model) + state.gust
