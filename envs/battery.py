@@ -47,6 +47,7 @@ class EnergyModel:
     def __init__(self, params: Battery, offsets: np.ndarray, step: float) -> None:
         moves = offsets * step
         self._params = params
+        self._wind_hover = np.array(params.wind_hover)
         self._still = step_energy(moves, np.zeros_like(moves), params)  # (A,)
         length = np.linalg.norm(moves, axis=1)
         unit = np.divide(moves, length[:, None], out=np.zeros_like(moves),
@@ -55,7 +56,8 @@ class EnergyModel:
 
     def calm(self, wind_kmh: np.ndarray) -> np.ndarray:
         """(N,) the energy term of the horizontal wind alone (``wind_hover`` × its speed)."""
-        return self._params.wind_hover * np.sqrt(wind_kmh[:, 0] ** 2 + wind_kmh[:, 1] ** 2)
+        wx, wy = wind_kmh[:, 0], wind_kmh[:, 1]
+        return self._wind_hover * np.sqrt(wx * wx + wy * wy)
 
     def __call__(self, actions: np.ndarray, wind_kmh: np.ndarray,
                  calm: np.ndarray | None = None) -> np.ndarray:

@@ -192,14 +192,17 @@ class CollisionWorld:
         self._last = (end, cells, at_end)
         near = np.minimum(at_start, at_end) - half <= self._near_obstacle
         rows = active.nonzero()[0]
-        if len(rows) > 1:  # pairs of active UAVs whose moves may touch
+        if len(rows) == len(active):
+            rows = slice(None)
+        elif len(rows) < 2:
+            return near
+        if len(active) > 1:  # pairs of active UAVs whose moves may touch
             mid = (start[rows] + end[rows]) * _HALF
             diff = mid[:, None, :] - mid[None, :, :]
             reach = half[rows]
             gap = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff)) - reach[:, None] - reach[None, :]
-            close = gap <= self._near_uav
-            np.fill_diagonal(close, False)
-            near[rows] |= close.any(axis=1)
+            # a move is always "close" to itself (gap -2 reach): another makes it 2 or more
+            near[rows] |= np.count_nonzero(gap <= self._near_uav, axis=1) > 1
         return near
 
     def hits_obstacles(self) -> np.ndarray:
@@ -251,6 +254,7 @@ class CollisionWorld:
         box2[box2 >= (max_range + self.radius) ** 2] = np.inf  # distance to each obstacle
         order = np.argsort(box2, axis=1).tolist()  # per UAV, nearest box first
         bounds2, pos = box2.tolist(), positions.tolist()
+        seen, towards = [], []
         for i, cols, b2 in zip(which, order, bounds2, strict=True):
             found = self._nearest(i, positions[i], cols, b2)
             if found is not None and found[0] < max_range:
@@ -259,7 +263,10 @@ class CollisionWorld:
                 nearest = result.nearest_points
                 if self._is_mesh[j]:  # a mesh: FCL gives the sphere's point in the sphere's
                     nearest = nearest[:1]  # frame, use the mesh's
-                direction[i] = _towards_obstacle(pos[i], nearest)
+                seen.append(i)
+                towards.append(_towards_obstacle(pos[i], nearest))
+        if seen:
+            direction[seen] = towards
         return dist, direction
 
     def _in_reach(self, positions: np.ndarray, which: list[int], reach: float) -> list[int]:

@@ -72,7 +72,8 @@ class _State:
     calm: np.ndarray | None = None  # (N,) the wind's energy term of the next step
     goal_dist: np.ndarray | None = None  # (N,) straight-line distance to the goal now
     left: np.ndarray | None = None  # indices of the targets not yet inspected
-    inside: bool = True  # every UAV is in the world (none left it or hit the ground)
+    targets_left: float = 1.0  # the fraction of the targets not yet inspected (common: 1)
+    inside: bool = True  # every UAV still acting is in the world (none left it this step)
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
 
@@ -276,14 +277,17 @@ class InspectionEnv(ParallelEnv):
         r = scn.uavs.radius
         kind = None
         outside = (new < r) | (new > self._bounds - r)
-        st.inside = not outside.any()
-        if not st.inside:  # rare: one reduction on the common path
-            kind = np.zeros(len(new), dtype=np.int64)
-            kind[acting & outside.any(axis=1)] = CRASH_CODE["out_of_bounds"]
-            kind[acting & (new[:, 2] < r)] = CRASH_CODE["ground"]
+        everywhere_inside = st.inside = not outside.any()  # one reduction on the common path
+        if not everywhere_inside:  # some UAV is out (maybe one that crashed out before)
+            gone = acting & outside.any(axis=1)
+            st.inside = not gone.any()  # every acting UAV is in the world
+            if not st.inside:
+                kind = np.zeros(len(new), dtype=np.int64)
+                kind[gone] = CRASH_CODE["out_of_bounds"]
+                kind[acting & (new[:, 2] < r)] = CRASH_CODE["ground"]
         world = st.collisions
-        if not world.sweep(old, new, acting, inside=kind is None):
-            return kind if kind is not None and kind.any() else None
+        if not world.sweep(old, new, acting, inside=everywhere_inside):
+                return kind
         if kind is None:
             kind = np.zeros(len(new), dtype=np.int64)
         if scn.uavs.mutual_collisions and len(new) > 1:
@@ -353,6 +357,7 @@ class InspectionEnv(ParallelEnv):
             st.inspected_by[i] += 1
             reward[i] += scn.rewards.reach
         st.left = None  # recomputed at the next sense
+        st.targets_left = 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)
         return True
 
     def _episode_ends(self, acting, crash, empty) -> np.ndarray:
@@ -417,15 +422,15 @@ class InspectionEnv(ParallelEnv):
         head = np.concatenate((st.pos, st.last_offsets, delta, delta, st.goal_dist[:, None],
                                st.battery[:, None], st.wind_now, st.clearance[:, None],
                                st.clearance_dir), axis=1)
+        at = self._all_rows if everyone else np.asarray(rows)
         sensed = Sensed(
-            head=head if everyone else head[rows],
-            positions=st.pos if everyone else st.pos[rows], inside=st.inside,
+            head=head if everyone else head[at],
+            positions=st.pos if everyone else st.pos[at], inside=st.inside,
             # common mode: the one target stays to be reached by every UAV still flying
-            targets_left=(1.0 if scn.targets.mode == "common"
-                          else 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)),
+            targets_left=st.targets_left,
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
             fleet=st.pos, fleet_alive=st.alive,
-            rows=self._all_rows if everyone else np.asarray(rows),
+            rows=at,
         )
         return observe(sensed, self.obs_layout, st.occupancy, self._head_affine,
                        scn.sensing.neighbor_range)

@@ -27,6 +27,7 @@ time                 1     fraction of the step limit used
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -168,17 +169,21 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     dist2 = np.einsum("ijc,ijc->ij", diff, diff)
     dist2[rows[:, None] == others[None, :]] = np.inf  # itself
     order = np.argsort(dist2, axis=1, kind="stable")[:, :k]  # nearest first, ties by index
-    at = np.arange(n)[:, None]
+    at = _row_index(n)
     present = np.isfinite(dist2[at, order])
     m = order.shape[1]  # fewer than k candidates: the rest stays absent (zeros)
-    offs = diff[at, order]
-    offs *= 1.0 / scale
-    np.maximum(offs, -1.0, out=offs)
-    np.minimum(offs, 1.0, out=offs)
-    offs *= present[..., None]
-    out[:, :m, :3] = offs
+    # the only absent candidate is the UAV itself: its offset is 0 anyway
+    out[:, :m, :3] = np.minimum(np.maximum(diff[at, order] * (1.0 / scale), _MINUS_ONE), _ONE)
     out[:, :m, 3] = present
     return out.reshape(n, 4 * k)
+
+
+@functools.lru_cache(maxsize=256)
+def _row_index(n: int) -> np.ndarray:
+    """``arange(n)[:, None]``, read-only and shared."""
+    at = np.arange(n)[:, None]
+    at.setflags(write=False)
+    return at
 
 
 def head_affine(bounds: np.ndarray, capacity: float,

@@ -87,6 +87,9 @@ class PowerLawWind:
 
     def __init__(self, scenario: Scenario) -> None:
         self.params = scenario.wind
+        self._reference = np.array(self.params.reference_height)
+        self._exponent = np.array(self.params.shear_exponent)
+        self._split: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         """The episode's base vector (3,) km/h (the same draws as :func:`reset_wind`)."""
@@ -111,10 +114,13 @@ class PowerLawWind:
     def with_gust(self, positions: np.ndarray, state: np.ndarray,
                   gust: np.ndarray) -> np.ndarray:
         """``self(positions, t, state) + gust``, the same numbers in fewer operations."""
+        if self._split is None or self._split[0] is not state:
+            self._split = (state, state * _HORIZONTAL, state * _VERTICAL)
+        _, horizontal, vertical = self._split
         z = np.maximum(positions[:, 2:], _Z_MIN_0D)
-        profile = (z / self.params.reference_height) ** self.params.shear_exponent
+        profile = (z / self._reference) ** self._exponent
         # horizontal: profile * base + gust; vertical: 0 * profile + (base + gust)
-        return profile * (state * _HORIZONTAL) + (state * _VERTICAL + gust)
+        return profile * horizontal + (vertical + gust)
 
 
 @dataclass(frozen=True)
@@ -241,8 +247,9 @@ class GustyWind:
         self.model = model
         self.params = scenario.wind
         gusts = self.params.gusts
-        self._decay = np.exp(-1.0 / gusts.tau_steps)  # as step_gust, computed once
-        self._noise = np.sqrt(1.0 - self._decay**2)
+        decay = np.exp(-1.0 / gusts.tau_steps)  # as step_gust, computed once
+        self._decay, self._noise = np.array(decay), np.array(np.sqrt(1.0 - decay**2))
+        self._sigma = np.array(gusts.sigma_kmh)
         bx, by, _ = scenario.world.bounds
         self._reference = np.array([[bx / 2, by / 2, self.params.reference_height]])
 
@@ -260,15 +267,10 @@ class GustyWind:
 
     def step(self, state: WindState, rng: np.random.Generator) -> None:
         """:func:`step_gust`, with its constants computed once."""
-        sigma = self.params.gusts.sigma_kmh
-        if sigma <= 0:
+        if self.params.gusts.sigma_kmh <= 0:
             return
-        noise = rng.standard_normal(2)
-        noise *= sigma
-        noise *= self._noise
-        gust = state.gust[:2]  # a view: updated in place
-        gust *= self._decay
-        gust += noise
+        noise = rng.standard_normal(2) * self._sigma * self._noise
+        state.gust[:2] = state.gust[:2] * self._decay + noise
 
     def __call__(self, positions: np.ndarray, t: int, state: WindState) -> np.ndarray:
         if type(self.model) is PowerLawWind:  # the built-in profile in one expression
