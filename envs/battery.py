@@ -63,5 +63,6 @@ class EnergyModel:
                  calm: np.ndarray | None = None) -> np.ndarray:
         """Energy (N,) of ``actions`` (N,) in ``wind_kmh`` (N, 3); ``calm``: :meth:`calm` of
         that wind, when already known."""
-        head = np.maximum(np.einsum("nc,nc->n", self._against[actions], wind_kmh), _ZERO)
+        against = self._against.take(actions, axis=0)
+        head = np.maximum(np.einsum("nc,nc->n", against, wind_kmh), _ZERO)
         return self._still[actions] + head + (self.calm(wind_kmh) if calm is None else calm)

@@ -197,7 +197,10 @@ class CollisionWorld:
         elif len(rows) < 2:
             return near
         if len(active) > 1:  # pairs of active UAVs whose moves may touch
-            mid = (start[rows] + end[rows]) * _HALF
+            if isinstance(rows, slice):
+                mid = (start + end) * _HALF
+            else:
+                mid = (start.take(rows, axis=0) + end.take(rows, axis=0)) * _HALF
             diff = mid[:, None, :] - mid[None, :, :]
             reach = half[rows]
             gap = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff)) - reach[:, None] - reach[None, :]
@@ -248,7 +251,7 @@ class CollisionWorld:
         which = self._in_reach(positions, which, max_range + self.radius)
         if not which:
             return dist, direction
-        at = (positions if len(which) == n else positions[which])[:, None]
+        at = (positions if len(which) == n else positions.take(which, axis=0))[:, None]
         gap = np.maximum(np.maximum(self._aabb_lo - at, at - self._aabb_hi), _ZERO)
         box2 = np.einsum("nmc,nmc->nm", gap, gap)  # squared lower bounds of the centre's
         box2[box2 >= (max_range + self.radius) ** 2] = np.inf  # distance to each obstacle

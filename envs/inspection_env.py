@@ -224,7 +224,7 @@ class InspectionEnv(ParallelEnv):
         everyone = len(live) == len(acting)
         idx = self._action_indices(actions, live)
         old, goal, goal_index = st.pos, st.goal, st.goal_index
-        shift = self._moves[idx] + st.drift  # finished UAVs: hover, no drift
+        shift = self._moves.take(idx, axis=0) + st.drift  # finished UAVs: hover, no drift
         used = self._energy(idx, st.wind_now, st.calm)
         if not everyone:
             used[~acting] = 0.0
@@ -232,7 +232,7 @@ class InspectionEnv(ParallelEnv):
         st.battery, empty = bat.drain(st.battery, used)
         st.energy = st.energy + used
         st.pos = new
-        st.last_offsets = kin.ACTION_OFFSETS[idx]  # finished UAVs are never observed again
+        st.last_offsets = kin.ACTION_OFFSETS.take(idx, axis=0)  # finished: never observed again
         st.t += 1
         crash = self._crashes(old, new, acting)
         target_d2 = self._target_d2(new)
@@ -269,11 +269,16 @@ class InspectionEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         return self._state
 
+    @property
+    def _st(self) -> _State:
+        """The episode's state, inside a step or a reset (where it always exists)."""
+        return self._state  # type: ignore[return-value]
+
     def _crashes(self, old: np.ndarray, new: np.ndarray,
                  acting: np.ndarray) -> np.ndarray | None:
         """(N,) crash code per UAV (index into CRASH_KINDS; NO_CRASH = none), or None when no
         UAV crashed."""
-        st, scn = self._require_state(), self.scenario
+        st, scn = self._st, self.scenario
         r = scn.uavs.radius
         kind = None
         outside = (new < r) | (new > self._bounds - r)
@@ -297,13 +302,13 @@ class InspectionEnv(ParallelEnv):
 
     def _target_d2(self, points: np.ndarray) -> np.ndarray:
         """(N, K) squared distances from ``points`` (N, 3) to the episode's targets."""
-        diff = points[:, None, :] - self._require_state().layout.targets[None]
+        diff = points[:, None, :] - self._st.layout.targets[None]
         return np.einsum("nkc,nkc->nk", diff, diff)
 
     def _distances(self, points: np.ndarray, goal: np.ndarray,
                    goal_index: np.ndarray) -> np.ndarray:
         """(N,) distance from each of ``points`` to its goal, as ``rewards.distance`` says."""
-        field = self._require_state().geodesic
+        field = self._st.geodesic
         if field is None:
             return _norm(goal - points)
         return field(points, goal_index)  # unit-cell moves: cells, like the straight line
@@ -312,7 +317,7 @@ class InspectionEnv(ParallelEnv):
                  target_d2) -> np.ndarray:
         """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time
         and energy costs."""
-        st, rw = self._require_state(), self.scenario.rewards
+        st, rw = self._st, self.scenario.rewards
         if st.geodesic is None:  # straight line: |goal - old| is known from the last sense
             d_old = st.goal_dist
             d_new = np.sqrt(target_d2[self._all_rows, goal_index])
@@ -337,7 +342,7 @@ class InspectionEnv(ParallelEnv):
         """Mark the targets within reach of the ``flying`` UAVs as reached, add their bonus to
         ``reward`` (N,); ``dist2`` (N, K): squared distances to every target; ``all_fly``:
         every UAV is flying. Whether any UAV reached a target."""
-        st, scn = self._require_state(), self.scenario
+        st, scn = self._st, self.scenario
         within = dist2 <= self._reach2
         if not all_fly:
             within &= flying[:, None]
@@ -362,7 +367,7 @@ class InspectionEnv(ParallelEnv):
 
     def _episode_ends(self, acting, crash, empty) -> np.ndarray:
         """Set outcomes of UAVs whose flight ended this step; (N,) bool of those UAVs."""
-        st, scn = self._require_state(), self.scenario
+        st, scn = self._st, self.scenario
         out = st.outcome
         open_ = acting & (out == 0)
         out[open_ & (crash != NO_CRASH)] = OUTCOME_CODE["crashed"]
@@ -381,7 +386,7 @@ class InspectionEnv(ParallelEnv):
     def _sense(self, target_d2: np.ndarray | None = None) -> None:
         """Wind, clearance and current goal at the new positions (used by obs and next step);
         ``target_d2``: squared distances (N, K) to the targets there, when already known."""
-        st, scn = self._require_state(), self.scenario
+        st, scn = self._st, self.scenario
         st.wind_now = wind = self._plant.wind(st.pos, st.t, st.wind)
         st.drift = wnd.drift(wind, scn.wind)
         if len(st.live) < len(st.pos):
@@ -397,7 +402,7 @@ class InspectionEnv(ParallelEnv):
     def _choose_targets(self, target_d2: np.ndarray) -> None:
         """Set each UAV's current target (``goal``, ``goal_index``): the nearest one not yet
         inspected; ``target_d2`` (N, K): squared distances to the targets."""
-        st = self._require_state()
+        st = self._st
         targets = st.layout.targets
         if len(targets) == 1:
             if st.t == 0:
@@ -411,11 +416,11 @@ class InspectionEnv(ParallelEnv):
             st.goal_index = target_d2.argmin(axis=1)
         else:
             st.goal_index = left[target_d2[:, left].argmin(axis=1)]
-        st.goal = targets[st.goal_index]
+        st.goal = targets.take(st.goal_index, axis=0)
 
     def _observations(self, rows: list[int] | None = None) -> np.ndarray:
         """Observations (len(rows), D) of the UAVs ``rows`` (default: all, in order)."""
-        st, scn = self._require_state(), self.scenario
+        st, scn = self._st, self.scenario
         everyone = rows is None or len(rows) == len(st.pos)
         delta = st.goal - st.pos
         # the raw values of the slices position … clearance_direction, every UAV at once
@@ -424,8 +429,8 @@ class InspectionEnv(ParallelEnv):
                                st.clearance_dir), axis=1)
         at = self._all_rows if everyone else np.asarray(rows)
         sensed = Sensed(
-            head=head if everyone else head[at],
-            positions=st.pos if everyone else st.pos[at], inside=st.inside,
+            head=head if everyone else head.take(at, axis=0),
+            positions=st.pos if everyone else st.pos.take(at, axis=0), inside=st.inside,
             # common mode: the one target stays to be reached by every UAV still flying
             targets_left=st.targets_left,
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
@@ -436,7 +441,7 @@ class InspectionEnv(ParallelEnv):
                        scn.sensing.neighbor_range)
 
     def _infos(self, which: list[int]) -> dict[str, dict[str, Any]]:
-        st = self._require_state()
+        st = self._st
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
@@ -453,7 +458,7 @@ class InspectionEnv(ParallelEnv):
         }
 
     def _pack(self, rows: list[int], reward: np.ndarray):
-        st = self._require_state()
+        st = self._st
         obs = self._observations(rows)
         names = self.possible_agents
         rew, out = reward.tolist(), st.outcome.tolist()

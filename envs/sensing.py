@@ -118,8 +118,10 @@ class OccupancySensor:
         m = len(values)
         ray_cols = np.concatenate((col[: 26 * ray_range].reshape(26, ray_range, 3),
                                    np.full((26, 1, 3), m)), axis=1).reshape(-1, 3)
-        cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (26 (R + 1) + 26, 3)
-        self._cols = tuple(np.ascontiguousarray(cols[:, c]) for c in range(3))
+        cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (P, 3), P = 26 (R + 2)
+        # columns into a UAV's table (3, M + 1) raveled: x columns, then y, then z
+        self._cols = (cols + np.arange(3) * (m + 1)).T.ravel()  # (3 P,)
+        self._n_samples = len(cols)
         self._strides = np.array([[blocked.shape[1] * blocked.shape[2]], [blocked.shape[2]],
                                   [1.0]])
         self._limit = (np.asarray(blocked.shape, dtype=float) - 1)[:, None]  # (3, 1)
@@ -150,8 +152,8 @@ class OccupancySensor:
             cells = np.minimum(np.maximum(cells, _ZERO), self._limit)
         table = np.zeros((n, 3, m + 1), dtype=np.intp)  # column m stays 0: a padded cell
         table[:, :, :m] = cells * self._strides
-        c0, c1, c2 = self._cols
-        return self._flat[table[:, 0, c0] + table[:, 1, c1] + table[:, 2, c2]]
+        per_axis = table.reshape(n, -1).take(self._cols, axis=1).reshape(n, 3, self._n_samples)
+        return self._flat.take(per_axis[:, 0] + per_axis[:, 1] + per_axis[:, 2])
 
 
 def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
@@ -165,7 +167,8 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     others = alive.nonzero()[0]  # candidates, in index order
     if k == 0 or len(others) == 0:
         return out.reshape(n, 4 * k)
-    diff = positions[None, others, :] - positions[rows, None, :]  # [i, j] = p_others[j] - p_i
+    # [i, j] = p_others[j] - p_rows[i]
+    diff = positions.take(others, axis=0)[None, :, :] - positions.take(rows, axis=0)[:, None, :]
     dist2 = np.einsum("ijc,ijc->ij", diff, diff)
     dist2[rows[:, None] == others[None, :]] = np.inf  # itself
     order = np.argsort(dist2, axis=1, kind="stable")[:, :k]  # nearest first, ties by index
