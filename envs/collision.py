@@ -52,8 +52,10 @@ def _towards_obstacle(p: list[float], nearest) -> tuple[float, float, float]:
     """Unit vector from ``p`` to the obstacle's nearest point: of FCL's two nearest points,
     the obstacle's is the one off the sensing sphere's surface (the farther from ``p``)."""
     best, best_d2 = (0.0, 0.0, 0.0), -1.0
+    px, py, pz = p
     for q in nearest:
-        v = (q[0] - p[0], q[1] - p[1], q[2] - p[2])
+        qx, qy, qz = q.tolist()  # Python floats: cheaper arithmetic than numpy scalars
+        v = (qx - px, qy - py, qz - pz)
         d2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
         if d2 > best_d2:
             best, best_d2 = v, d2
@@ -181,7 +183,7 @@ class CollisionWorld:
         bounds, see the module docstring; True wherever the bounds cannot tell)."""
         lookup = self._cells
         delta = end - start
-        half = np.sqrt(np.einsum("nc,nc->n", delta, delta)) * _HALF
+        half = np.sqrt(np.vecdot(delta, delta)) * _HALF  # bounds only: the margin covers
         last = self._last  # a step starts where the last one ended: reuse that lookup
         if last is not None and last[0] is start:
             at_start = last[2]
@@ -203,9 +205,11 @@ class CollisionWorld:
                 mid = (start.take(rows, axis=0) + end.take(rows, axis=0)) * _HALF
             diff = mid[:, None, :] - mid[None, :, :]
             reach = half[rows]
-            gap = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff)) - reach[:, None] - reach[None, :]
+            gap = np.sqrt(np.vecdot(diff, diff)) - reach[:, None] - reach[None, :]
             # a move is always "close" to itself (gap -2 reach): another makes it 2 or more
-            near[rows] |= np.count_nonzero(gap <= self._near_uav, axis=1) > 1
+            pair = (gap <= self._near_uav).sum(axis=1) > 1
+            if pair.any():
+                near[rows] |= pair
         return near
 
     def hits_obstacles(self) -> np.ndarray:
@@ -253,7 +257,7 @@ class CollisionWorld:
             return dist, direction
         at = (positions if len(which) == n else positions.take(which, axis=0))[:, None]
         gap = np.maximum(np.maximum(self._aabb_lo - at, at - self._aabb_hi), _ZERO)
-        box2 = np.einsum("nmc,nmc->nm", gap, gap)  # squared lower bounds of the centre's
+        box2 = np.vecdot(gap, gap)  # squared lower bounds of the centre's
         box2[box2 >= (max_range + self.radius) ** 2] = np.inf  # distance to each obstacle
         order = np.argsort(box2, axis=1).tolist()  # per UAV, nearest box first
         bounds2, pos = box2.tolist(), positions.tolist()

@@ -27,6 +27,7 @@ OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still fly
 CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds")
 CRASH_CODE = {name: i for i, name in enumerate(CRASH_KINDS) if name}  # 0 = no crash
 NO_CRASH = 0
+_REACHED, _CRASHED, _EMPTY, _TIMEOUT = (OUTCOME_CODE[k] for k in OUTCOMES)
 
 
 def outcome_name(code: int) -> str | None:
@@ -445,7 +446,7 @@ class InspectionEnv(ParallelEnv):
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
-        reached, crashed, empty, timeout = (OUTCOME_CODE[k] for k in OUTCOMES)
+        reached, crashed, empty, timeout = _REACHED, _CRASHED, _EMPTY, _TIMEOUT
         return {
             self.possible_agents[i]: {
                 "outcome": outcome[i], "crash": crash[i],
@@ -464,7 +465,7 @@ class InspectionEnv(ParallelEnv):
         rew, out = reward.tolist(), st.outcome.tolist()
         terminal = OUTCOME_CODE["timeout"]
         result = (
-            {names[i]: row for i, row in zip(rows, obs, strict=True)},
+            dict(zip([names[i] for i in rows], obs, strict=True)),
             {names[i]: rew[i] for i in rows},
             {names[i]: out[i] != 0 and out[i] != terminal for i in rows},
             {names[i]: out[i] == terminal for i in rows},

@@ -27,7 +27,6 @@ time                 1     fraction of the step limit used
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -167,26 +166,18 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     others = alive.nonzero()[0]  # candidates, in index order
     if k == 0 or len(others) == 0:
         return out.reshape(n, 4 * k)
-    # [i, j] = p_others[j] - p_rows[i]
-    diff = positions.take(others, axis=0)[None, :, :] - positions.take(rows, axis=0)[:, None, :]
+    candidates, observers = positions.take(others, axis=0), positions.take(rows, axis=0)
+    diff = candidates[None, :, :] - observers[:, None, :]  # [i, j] = p_others[j] - p_rows[i]
     dist2 = np.einsum("ijc,ijc->ij", diff, diff)
     dist2[rows[:, None] == others[None, :]] = np.inf  # itself
     order = np.argsort(dist2, axis=1, kind="stable")[:, :k]  # nearest first, ties by index
-    at = _row_index(n)
-    present = np.isfinite(dist2[at, order])
     m = order.shape[1]  # fewer than k candidates: the rest stays absent (zeros)
-    # the only absent candidate is the UAV itself: its offset is 0 anyway
-    out[:, :m, :3] = np.minimum(np.maximum(diff[at, order] * (1.0 / scale), _MINUS_ONE), _ONE)
-    out[:, :m, 3] = present
+    # the only candidate that is not a neighbour is the UAV itself (offset 0 anyway)
+    offs = candidates.take(order, axis=0) - observers[:, None, :]
+    out[:, :m, :3] = np.minimum(np.maximum(offs * (1.0 / scale), _MINUS_ONE), _ONE)
+    out[:, :m, 3] = others.take(order) != rows[:, None]
     return out.reshape(n, 4 * k)
 
-
-@functools.lru_cache(maxsize=256)
-def _row_index(n: int) -> np.ndarray:
-    """``arange(n)[:, None]``, read-only and shared."""
-    at = np.arange(n)[:, None]
-    at.setflags(write=False)
-    return at
 
 
 def head_affine(bounds: np.ndarray, capacity: float,
