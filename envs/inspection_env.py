@@ -293,7 +293,7 @@ class InspectionEnv(ParallelEnv):
                 kind[acting & (new[:, 2] < r)] = CRASH_CODE["ground"]
         world = st.collisions
         if not world.sweep(old, new, acting, inside=everywhere_inside):
-                return kind
+            return kind  # nothing can touch: only the world's bounds can have ended a flight
         if kind is None:
             kind = np.zeros(len(new), dtype=np.int64)
         if scn.uavs.mutual_collisions and len(new) > 1:
