@@ -247,13 +247,12 @@ class CollisionWorld:
         ``max_range``, and the unit direction (N, 3) towards it (zero when out of range);
         ``live``: the indices where ``active`` is True, when already known."""
         n = len(positions)
+        which = active.nonzero()[0].tolist() if live is None else live
+        if self._obstacle_objs and which:
+            which = self._in_reach(positions, which, max_range + self.radius)
         dist = np.array([max_range] * n)
         direction = np.zeros((n, 3))
-        which = active.nonzero()[0].tolist() if live is None else live
         if not self._obstacle_objs or not which:
-            return dist, direction
-        which = self._in_reach(positions, which, max_range + self.radius)
-        if not which:
             return dist, direction
         at = (positions if len(which) == n else positions.take(which, axis=0))[:, None]
         gap = np.maximum(np.maximum(self._aabb_lo - at, at - self._aabb_hi), _ZERO)
@@ -288,7 +287,9 @@ class CollisionWorld:
         cells = last[1] if last is not None and last[0] is positions else None
         if cells is None:
             cells = self._cells.cells(positions)
-        near = self._sensing[1][cells].tolist()
+        near = self._sensing[1].take(cells).tolist()
+        if len(which) == len(near):
+            return [i for i, yes in enumerate(near) if yes]
         return [i for i in which if near[i]]
 
     def _nearest(self, i: int, position: np.ndarray, cols: list[int],

@@ -168,6 +168,8 @@ class InspectionEnv(ParallelEnv):
         self._reach2 = np.array(scn.targets.radius**2)
         self._moves = kin.ACTION_OFFSETS * scn.uavs.step  # (27, 3) commanded displacement
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
+        self._low, self._high = np.array(scn.uavs.radius), self._bounds - scn.uavs.radius
+        self._drift_gain = np.array(scn.wind.drift_gain)  # cells of drift per km/h
         self._head_affine = head_affine(self._bounds, scn.battery.capacity,
                                         scn.sensing.clearance_range)
         self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
@@ -280,9 +282,8 @@ class InspectionEnv(ParallelEnv):
         """(N,) crash code per UAV (index into CRASH_KINDS; NO_CRASH = none), or None when no
         UAV crashed."""
         st, scn = self._st, self.scenario
-        r = scn.uavs.radius
         kind = None
-        outside = (new < r) | (new > self._bounds - r)
+        outside = (new < self._low) | (new > self._high)
         everywhere_inside = st.inside = not outside.any()  # one reduction on the common path
         if not everywhere_inside:  # some UAV is out (maybe one that crashed out before)
             gone = acting & outside.any(axis=1)
@@ -290,7 +291,7 @@ class InspectionEnv(ParallelEnv):
             if not st.inside:
                 kind = np.zeros(len(new), dtype=np.int64)
                 kind[gone] = CRASH_CODE["out_of_bounds"]
-                kind[acting & (new[:, 2] < r)] = CRASH_CODE["ground"]
+                kind[acting & (new[:, 2] < self._low)] = CRASH_CODE["ground"]
         world = st.collisions
         if not world.sweep(old, new, acting, inside=everywhere_inside):
             return kind  # nothing can touch: only the world's bounds can have ended a flight
@@ -389,7 +390,7 @@ class InspectionEnv(ParallelEnv):
         ``target_d2``: squared distances (N, K) to the targets there, when already known."""
         st, scn = self._st, self.scenario
         st.wind_now = wind = self._plant.wind(st.pos, st.t, st.wind)
-        st.drift = wnd.drift(wind, scn.wind)
+        st.drift = wind * self._drift_gain  # = wnd.drift(wind, scn.wind)
         if len(st.live) < len(st.pos):
             st.drift[~st.alive] = 0.0
         st.calm = self._energy.calm(wind)
@@ -463,12 +464,12 @@ class InspectionEnv(ParallelEnv):
         obs = self._observations(rows)
         names = self.possible_agents
         rew, out = reward.tolist(), st.outcome.tolist()
-        terminal = OUTCOME_CODE["timeout"]
+        keys = [names[i] for i in rows]
         result = (
-            dict(zip([names[i] for i in rows], obs, strict=True)),
-            {names[i]: rew[i] for i in rows},
-            {names[i]: out[i] != 0 and out[i] != terminal for i in rows},
-            {names[i]: out[i] == terminal for i in rows},
+            dict(zip(keys, obs, strict=True)),
+            {a: rew[i] for a, i in zip(keys, rows, strict=True)},
+            {a: out[i] != 0 and out[i] != _TIMEOUT for a, i in zip(keys, rows, strict=True)},
+            {a: out[i] == _TIMEOUT for a, i in zip(keys, rows, strict=True)},
             self._infos(rows),
         )
         if len(self.agents) != len(st.live):

@@ -210,6 +210,5 @@ def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor,
     if layout.k:
         obs[:, sl["neighbors"]] = neighbor_features(s.fleet, s.fleet_alive, layout.k,
                                                     neighbor_range, s.rows)
-    obs[:, sl["targets_left"].start] = s.targets_left
-    obs[:, sl["time"].start] = s.time_frac
+    obs[:, sl["targets_left"].start :] = (s.targets_left, s.time_frac)  # the last two slices
     return obs
