@@ -69,9 +69,9 @@ class _CellLookup:
     """Flat indices of the unit cells holding points, into the clearance grid (``grid.dist``
     raveled, no copy), and what the grid and a sensing mask read there.
 
-    Points outside the world are clamped to its border cells: such a UAV has left the world
-    or hit the ground this step (a crash by itself), so what the filters read for it does
-    not matter."""
+    The ends of the moves are looked up without clamping: a point outside the world gets an
+    arbitrary cell (reads use ``take(mode="clip")``), which does not matter, since such a
+    UAV has left the world this step (a crash by itself) or finished before."""
 
     def __init__(self, grid: ClearanceGrid) -> None:
         shape = grid.dist.shape
@@ -80,11 +80,11 @@ class _CellLookup:
         self._strides = np.array([shape[1] * shape[2], shape[2], 1.0])
         self._top = np.asarray(shape, dtype=float) - 1.0
 
-    def cells(self, points: np.ndarray, inside: bool = False) -> np.ndarray:
-        """(M,) flat cell index of each point (M, 3); ``inside``: every point lies in the
-        world (skips the clamping)."""
+    def cells(self, points: np.ndarray, clamp: bool = True) -> np.ndarray:
+        """(M,) flat cell index of each point (M, 3); ``clamp=False``: the index of a point
+        outside the world is meaningless (see the class docstring)."""
         cells = np.floor(points)
-        if not inside:
+        if clamp:
             cells = np.minimum(np.maximum(cells, _ZERO), self._top)
         return (cells @ self._strides).astype(np.intp)
 
@@ -145,14 +145,13 @@ class CollisionWorld:
                                                  enable_signed_distance=True)
 
     # -------------------------------------------------------------- swept volumes
-    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
-              inside: bool = False) -> bool:
+    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> bool:
         """Place each active UAV's capsule over its move ``start`` -> ``end`` (N, 3), where
-        it can touch something (see the module docstring); park the others. ``inside``: every
-        ``end`` lies in the world. Whether any capsule is placed (else nothing can touch)."""
+        it can touch something (see the module docstring); park the others. Whether any
+        capsule is placed (else nothing can touch)."""
         needed = active
         if self._cells is not None:
-            needed = active & self._may_touch(start, end, active, inside)
+            needed = active & self._may_touch(start, end, active)
         change = needed | self._placed
         if not change.any():
             return False
@@ -177,8 +176,7 @@ class CollisionWorld:
         self._uavs.update()
         return self._n_placed > 0
 
-    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
-                   inside: bool = False) -> np.ndarray:
+    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> np.ndarray:
         """(N,) bool: the move may touch an obstacle or another active UAV's move (exact
         bounds, see the module docstring; True wherever the bounds cannot tell)."""
         lookup = self._cells
@@ -189,8 +187,8 @@ class CollisionWorld:
             at_start = last[2]
         else:
             at_start = lookup.dist[lookup.cells(start)]
-        cells = lookup.cells(end, inside)
-        at_end = lookup.dist[cells]
+        cells = lookup.cells(end, clamp=False)
+        at_end = lookup.dist.take(cells, mode="clip")
         self._last = (end, cells, at_end)
         near = np.minimum(at_start, at_end) - half <= self._near_obstacle
         rows = active.nonzero()[0]
@@ -287,7 +285,7 @@ class CollisionWorld:
         cells = last[1] if last is not None and last[0] is positions else None
         if cells is None:
             cells = self._cells.cells(positions)
-        near = self._sensing[1].take(cells).tolist()
+        near = self._sensing[1].take(cells, mode="clip").tolist()
         if len(which) == len(near):
             return [i for i, yes in enumerate(near) if yes]
         return [i for i in which if near[i]]

@@ -69,6 +69,8 @@ class _State:
     occupancy: OccupancySensor
     geodesic: GeodesicField | None  # rewards.distance: geodesic
     live: list[int] = field(default_factory=list)  # indices of the UAVs still flying
+    flying: np.ndarray | None = None  # (N,) 1.0 where still flying, else 0.0
+    drift_gain: np.ndarray | None = None  # (N, 1) wind.drift_gain where flying, else 0.0
     drift: np.ndarray | None = None  # (N, 3) wind drift of the next step (0 once finished)
     calm: np.ndarray | None = None  # (N,) the wind's energy term of the next step
     goal_dist: np.ndarray | None = None  # (N,) straight-line distance to the goal now
@@ -212,7 +214,7 @@ class InspectionEnv(ParallelEnv):
                       if scn.rewards.distance == "geodesic" else None),
         )
         st.paths = [[p] for p in st.pos.tolist()]
-        st.live = list(range(n))
+        self._set_live(st)
         self._state = st
         self.agents = list(self.possible_agents)
         self._sense()
@@ -230,7 +232,7 @@ class InspectionEnv(ParallelEnv):
         shift = self._moves.take(idx, axis=0) + st.drift  # finished UAVs: hover, no drift
         used = self._energy(idx, st.wind_now, st.calm)
         if not everyone:
-            used[~acting] = 0.0
+            used = used * st.flying  # 0 for finished UAVs
         new = old + shift
         st.battery, empty = bat.drain(st.battery, used)
         st.energy = st.energy + used
@@ -284,16 +286,15 @@ class InspectionEnv(ParallelEnv):
         st, scn = self._st, self.scenario
         kind = None
         outside = (new < self._low) | (new > self._high)
-        everywhere_inside = st.inside = not outside.any()  # one reduction on the common path
-        if not everywhere_inside:  # some UAV is out (maybe one that crashed out before)
-            gone = acting & outside.any(axis=1)
-            st.inside = not gone.any()  # every acting UAV is in the world
-            if not st.inside:
-                kind = np.zeros(len(new), dtype=np.int64)
-                kind[gone] = CRASH_CODE["out_of_bounds"]
-                kind[acting & (new[:, 2] < self._low)] = CRASH_CODE["ground"]
+        if len(st.live) < len(new):  # finished UAVs stay where they ended, maybe outside
+            outside = outside & acting[:, None]
+        st.inside = not outside.any()  # one reduction on the common path
+        if not st.inside:
+            kind = np.zeros(len(new), dtype=np.int64)
+            kind[outside.any(axis=1)] = CRASH_CODE["out_of_bounds"]
+            kind[acting & (new[:, 2] < self._low)] = CRASH_CODE["ground"]
         world = st.collisions
-        if not world.sweep(old, new, acting, inside=everywhere_inside):
+        if not world.sweep(old, new, acting):
             return kind  # nothing can touch: only the world's bounds can have ended a flight
         if kind is None:
             kind = np.zeros(len(new), dtype=np.int64)
@@ -336,7 +337,7 @@ class InspectionEnv(ParallelEnv):
         if rw.energy:
             reward += rw.energy * used
         if len(st.live) < len(acting):
-            reward[~acting] = 0.0
+            reward = reward * st.flying  # 0 for finished UAVs
         return reward
 
     def _arrivals(self, flying: np.ndarray, dist2: np.ndarray, reward: np.ndarray,
@@ -381,8 +382,14 @@ class InspectionEnv(ParallelEnv):
             out[acting & (out == 0)] = OUTCOME_CODE["timeout"]
         ended = acting & (out != 0)
         st.alive = acting & ~ended
-        st.live = st.alive.nonzero()[0].tolist()
+        self._set_live(st)
         return ended
+
+    def _set_live(self, st: _State) -> None:
+        """Who still flies, in the forms the step uses (``st.alive`` is set)."""
+        st.live = st.alive.nonzero()[0].tolist()
+        st.flying = st.alive.astype(float)
+        st.drift_gain = self._drift_gain * st.flying[:, None]
 
     # ---------------------------------------------------------------- sensing
     def _sense(self, target_d2: np.ndarray | None = None) -> None:
@@ -390,9 +397,7 @@ class InspectionEnv(ParallelEnv):
         ``target_d2``: squared distances (N, K) to the targets there, when already known."""
         st, scn = self._st, self.scenario
         st.wind_now = wind = self._plant.wind(st.pos, st.t, st.wind)
-        st.drift = wind * self._drift_gain  # = wnd.drift(wind, scn.wind)
-        if len(st.live) < len(st.pos):
-            st.drift[~st.alive] = 0.0
+        st.drift = wind * st.drift_gain  # = wnd.drift(wind, scn.wind); 0 once finished
         st.calm = self._energy.calm(wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
             st.pos, st.alive, scn.sensing.clearance_range, live=st.live)
