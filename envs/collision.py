@@ -69,9 +69,9 @@ class _CellLookup:
     """Flat indices of the unit cells holding points, into the clearance grid (``grid.dist``
     raveled, no copy), and what the grid and a sensing mask read there.
 
-    The ends of the moves are looked up without clamping: a point outside the world gets an
-    arbitrary cell (reads use ``take(mode="clip")``), which does not matter, since such a
-    UAV has left the world this step (a crash by itself) or finished before."""
+    Outside the world the clearance reads ``-inf`` (no bound: ask FCL). A caller that knows
+    every point that matters is in the world skips that check (``inside``): the others get an
+    arbitrary cell (reads use ``take(mode="clip")``)."""
 
     def __init__(self, grid: ClearanceGrid) -> None:
         shape = grid.dist.shape
@@ -81,12 +81,24 @@ class _CellLookup:
         self._top = np.asarray(shape, dtype=float) - 1.0
 
     def cells(self, points: np.ndarray, clamp: bool = True) -> np.ndarray:
-        """(M,) flat cell index of each point (M, 3); ``clamp=False``: the index of a point
-        outside the world is meaningless (see the class docstring)."""
+        """(M,) flat cell index of each point (M, 3), clamped into the world (``clamp=False``:
+        the index of a point outside the world is meaningless)."""
         cells = np.floor(points)
         if clamp:
             cells = np.minimum(np.maximum(cells, _ZERO), self._top)
         return (cells @ self._strides).astype(np.intp)
+
+    def clearance(self, points: np.ndarray, inside: bool = False) -> tuple[np.ndarray,
+                                                                         np.ndarray]:
+        """Flat cells (M,) of ``points`` (M, 3) and the clearance there (``-inf`` outside the
+        world); ``inside``: only the points in the world matter (see the class docstring)."""
+        if inside:
+            cells = self.cells(points, clamp=False)
+            return cells, self.dist.take(cells, mode="clip")
+        floor = np.floor(points)
+        out = ((floor < _ZERO) | (floor > self._top)).any(axis=1)
+        cells = self.cells(points)
+        return cells, np.where(out, -np.inf, self.dist.take(cells))
 
 
 def _sensing_mask(shape: tuple[int, int, int], lo: np.ndarray, hi: np.ndarray,
@@ -145,13 +157,15 @@ class CollisionWorld:
                                                  enable_signed_distance=True)
 
     # -------------------------------------------------------------- swept volumes
-    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> bool:
+    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
+              inside: bool = False) -> bool:
         """Place each active UAV's capsule over its move ``start`` -> ``end`` (N, 3), where
-        it can touch something (see the module docstring); park the others. Whether any
-        capsule is placed (else nothing can touch)."""
+        it can touch something (see the module docstring); park the others. ``inside``: every
+        active UAV's move ends in the world (the lookups skip that check). Whether any capsule
+        is placed (else nothing can touch)."""
         needed = active
         if self._cells is not None:
-            needed = active & self._may_touch(start, end, active)
+            needed = active & self._may_touch(start, end, active, inside)
         change = needed | self._placed
         if not change.any():
             return False
@@ -176,19 +190,17 @@ class CollisionWorld:
         self._uavs.update()
         return self._n_placed > 0
 
-    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray) -> np.ndarray:
+    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
+                   inside: bool = False) -> np.ndarray:
         """(N,) bool: the move may touch an obstacle or another active UAV's move (exact
         bounds, see the module docstring; True wherever the bounds cannot tell)."""
         lookup = self._cells
         delta = end - start
         half = np.sqrt(np.vecdot(delta, delta)) * _HALF  # bounds only: the margin covers
         last = self._last  # a step starts where the last one ended: reuse that lookup
-        if last is not None and last[0] is start:
-            at_start = last[2]
-        else:
-            at_start = lookup.dist[lookup.cells(start)]
-        cells = lookup.cells(end, clamp=False)
-        at_end = lookup.dist.take(cells, mode="clip")
+        reuse = last is not None and last[0] is start
+        at_start = last[2] if reuse else lookup.clearance(start)[1]
+        cells, at_end = lookup.clearance(end, inside)
         self._last = (end, cells, at_end)
         near = np.minimum(at_start, at_end) - half <= self._near_obstacle
         rows = active.nonzero()[0]

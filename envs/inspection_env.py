@@ -294,7 +294,7 @@ class InspectionEnv(ParallelEnv):
             kind[outside.any(axis=1)] = CRASH_CODE["out_of_bounds"]
             kind[acting & (new[:, 2] < self._low)] = CRASH_CODE["ground"]
         world = st.collisions
-        if not world.sweep(old, new, acting):
+        if not world.sweep(old, new, acting, inside=st.inside):
             return kind  # nothing can touch: only the world's bounds can have ended a flight
         if kind is None:
             kind = np.zeros(len(new), dtype=np.int64)
