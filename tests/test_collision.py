@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fleet.envs import InspectionEnv
+from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
 from tests.conftest import SCENARIO_DIR
 
@@ -98,3 +99,19 @@ def test_clearance_equals_fcl_distance_to_the_whole_obstacle_manager(name: str,
                 assert np.linalg.norm(direction[i]) == pytest.approx(1.0)
             capped += expect == max_range
     assert in_range > 50 and band > 10 and capped > 5  # near, at the edge of range, beyond
+
+
+def test_filtered_sweep_is_exact_for_moves_that_leave_the_world():
+    """A wall standing across the world's edge: moves that end outside the world through it
+    touch it, and moves beside it do not, with the filter as with plain FCL."""
+    bounds = (20.0, 20.0, 10.0)
+    wall = geo.box((0.0, 10.0, 5.0), (2.0, 6.0, 10.0))  # x -1..1: half outside the world
+    grid = geo.rasterise([wall], bounds, cap=3.0)
+    filtered = CollisionWorld([wall], 1, RADIUS, grid)
+    plain = CollisionWorld([wall], 1, RADIUS)
+    one = np.array([True])
+    for y, hits in ((10.5, True), (17.5, False)):
+        start, end = np.array([[2.5, y, 5.5]]), np.array([[-1.5, y, 5.5]])
+        for world in (filtered, plain):
+            world.sweep(start, end, one)
+            assert world.hits_obstacles()[0] == hits
