@@ -266,13 +266,17 @@ class CollisionWorld:
             return dist, direction
         at = (positions if len(which) == n else positions.take(which, axis=0))[:, None]
         gap = np.maximum(np.maximum(self._aabb_lo - at, at - self._aabb_hi), _ZERO)
-        box2 = np.vecdot(gap, gap)  # squared lower bounds of the centre's
-        box2[box2 >= (max_range + self.radius) ** 2] = np.inf  # distance to each obstacle
-        order = np.argsort(box2, axis=1).tolist()  # per UAV, nearest box first
-        bounds2, pos = box2.tolist(), positions.tolist()
+        box2 = np.vecdot(gap, gap)  # squared lower bounds of the centre's distance to each box
+        rows, cols = (box2 < (max_range + self.radius) ** 2).nonzero()
+        candidates: dict[int, list[tuple[float, int]]] = {}  # UAV -> [(bound², obstacle)]
+        for r, j, b2 in zip(rows.tolist(), cols.tolist(), box2[rows, cols].tolist(),
+                            strict=True):
+            candidates.setdefault(which[r], []).append((b2, j))
+        pos = positions.tolist()
         seen, towards = [], []
-        for i, cols, b2 in zip(which, order, bounds2, strict=True):
-            found = self._nearest(i, positions[i], cols, b2)
+        for i, boxes in candidates.items():
+            boxes.sort()  # nearest box first
+            found = self._nearest(i, positions[i], boxes)
             if found is not None and found[0] < max_range:
                 d, result, j = found
                 dist[i] = max(d, 0.0)
@@ -302,18 +306,15 @@ class CollisionWorld:
             return [i for i, yes in enumerate(near) if yes]
         return [i for i in which if near[i]]
 
-    def _nearest(self, i: int, position: np.ndarray, cols: list[int],
-                 bounds2: list[float]) -> tuple[float, fcl.DistanceResult, int] | None:
+    def _nearest(self, i: int, position: np.ndarray,
+                 boxes: list[tuple[float, int]]) -> tuple[float, fcl.DistanceResult, int] | None:
         """FCL distance from UAV ``i``'s sphere at ``position`` to the nearest obstacle, trying
-        ``cols`` in order of their squared lower bounds ``bounds2`` (inf: out of range)."""
+        ``boxes`` (squared lower bound, obstacle) in order, nearest first."""
         found = None
         obj = self._spheres[i]
-        for j in cols:
-            b2 = bounds2[j]
-            if b2 == math.inf:
-                break  # this box and every later one are out of range
+        for b2, j in boxes:
             if found is not None and math.sqrt(b2) - self.radius >= found[0]:
-                break  # farther than the distance found
+                break  # this box and every later one are farther than the distance found
             if found is None:
                 obj.setTranslation(position)
             result = fcl.DistanceResult()
