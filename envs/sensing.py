@@ -38,8 +38,8 @@ from .kinematics import ACTION_OFFSETS, HOVER
 LOCAL_SCALE = 8.0
 WIND_SCALE_KMH = 60.0
 NEIGHBOR_OFFSETS = np.delete(ACTION_OFFSETS, HOVER, axis=0)  # (26, 3)
-_ZERO = np.array(0.0)  # 0-d constants: faster than Python floats in ufuncs on small arrays
-_ONE, _MINUS_ONE = np.array(1.0), np.array(-1.0)
+_ONE, _MINUS_ONE = np.array(1.0), np.array(-1.0)  # 0-d: faster than Python floats in ufuncs
+_FAR = 1.0e9  # a coordinate far outside any plant (see OccupancySensor)
 
 
 @dataclass(frozen=True)
@@ -111,10 +111,12 @@ class OccupancySensor:
         rays = (unit[:, None, :] * reach[None, :, None]).reshape(-1, 3)  # (26 R, 3)
         points = np.concatenate((rays, NEIGHBOR_OFFSETS * step))  # (26 R + 26, 3)
         values = np.unique(points)  # (M,) distinct coordinates
-        self._values = values + pad  # padded cell index = floor(p + value)
-        col = np.searchsorted(values, points)  # (P, 3) columns into the per-axis table
-        # ray samples, then one "always blocked" sample per ray (column M: the padded corner)
         m = len(values)
+        # padded cell index = floor(p + value); column M is far below the array: a sample
+        # there has a negative flat index, which the clipped read turns into the blocked
+        # padded corner (one such "always blocked" sample ends each ray)
+        self._values = np.append(values + pad, -_FAR)
+        col = np.searchsorted(values, points)  # (P, 3) columns into the per-axis table
         ray_cols = np.concatenate((col[: 26 * ray_range].reshape(26, ray_range, 3),
                                    np.full((26, 1, 3), m)), axis=1).reshape(-1, 3)
         cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (P, 3), P = 26 (R + 2)
@@ -123,7 +125,10 @@ class OccupancySensor:
         self._n_samples = len(cols)
         self._strides = np.array([[blocked.shape[1] * blocked.shape[2]], [blocked.shape[2]],
                                   [1.0]])
-        self._limit = (np.asarray(blocked.shape, dtype=float) - 1)[:, None]  # (3, 1)
+        # clamping (UAVs outside the world) keeps column M far below
+        self._low = np.append(np.zeros(m), -np.inf)
+        self._high = (np.asarray(blocked.shape, dtype=float) - 1)[:, None] + np.append(
+            np.zeros(m), np.inf)  # (3, M + 1)
 
     def sense(self, positions: np.ndarray,
               inside: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -145,14 +150,14 @@ class OccupancySensor:
 
     def _blocked(self, positions: np.ndarray, inside: bool = False) -> np.ndarray:
         """(N, P) bool: whether the cell holding each sample point is blocked."""
-        n, m = len(positions), len(self._values)
-        cells = np.floor(positions[:, :, None] + self._values)  # (N, 3, M) padded cell index
+        n = len(positions)
+        cells = np.floor(positions[:, :, None] + self._values)  # (N, 3, M + 1)
         if not inside:  # far outside: still a padded (blocked) cell
-            cells = np.minimum(np.maximum(cells, _ZERO), self._limit)
-        table = np.zeros((n, 3, m + 1), dtype=np.intp)  # column m stays 0: a padded cell
-        table[:, :, :m] = cells * self._strides
-        per_axis = table.reshape(n, -1).take(self._cols, axis=1).reshape(n, 3, self._n_samples)
-        return self._flat.take(per_axis[:, 0] + per_axis[:, 1] + per_axis[:, 2])
+            cells = np.minimum(np.maximum(cells, self._low), self._high)
+        table = (cells * self._strides).reshape(n, -1)  # exact: integers below 2**53
+        per_axis = table.take(self._cols, axis=1).reshape(n, 3, self._n_samples)
+        flat = (per_axis[:, 0] + per_axis[:, 1] + per_axis[:, 2]).astype(np.intp)
+        return self._flat.take(flat, mode="clip")
 
 
 def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
