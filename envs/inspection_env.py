@@ -69,7 +69,7 @@ class _State:
     occupancy: OccupancySensor
     geodesic: GeodesicField | None  # rewards.distance: geodesic
     live: list[int] = field(default_factory=list)  # indices of the UAVs still flying
-    flying: np.ndarray | None = None  # (N,) 1.0 where still flying, else 0.0
+    live_factor: np.ndarray | None = None  # (N,) 1.0 where still flying, else 0.0
     drift_gain: np.ndarray | None = None  # (N, 1) wind.drift_gain where flying, else 0.0
     drift: np.ndarray | None = None  # (N, 3) wind drift of the next step (0 once finished)
     calm: np.ndarray | None = None  # (N,) the wind's energy term of the next step
@@ -168,7 +168,7 @@ class InspectionEnv(ParallelEnv):
         self._climb, self._progress = np.array(rw.climb_weight), np.array(rw.target_weight)
         self._step_cost = np.array(rw.step)
         self._reach2 = np.array(scn.targets.radius**2)
-        self._moves = kin.ACTION_OFFSETS * scn.uavs.step  # (27, 3) commanded displacement
+        self._moves = kin.commanded_moves(np.arange(kin.N_ACTIONS), scn.uavs.step)  # (27, 3)
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._low, self._high = np.array(scn.uavs.radius), self._bounds - scn.uavs.radius
         self._drift_gain = np.array(scn.wind.drift_gain)  # cells of drift per km/h
@@ -229,11 +229,10 @@ class InspectionEnv(ParallelEnv):
         everyone = len(live) == len(acting)
         idx = self._action_indices(actions, live)
         old, goal, goal_index = st.pos, st.goal, st.goal_index
-        shift = self._moves.take(idx, axis=0) + st.drift  # finished UAVs: hover, no drift
         used = self._energy(idx, st.wind_now, st.calm)
         if not everyone:
-            used = used * st.flying  # 0 for finished UAVs
-        new = old + shift
+            used = used * st.live_factor  # 0 for finished UAVs
+        new = kin.move(old, self._moves.take(idx, axis=0), st.drift)  # finished: no drift
         st.battery, empty = bat.drain(st.battery, used)
         st.energy = st.energy + used
         st.pos = new
@@ -337,7 +336,7 @@ class InspectionEnv(ParallelEnv):
         if rw.energy:
             reward += rw.energy * used
         if len(st.live) < len(acting):
-            reward = reward * st.flying  # 0 for finished UAVs
+            reward = reward * st.live_factor  # 0 for finished UAVs
         return reward
 
     def _arrivals(self, flying: np.ndarray, dist2: np.ndarray, reward: np.ndarray,
@@ -388,8 +387,8 @@ class InspectionEnv(ParallelEnv):
     def _set_live(self, st: _State) -> None:
         """Who still flies, in the forms the step uses (``st.alive`` is set)."""
         st.live = st.alive.nonzero()[0].tolist()
-        st.flying = st.alive.astype(float)
-        st.drift_gain = self._drift_gain * st.flying[:, None]
+        st.live_factor = st.alive.astype(float)
+        st.drift_gain = self._drift_gain * st.live_factor[:, None]
 
     # ---------------------------------------------------------------- sensing
     def _sense(self, target_d2: np.ndarray | None = None) -> None:
@@ -397,7 +396,7 @@ class InspectionEnv(ParallelEnv):
         ``target_d2``: squared distances (N, K) to the targets there, when already known."""
         st, scn = self._st, self.scenario
         st.wind_now = wind = self._plant.wind(st.pos, st.t, st.wind)
-        st.drift = wind * st.drift_gain  # = wnd.drift(wind, scn.wind); 0 once finished
+        st.drift = wnd.drift(wind, st.drift_gain)  # 0 once finished
         st.calm = self._energy.calm(wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
             st.pos, st.alive, scn.sensing.clearance_range, live=st.live)

@@ -29,4 +29,4 @@ def commanded_moves(actions: np.ndarray, step: float) -> np.ndarray:
 
 def move(positions: np.ndarray, commanded: np.ndarray, drift: np.ndarray) -> np.ndarray:
     """New positions (N, 3): commanded displacement plus wind drift (both (N, 3), cells)."""
-    return positions + commanded + drift
+    return positions + (commanded + drift)

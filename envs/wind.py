@@ -76,9 +76,10 @@ def wind_at(positions: np.ndarray, state: WindState, params: Wind) -> np.ndarray
     return out
 
 
-def drift(wind_kmh: np.ndarray, params: Wind) -> np.ndarray:
-    """Displacement (N, 3) in cells that the wind causes in one step."""
-    return params.drift_gain * wind_kmh
+def drift(wind_kmh: np.ndarray, gain: float | np.ndarray) -> np.ndarray:
+    """Displacement (N, 3) in cells that the wind (N, 3) causes in one step: ``gain`` (the
+    scenario's ``wind.drift_gain``, or one per UAV as an (N, 1) array) times the wind."""
+    return wind_kmh * gain
 
 
 # ---------------------------------------------------------------- models
