@@ -123,7 +123,6 @@ class CollisionWorld:
     def __init__(self, obstacles: list[Obstacle], n: int, radius: float,
                  grid: ClearanceGrid | None = None) -> None:
         self.radius = radius
-        self._grid = grid
         self._cells = _CellLookup(grid) if grid is not None else None
         self._sensing: tuple[float, np.ndarray] | None = None  # (reach, _sensing_mask)
         self._placed = np.zeros(n, dtype=bool)  # capsules not parked
