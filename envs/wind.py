@@ -28,6 +28,7 @@ from fleet.scenario import Scenario, Wind
 _Z_MIN = 0.5  # the profile is held constant below half a cell
 _Z_MIN_0D = np.array(_Z_MIN)
 _HORIZONTAL, _VERTICAL = np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+_NO_GUST = np.zeros(3)
 
 
 @dataclass
@@ -105,16 +106,11 @@ class PowerLawWind:
         return state
 
     def __call__(self, positions: np.ndarray, t: int, state: np.ndarray) -> np.ndarray:
-        z = np.maximum(positions[:, 2], _Z_MIN)
-        profile = (z / self.params.reference_height) ** self.params.shear_exponent
-        out = np.empty_like(positions)
-        out[:, :2] = profile[:, None] * state[:2]
-        out[:, 2] = state[2]
-        return out
+        return self.with_gust(positions, state, _NO_GUST)
 
     def with_gust(self, positions: np.ndarray, state: np.ndarray,
                   gust: np.ndarray) -> np.ndarray:
-        """``self(positions, t, state) + gust``, the same numbers in fewer operations."""
+        """The wind (N, 3) at ``positions`` plus ``gust`` (3,), in one expression."""
         if self._split is None or self._split[0] is not state:
             self._split = (state, state * _HORIZONTAL, state * _VERTICAL)
         _, horizontal, vertical = self._split
