@@ -14,13 +14,14 @@ from pettingzoo import ParallelEnv
 from fleet.plugins import resolve_plant
 from fleet.scenario import Scenario, as_scenario
 
+from . import allocation
 from . import battery as bat
 from . import kinematics as kin
 from . import wind as wnd
 from .collision import CollisionWorld
 from .layout import Layout, generate_layout
 from .navigation import GeodesicField
-from .sensing import ObsLayout, OccupancySensor, Sensed, head_affine, observe
+from .sensing import WIND_SCALE_KMH, ObsLayout, OccupancySensor, Sensed, head_affine, observe
 
 OUTCOMES = ("reached", "crashed", "battery", "timeout")
 OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still flying
@@ -76,6 +77,7 @@ class _State:
     goal_dist: np.ndarray | None = None  # (N,) straight-line distance to the goal now
     left: np.ndarray | None = None  # indices of the targets not yet inspected
     targets_left: float = 1.0  # the fraction of the targets not yet inspected (common: 1)
+    reassign: bool = True  # targets.assignment matching: match again at the next sense
     inside: bool = True  # every UAV still acting is in the world (none left it this step)
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
@@ -91,13 +93,20 @@ class InspectionEnv(ParallelEnv):
     ``wind.drift_gain × wind (km/h)`` cells.
 
     **Observation space** ``Box(-1, 1, (D,), float32)`` with named slices, see
-    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 75 + 4k, where k =
+    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 75 + 8k, where k =
     min(sensing.neighbors, N - 1).
+
+    **Target allocation** (``shared`` mode) by ``targets.assignment``, see
+    :mod:`fleet.envs.allocation`; :attr:`assignment` is each UAV's target now.
+
+    **Global state** :meth:`state` in :meth:`state_space` (``Box(-1, 1, (11 N + 4 K + 4,))``),
+    for centralised critics and mixers, see :meth:`state`.
 
     **Rewards** (the paper's Algorithm 2, constants from ``rewards:``) per step:
     ``climb_weight·|z − z_target| + target_weight·(d_prev − d)`` (× ``d0/d`` with
     ``proximity_scaling``; ``d`` straight or, with ``distance: geodesic``, around the obstacles)
-    ``+ idle`` when hovering ``+ step + energy × battery used``; plus ``reach`` on reaching a
+    ``+ idle`` when hovering ``+ step + energy × battery used`` ``+ separation ×
+    Σ_j max(0, 1 − d_j / separation_radius)`` over flying teammates; plus ``reach`` on reaching a
     target, ``crash`` on a crash, ``timeout`` at the step limit, ``battery_empty`` when the
     battery is empty. ``team: true`` gives every acting UAV the mean of their rewards.
 
@@ -142,6 +151,12 @@ class InspectionEnv(ParallelEnv):
         self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_layout.dim,), dtype=np.float32)
         self._act_space = spaces.Discrete(kin.N_ACTIONS)
         self._all_rows = np.arange(n)
+        stages = range(len(self.base_scenario.curriculum.stages))
+        # the most targets of any stage: fewer are padded (inspected, at the world's corner)
+        self._state_targets = max([self.base_scenario.targets.count] + [
+            self.base_scenario.at_stage(i).targets.count for i in stages])
+        self.state_space = spaces.Box(-1.0, 1.0, (11 * n + 4 * self._state_targets + 4,),
+                                      dtype=np.float32)
         self._rng = np.random.default_rng()
         self._figure = None
 
@@ -168,6 +183,7 @@ class InspectionEnv(ParallelEnv):
         self._climb, self._progress = np.array(rw.climb_weight), np.array(rw.target_weight)
         self._step_cost = np.array(rw.step)
         self._reach2 = np.array(scn.targets.radius**2)
+        self._matching = scn.targets.assignment == "matching"
         self._moves = kin.commanded_moves(np.arange(kin.N_ACTIONS), scn.uavs.step)  # (27, 3)
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._low, self._high = np.array(scn.uavs.radius), self._bounds - scn.uavs.radius
@@ -335,9 +351,20 @@ class InspectionEnv(ParallelEnv):
         reward = climb + progress + self._step_cost + self._idle[idx]
         if rw.energy:
             reward += rw.energy * used
+        if rw.separation and len(st.live) > 1:
+            reward += rw.separation * self._crowding(new, acting)
         if len(st.live) < len(acting):
             reward = reward * st.live_factor  # 0 for finished UAVs
         return reward
+
+    def _crowding(self, pos: np.ndarray, acting: np.ndarray) -> np.ndarray:
+        """(N,) ``Σ_j max(0, 1 − d_ij / separation_radius)`` over the other acting UAVs j."""
+        diff = pos[:, None, :] - pos[None, :, :]
+        d = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff))
+        near = np.maximum(0.0, 1.0 - d / self.scenario.rewards.separation_radius)
+        near *= acting[None, :] & acting[:, None]
+        np.fill_diagonal(near, 0.0)
+        return near.sum(axis=1)
 
     def _arrivals(self, flying: np.ndarray, dist2: np.ndarray, reward: np.ndarray,
                   all_fly: bool) -> bool:
@@ -364,6 +391,7 @@ class InspectionEnv(ParallelEnv):
             st.inspected_by[i] += 1
             reward[i] += scn.rewards.reach
         st.left = None  # recomputed at the next sense
+        st.reassign = True
         st.targets_left = 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)
         return True
 
@@ -382,6 +410,7 @@ class InspectionEnv(ParallelEnv):
         ended = acting & (out != 0)
         st.alive = acting & ~ended
         self._set_live(st)
+        st.reassign = True
         return ended
 
     def _set_live(self, st: _State) -> None:
@@ -406,8 +435,8 @@ class InspectionEnv(ParallelEnv):
         st.goal_dist = np.sqrt(target_d2[self._all_rows, st.goal_index])
 
     def _choose_targets(self, target_d2: np.ndarray) -> None:
-        """Set each UAV's current target (``goal``, ``goal_index``): the nearest one not yet
-        inspected; ``target_d2`` (N, K): squared distances to the targets."""
+        """Set each UAV's current target (``goal``, ``goal_index``) by ``targets.assignment``
+        among those not yet inspected; ``target_d2`` (N, K): squared distances to the targets."""
         st = self._st
         targets = st.layout.targets
         if len(targets) == 1:
@@ -417,11 +446,13 @@ class InspectionEnv(ParallelEnv):
         if st.left is None:
             left = (~st.inspected).nonzero()[0]
             st.left = left if len(left) else np.arange(len(targets))
-        left = st.left
-        if len(left) == len(targets):
-            st.goal_index = target_d2.argmin(axis=1)
+        if not self._matching:
+            st.goal_index = allocation.nearest(target_d2, st.left)
+        elif st.reassign:
+            st.goal_index = allocation.matching(target_d2, st.left, st.alive, st.goal_index)
+            st.reassign = False
         else:
-            st.goal_index = left[target_d2[:, left].argmin(axis=1)]
+            return  # the matching holds until a point is inspected or a flight ends
         st.goal = targets.take(st.goal_index, axis=0)
 
     def _observations(self, rows: list[int] | None = None) -> np.ndarray:
@@ -440,7 +471,8 @@ class InspectionEnv(ParallelEnv):
             # common mode: the one target stays to be reached by every UAV still flying
             targets_left=st.targets_left,
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
-            fleet=st.pos, fleet_alive=st.alive,
+            fleet=st.pos, fleet_alive=st.alive, fleet_moves=st.last_offsets,
+            fleet_goals=st.goal_index,
             rows=at,
         )
         return observe(sensed, self.obs_layout, st.occupancy, self._head_affine,
@@ -511,6 +543,39 @@ class InspectionEnv(ParallelEnv):
         return self._require_state().inspected.copy()
 
     @property
+    def assignment(self) -> np.ndarray:
+        """(N,) int: the index of the target each UAV flies to now (common mode: all 0)."""
+        return self._require_state().goal_index.copy()
+
+    def state(self) -> np.ndarray:
+        """The global state (PettingZoo's ``state()``), float32 in :attr:`state_space`.
+
+        In order, each normalised to [-1, 1]: per UAV (N rows each) position ``2 p / bounds -
+        1`` (3), last commanded move (3), offset to its assigned target ``/ bounds`` (3),
+        battery fraction (1), flying flag (1); per target (K) position ``2 p / bounds - 1``
+        (3) and inspected flag (1) (a stage with fewer targets than the most of any stage pads
+        with inspected targets at the corner ``-1``); the base wind ``/ 60 km/h`` (3,
+        clipped) and the fraction of the step limit used (1).
+        """
+        st, scn = self._require_state(), self.scenario
+        b = self._bounds
+        pad = self._state_targets - len(st.layout.targets)
+        if pad < 0:
+            raise RuntimeError(f"state(): {len(st.layout.targets)} targets, the state space "
+                               f"holds {self._state_targets}")
+        targets = np.pad(2.0 * st.layout.targets / b - 1.0, ((0, pad), (0, 0)),
+                         constant_values=-1.0)
+        parts = (
+            (2.0 * st.pos / b - 1.0).ravel(), st.last_offsets.ravel(),
+            ((st.goal - st.pos) / b).ravel(), st.battery / scn.battery.capacity,
+            st.alive.astype(float), targets.ravel(),
+            np.pad(st.inspected.astype(float), (0, pad), constant_values=1.0),
+            np.asarray(st.wind.base, dtype=float) / WIND_SCALE_KMH,
+            [min(st.t / scn.episode.max_steps, 1.0)],
+        )
+        return np.clip(np.concatenate(parts), -1.0, 1.0).astype(np.float32)
+
+    @property
     def layout(self) -> Layout:
         return self._require_state().layout
 
@@ -529,9 +594,11 @@ class InspectionEnv(ParallelEnv):
                         for p, done in zip(st.layout.targets, st.inspected, strict=True)],
             "target_radius": float(scn.targets.radius),
             "target_mode": scn.targets.mode,
+            "assignment": scn.targets.assignment if scn.targets.mode == "shared" else None,
             "uavs": {"radius": float(scn.uavs.radius),
                      "starts": st.layout.starts.tolist(), "positions": st.pos.tolist(),
-                     "alive": st.alive.tolist()},
+                     "alive": st.alive.tolist(),
+                     "assigned": st.goal_index.tolist()},
             "wind_kmh": st.wind.base.tolist(),
             "step": st.t,
         }

@@ -18,8 +18,11 @@ rays                 26    along each of the 26 directions (unit steps), the fre
                            the first blocked one / ``ray_range``: 1 = clear that far
 occupancy            26    1 where the neighbouring cell ``p + step * offset`` is blocked
                            (within ``radius + 0.5`` of an obstacle, or outside the world)
-neighbors            4 k   for the k nearest other UAVs: offset / neighbor_range (3) and
-                           1 when present (0 padding); k = min(sensing.neighbors, N - 1)
+neighbors            8 k   for the k nearest other UAVs (nearest first), 8 values each
+                           (:data:`NEIGHBOR_FIELDS`): offset / neighbor_range (3), its last
+                           commanded move (3, in {-1, 0, 1}), 1 when it flies to the same
+                           point as this UAV, 1 when present (0 padding);
+                           k = min(sensing.neighbors, N - 1)
 targets_left         1     fraction of the targets not yet inspected
 time                 1     fraction of the step limit used
 ===================  ====  ==========================================================
@@ -40,6 +43,9 @@ WIND_SCALE_KMH = 60.0
 NEIGHBOR_OFFSETS = np.delete(ACTION_OFFSETS, HOVER, axis=0)  # (26, 3)
 _ONE, _MINUS_ONE = np.array(1.0), np.array(-1.0)  # 0-d: faster than Python floats in ufuncs
 _FAR = 1.0e9  # a coordinate far outside any plant (see OccupancySensor)
+# the values of one neighbour in the ``neighbors`` slice, in order
+NEIGHBOR_FIELDS = {"offset": slice(0, 3), "move": slice(3, 6), "same_target": 6, "present": 7}
+NEIGHBOR_SIZE = 8
 
 
 @dataclass(frozen=True)
@@ -53,7 +59,8 @@ class ObsLayout:
         return {
             "position": 3, "last_move": 3, "target_vector": 3, "target_local": 3,
             "target_distance": 1, "battery": 1, "wind": 3, "clearance": 1,
-            "clearance_direction": 3, "rays": 26, "occupancy": 26, "neighbors": 4 * self.k,
+            "clearance_direction": 3, "rays": 26, "occupancy": 26,
+            "neighbors": NEIGHBOR_SIZE * self.k,
             "targets_left": 1, "time": 1,
         }  # fmt: skip
 
@@ -82,6 +89,8 @@ class Sensed:
     time_frac: float
     fleet: np.ndarray  # (N, 3) every UAV's position
     fleet_alive: np.ndarray  # (N,) bool: who still flies (and can be a neighbour)
+    fleet_moves: np.ndarray  # (N, 3) every UAV's last commanded move (offsets in {-1, 0, 1})
+    fleet_goals: np.ndarray  # (N,) int: the target each UAV flies to
     rows: np.ndarray  # (M,) int: the observers' indices in the fleet
 
 
@@ -161,16 +170,19 @@ class OccupancySensor:
 
 
 def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
-                      scale: float, rows: np.ndarray | None = None) -> np.ndarray:
-    """(M, 4k): for the UAVs ``rows`` (M,) (default: all N), offsets to the k nearest other
-    alive UAVs of ``positions`` (N, 3) (scaled, clipped) and presence (ties: lower index
-    first)."""
+                      scale: float, rows: np.ndarray | None = None,
+                      moves: np.ndarray | None = None,
+                      goals: np.ndarray | None = None) -> np.ndarray:
+    """(M, 8k): for the UAVs ``rows`` (M,) (default: all N), the k nearest other alive UAVs of
+    ``positions`` (N, 3) (ties: lower index first), each as :data:`NEIGHBOR_FIELDS`: offset
+    (scaled, clipped), last move (``moves`` (N, 3), zeros when None), same target (``goals``
+    (N,) int, none when None) and presence."""
     rows = np.arange(len(positions)) if rows is None else np.asarray(rows)
     n = len(rows)
-    out = np.zeros((n, k, 4), dtype=np.float32)
+    out = np.zeros((n, k, NEIGHBOR_SIZE), dtype=np.float32)
     others = alive.nonzero()[0]  # candidates, in index order
     if k == 0 or len(others) == 0:
-        return out.reshape(n, 4 * k)
+        return out.reshape(n, NEIGHBOR_SIZE * k)
     candidates, observers = positions.take(others, axis=0), positions.take(rows, axis=0)
     diff = candidates[None, :, :] - observers[:, None, :]  # [i, j] = p_others[j] - p_rows[i]
     dist2 = np.einsum("ijc,ijc->ij", diff, diff)
@@ -179,10 +191,15 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     m = order.shape[1]  # fewer than k candidates: the rest stays absent (zeros)
     # the only candidate that is not a neighbour is the UAV itself (offset 0 anyway)
     offs = candidates.take(order, axis=0) - observers[:, None, :]
+    picked = others.take(order)  # (M, m) fleet indices of the neighbours
+    present = picked != rows[:, None]
     out[:, :m, :3] = np.minimum(np.maximum(offs * (1.0 / scale), _MINUS_ONE), _ONE)
-    out[:, :m, 3] = others.take(order) != rows[:, None]
-    return out.reshape(n, 4 * k)
-
+    if moves is not None:
+        out[:, :m, 3:6] = moves.take(picked, axis=0) * present[:, :, None]
+    if goals is not None:
+        out[:, :m, 6] = (goals.take(picked) == goals.take(rows)[:, None]) & present
+    out[:, :m, 7] = present
+    return out.reshape(n, NEIGHBOR_SIZE * k)
 
 
 def head_affine(bounds: np.ndarray, capacity: float,
@@ -214,6 +231,7 @@ def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor,
     obs[:, sl["rays"]], obs[:, sl["occupancy"]] = occupancy.sense(s.positions, s.inside)
     if layout.k:
         obs[:, sl["neighbors"]] = neighbor_features(s.fleet, s.fleet_alive, layout.k,
-                                                    neighbor_range, s.rows)
+                                                    neighbor_range, s.rows, s.fleet_moves,
+                                                    s.fleet_goals)
     obs[:, sl["targets_left"].start :] = (s.targets_left, s.time_frac)  # the last two slices
     return obs

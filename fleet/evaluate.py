@@ -77,6 +77,8 @@ class EvalEpisode:
     flights: list[FlightStats] = field(default_factory=list)
     actions: list[list[int]] = field(default_factory=list)
     """Each UAV's actions step by step (kept with ``paths``)."""
+    assigned: list[list[int]] = field(default_factory=list)
+    """Each UAV's assigned target index at each of its positions (kept with ``paths``)."""
 
 
 @dataclass
@@ -121,14 +123,15 @@ def bootstrap_mean(
 
 #: metric name -> what it means; every one is a ratio of per-episode sums (see ``_sums``)
 METRICS: dict[str, str] = {
-    "reached_rate": "reached (per UAV)",
-    "crashed_rate": "crashed",
+    "reached_rate": "reached (per UAV flight)",
+    "crashed_rate": "crashed (per UAV flight)",
     "crash_obstacle_rate": "crashed: into an obstacle",
     "crash_uav_rate": "crashed: UAV–UAV",
     "crash_ground_rate": "crashed: ground / out of bounds",
     "battery_rate": "empty battery",
     "timeout_rate": "timeout",
     "targets_inspected": "targets inspected per episode",
+    "inspected_rate": "targets inspected (fraction of the points)",
     "mean_return": "return per UAV",
     "path_length": "path length per UAV (cells)",
     "turns": "turns per UAV",
@@ -164,6 +167,8 @@ class EvalResult:
         out["mean_steps"] = float(np.mean([r.steps for r in recs])) if recs else 0.0
         out["mean_energy"] = float(np.mean([np.mean(r.energy) for r in recs])) if recs else 0.0
         out["targets_inspected"] = float(np.mean([r.inspected for r in recs])) if recs else 0.0
+        out["inspected_rate"] = (float(np.mean([r.inspected / r.targets for r in recs]))
+                                 if recs else 0.0)
         out["episodes"] = len(recs)
         return out
 
@@ -183,6 +188,7 @@ class EvalResult:
             add("crash_uav_rate", sum(c == "uav" for c in rec.crashes), n)
             add("crash_ground_rate", sum(c in ("ground", "out_of_bounds") for c in rec.crashes), n)
             add("targets_inspected", rec.inspected, 1)
+            add("inspected_rate", rec.inspected, rec.targets)
             add("mean_return", sum(rec.returns), n)
             add("energy", sum(rec.energy), n)
             fl = ep.flights
@@ -247,6 +253,7 @@ def evaluate(
     returns = np.zeros((n_envs, n))
     steps = np.zeros(n_envs, dtype=int)
     actions_of: list[list[list[int]]] = [[] for _ in range(n_envs)]
+    assigned_of: list[list[list[int]]] = [[] for _ in range(n_envs)]
     first_leg: list[list[int | None]] = [[] for _ in range(n_envs)]
     next_episode = 0
 
@@ -262,6 +269,7 @@ def evaluate(
             obs[e, i] = o[a]
         current[e], returns[e], steps[e] = k, 0.0, 0
         actions_of[e] = [[] for _ in agents]
+        assigned_of[e] = [[g] for g in envs[e].assignment.tolist()]
         first_leg[e] = [None] * n
 
     for e in range(n_envs):
@@ -276,11 +284,13 @@ def evaluate(
             chosen = {a: int(actions[e, row[a]]) for a in live}
             o, r, _, _, info = env.step(chosen)
             steps[e] += 1
+            assigned = env.assignment.tolist()
             for a in live:
                 i = row[a]
                 obs[e, i] = o[a]
                 returns[e, i] += r[a]
                 actions_of[e][i].append(chosen[a])
+                assigned_of[e][i].append(assigned[i])
                 if first_leg[e][i] is None and info[a]["inspected"] > 0:
                     first_leg[e][i] = int(steps[e])
             if not env.agents:
@@ -292,6 +302,7 @@ def evaluate(
                     int(steps[e]),
                     keep_paths=k < keep,
                     actions=actions_of[e],
+                    assigned=assigned_of[e],
                     first_leg=first_leg[e],
                     oracle=oracle,
                 )
@@ -309,6 +320,7 @@ def _finish(
     actions: list[list[int]] | None = None,
     first_leg: list[int | None] | None = None,
     oracle: bool = False,
+    assigned: list[list[int]] | None = None,
 ) -> EvalEpisode:
     infos = [env.agent_info(a) for a in env.possible_agents]
     rec = EpisodeRecord(
@@ -336,6 +348,7 @@ def _finish(
         scene=env.scene() if keep_paths else {},
         flights=flights,
         actions=[list(a) for a in actions] if keep_paths else [],
+        assigned=[list(a) for a in assigned or []] if keep_paths else [],
     )
 
 

@@ -31,6 +31,9 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
     ep = np.arange(1, len(metrics) + 1)
     score = [m["return_sum"] for m in metrics]
     success = [m["success"] for m in metrics]
+    crashed = [np.mean([o == "crashed" for o in m["outcome"]]) for m in metrics]
+    shared = any(m.get("targets", 1) > 1 for m in metrics)
+    what = "points inspected" if shared else "flights reached"
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(ep, score, color="#9ecae1", linewidth=0.6, label="score (episode)")
     ax.plot(ep, moving_average(score, window), color="#08519c", linewidth=1.8,
@@ -39,9 +42,11 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
     ax.set_ylabel("score (sum of UAV returns)")
     ax2 = ax.twinx()
     ax2.plot(ep, moving_average(success, window), color="#31a354", linewidth=1.6,
-             label=f"success rate (last {window})")
+             label=f"{what}, fraction (last {window})")
+    ax2.plot(ep, moving_average(crashed, window), color="#cb181d", linewidth=1.2,
+             label=f"flights crashed, fraction (last {window})")
     ax2.set_ylim(0, 1.02)
-    ax2.set_ylabel("success rate")
+    ax2.set_ylabel(f"fraction: {what} / flights crashed")
     reached = 0  # mark where each stage is first played (copies still finish older ones)
     for i, stage in enumerate(m.get("stage", 0) for m in metrics):
         if stage > reached:

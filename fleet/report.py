@@ -21,6 +21,7 @@ from fleet.plots import moving_average
 DIRECTION: dict[str, int] = {
     "reached_rate": 1, "crashed_rate": -1, "crash_obstacle_rate": -1, "crash_uav_rate": -1,
     "crash_ground_rate": -1, "battery_rate": -1, "timeout_rate": -1, "targets_inspected": 1,
+    "inspected_rate": 1,
     "mean_return": 1, "path_length": 0, "turns": 0, "energy": 0, "first_leg_length": 0,
     "oracle_length": 0, "length_ratio": -1, "first_leg_turns": 0, "oracle_turns": 0,
     "turns_ratio": -1,
@@ -48,8 +49,8 @@ def fmt_metric(key: str, m: Metric) -> str:
 
 
 def shown_metrics(shared: bool) -> list[str]:
-    """Metric keys of the tables (targets per episode only in shared mode)."""
-    return [k for k in METRICS if shared or k != "targets_inspected"]
+    """Metric keys of the tables (targets inspected only in shared mode)."""
+    return [k for k in METRICS if shared or k not in ("targets_inspected", "inspected_rate")]
 
 
 def eval_table(metrics: dict[str, Metric], shared: bool) -> str:

@@ -177,6 +177,7 @@ def export_trajectories(path: Path, result: EvalResult, meta: dict[str, Any]) ->
                 "energy": rec.energy[i],
                 "positions": np.asarray(ep.paths[i]).tolist(),
                 "actions": ep.actions[i] if ep.actions else [],
+                "assigned": ep.assigned[i] if ep.assigned else [],
                 **ep.flights[i].to_json(),
             }
             for i in range(len(rec.outcomes))

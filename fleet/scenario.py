@@ -275,9 +275,14 @@ class Uavs(_Strict):
 
 class Targets(_Strict):
     """Inspection targets. ``mode: common``: every UAV must reach the same target;
-    ``mode: shared``: the fleet covers ``count`` points together, each counts once."""
+    ``mode: shared``: the fleet covers ``count`` points together, each counts once.
+    ``assignment`` (shared mode): which point each UAV flies to, ``matching`` (a minimum-distance
+    matching of the flying UAVs to the points left, made again when a point is inspected or a
+    flight ends) or ``nearest`` (every UAV to its nearest point left, every step); see
+    :mod:`fleet.envs.allocation`."""
 
     mode: Literal["common", "shared"] = "common"
+    assignment: Literal["nearest", "matching"] = "matching"
     count: int = Field(1, ge=1)
     region: Region = Region(low=(60.0, 10.0, 3.0), high=(90.0, 90.0, 15.0))
     points: list[Vec3] | None = None
@@ -343,7 +348,9 @@ class Rewards(_Strict):
     (a penalty when negative) + ``target_weight * (d_prev - d)`` (times ``d0 / d``, capped at
     ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move, and
     ``step`` on every step (a time cost; 0 in the paper), ``energy`` per unit of battery
-    used in the step (0 in the paper); then
+    used in the step (0 in the paper), ``separation * sum_j max(0, 1 - d_j / separation_radius)``
+    over the flying teammates j within ``separation_radius`` (0 in the paper; a penalty for
+    flying close to a teammate); then
     ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
     UAV the fleet's mean reward. ``distance``: ``euclidean`` (the paper) measures ``d`` in a
     straight line; ``geodesic`` counts the moves around the obstacles
@@ -361,6 +368,8 @@ class Rewards(_Strict):
     idle: float = -1.0
     step: float = 0.0
     energy: float = 0.0
+    separation: float = Field(0.0, le=0)
+    separation_radius: float = Field(3.0, gt=0)
     team: bool = False
 
 

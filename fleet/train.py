@@ -177,6 +177,12 @@ class WindowStats:
         outcomes = [o for r in self.records for o in r.outcomes]
         n = max(len(outcomes), 1)
         out = {k: sum(o == k for o in outcomes) / n for k in OUTCOME_KEYS}
+        crashes = [c for r in self.records for c in r.crashes if c]
+        for kind in ("obstacle", "uav"):
+            out[f"crash_{kind}"] = sum(c == kind for c in crashes) / n
+        out["crash_bounds"] = sum(c in ("ground", "out_of_bounds") for c in crashes) / n
+        out["inspected"] = (float(np.mean([r.inspected for r in self.records]))
+                            if self.records else 0.0)
         out["success"] = float(np.mean([r.success for r in self.records])) if self.records else 0.0
         out["return"] = (float(np.mean([sum(r.returns) for r in self.records]))
                          if self.records else 0.0)
@@ -433,9 +439,11 @@ class Trainer:
             self.tb.add_scalar("validation/crashed", rates["crashed_rate"], self.learner.env_steps)
         if not self.quiet:
             mark = "  (best so far)" if improved else ""
-            print(f"validation at {self.learner.env_steps} steps: success "
-                  f"{rates['success_rate']:.0%}, crashed {rates['crashed_rate']:.0%}{mark}",
-                  flush=True)
+            what = ("points inspected" if self.scenario.final.targets.mode == "shared"
+                    else "flights reached")
+            print(f"validation at {self.learner.env_steps} steps: {what} "
+                  f"{rates['success_rate']:.0%}, flights crashed {rates['crashed_rate']:.0%}"
+                  f"{mark}", flush=True)
 
     def _on_episode(self, rec: EpisodeRecord) -> None:
         self.episodes += 1
@@ -461,9 +469,21 @@ class Trainer:
         stages = self.scenario.n_stages if self.curriculum.stage is not None else 0
         stage = f"{self.curriculum.stage + 1}/{stages} {self.curriculum.name}" if stages else "-"
         return (f"ep {self.episodes}  {rate:,.0f} agent-steps/s  ε {self.learner.epsilon:.3f}  "
-                f"success {r['success']:.0%}  crash {r['crashed']:.0%}  "
-                f"battery {r['battery']:.0%}  timeout {r['timeout']:.0%}  "
-                f"return {r['return']:.1f}  stage {stage}")
+                f"{self._task_status(r)}  return {r['return']:.1f}  stage {stage}")
+
+    def _task_status(self, r: dict[str, float]) -> str:
+        """The window's rates, each saying what it is a rate of: points inspected per episode
+        (shared mode), then how the UAV flights ended."""
+        scn = self.scenario.final
+        uav = f", uav {r['crash_uav']:.0%}" if scn.n_agents > 1 else ""
+        crashed = (f"crashed {r['crashed']:.0%} (obstacle {r['crash_obstacle']:.0%}{uav}, "
+                   f"ground/out {r['crash_bounds']:.0%})")
+        flights = (f"flights: reached {r['reached']:.0%}  {crashed}  battery {r['battery']:.0%}"
+                   f"  timeout {r['timeout']:.0%}")
+        if scn.targets.mode != "shared":
+            return flights
+        return (f"points {r['inspected']:.1f}/{scn.targets.count} ({r['success']:.0%})  "
+                f"{flights}")
 
     # ------------------------------------------------------------------ end
     def _finish(self, last_update: dict[str, float]) -> dict[str, Any]:

@@ -28,6 +28,7 @@ uavs:
   separation: 4.0
 targets:
   mode: shared                    # the fleet covers the points together
+  assignment: matching            # each flying UAV to its own point (README "Fleets")
   count: 12
   region: {low: [10, 10, 2], high: [90, 90, 18]}
   radius: 1.5
@@ -41,6 +42,44 @@ wind:
   drift_gain: 0.01
 battery: {capacity: 500.0}
 rewards:
+  target_weight: 8.0              # as single_uav: one step of progress stands out of the TD noise
+  step: -1.0                      # a time cost (not in the paper)
+  separation: -2.0                # per step, x sum over teammates of max(0, 1 - d / radius)
+  separation_radius: 3.0
   team: false
 episode: {max_steps: 400}
 sensing: {neighbors: 3}
+
+curriculum:
+  window: 100
+  stages:
+    - name: open
+      promote_at: 0.85            # fraction of the points inspected
+      overrides:
+        obstacles: {random: []}
+        wind: {speed_kmh: 10.0, gusts: {sigma_kmh: 1.0, tau_steps: 20.0}}
+    - name: plant
+      promote_at: 1.0
+      overrides: {}
+
+training:
+  learner: shared
+  steps: 240000                   # env steps (each moves 4 UAVs)
+  n_envs: 8
+  eval_episodes: 200
+  validate_every: 20000
+  validate_episodes: 50
+  dqn:
+    hidden: [256, 256]
+    gamma: 0.95
+    lr: 0.0005
+    batch_size: 64                # joint steps: 64 x 4 UAVs = 256 UAV transitions per update
+    buffer_size: 100000
+    learning_starts: 2000
+    train_every: 4
+    double_dqn: true
+    dueling: true
+    target_update: soft
+    tau: 0.005
+    eps_anneal_steps: 30000
+    reward_scale: 0.01

@@ -41,4 +41,43 @@ rewards:
   battery_empty: -30.0
   idle: -1.0
 episode: {max_steps: 200}
-sensing: {neighbors: 3}
+sensing: {neighbors: 0}           # UAVs pass through each other: teammates are no obstacle
+
+curriculum:                       # as single_uav: open plant, then sparse, then the plant
+  window: 50
+  stages:
+    - name: open
+      promote_at: 0.9             # fraction of the UAVs that reached the target
+      overrides:
+        obstacles: {random: []}
+        wind: {speed_kmh: 10.0, gusts: {sigma_kmh: 1.0, tau_steps: 20.0}}
+    - name: sparse
+      promote_at: 0.9
+      overrides:
+        obstacles: {random: [{kind: buildings, count: [4, 8], footprint: [3, 12], height: [9, 13], region: {low: [35, 10], high: [75, 90]}}]}
+        wind: {speed_kmh: 20.0}
+    - name: plant
+      promote_at: 1.0
+      overrides: {}
+
+training:                         # one env step moves 15 UAVs: small joint batches, an update every step
+  learner: shared
+  steps: 60000
+  n_envs: 8
+  eval_episodes: 200
+  validate_every: 10000
+  validate_episodes: 20
+  dqn:
+    hidden: [256, 256]
+    gamma: 0.95
+    lr: 0.0005
+    batch_size: 16                # joint steps: 16 x 15 UAVs = 240 UAV transitions per update
+    buffer_size: 20000            # joint steps: 300,000 UAV transitions
+    learning_starts: 500
+    train_every: 1
+    double_dqn: true
+    dueling: true
+    target_update: soft
+    tau: 0.005
+    eps_anneal_steps: 6000
+    reward_scale: 0.01

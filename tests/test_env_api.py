@@ -197,25 +197,26 @@ def _check_torchrl(env) -> None:
 
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     n = len(env.possible_agents)
-    wrapped = PettingZooWrapper(env, use_mask=True, done_on_any=False)
+    wrapped = PettingZooWrapper(env, use_mask=True, done_on_any=False, return_state=True)
     check_env_specs(wrapped, seed=0)
+    assert wrapped.observation_spec["state"].shape == env.state_space.shape
     assert len(wrapped.group_map["uav"]) == n
     td = wrapped.rollout(5)
     assert td["uav", "observation"].shape[:2] == (5, n)
     assert td["uav", "action"].dtype == torch.int64
     assert td["next", "uav", "reward"].shape == (5, n, 1)
     assert td["uav", "mask"].shape == (5, n)
+    assert td["state"].shape == (5, *env.state_space.shape)
 
 
 TORCHRL_VERSION_WARNING = "ignore:PettingZoo in TorchRL is tested:UserWarning"
 
 
 @pytest.mark.filterwarnings(TORCHRL_VERSION_WARNING)
-@pytest.mark.parametrize("path", [SINGLE, FLEET], ids=["single_uav", "fleet_inspection"])
-def test_torchrl_check_env_specs(path: Path):
-    """TorchRL's PettingZooWrapper(use_mask=True, done_on_any=False) carries everything,
-    infos included (all numbers and flags)."""
-    _check_torchrl(InspectionEnv(path))
+def test_torchrl_check_env_specs(scenario_path: Path):
+    """TorchRL's PettingZooWrapper(use_mask=True, done_on_any=False, return_state=True) carries
+    everything on every shipped scenario: infos (all numbers and flags) and the global state."""
+    _check_torchrl(InspectionEnv(scenario_path))
 
 
 # ---------------------------------------------------------------- curriculum stages

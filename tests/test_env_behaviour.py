@@ -471,8 +471,10 @@ def test_env__observation_slices_are_named():
     assert _slice(env, o, "time")[0] == 0.0
     np.testing.assert_array_equal(_slice(env, o, "last_move"), 0.0)
     # neighbours of uav_1: uav_0 and uav_2, both 10 cells away, both present
-    nb = _slice(env, o, "neighbors").reshape(2, 4)
-    np.testing.assert_array_equal(nb[:, 3], 1.0)
+    nb = _slice(env, o, "neighbors").reshape(2, 8)
+    np.testing.assert_array_equal(nb[:, 7], 1.0)  # present
+    np.testing.assert_array_equal(nb[:, 6], 1.0)  # common mode: the same target
+    np.testing.assert_array_equal(nb[:, 3:6], 0.0)  # nobody has moved yet
     scale = env.scenario.sensing.neighbor_range
     assert sorted(nb[:, 1].tolist()) == pytest.approx([-10.0 / scale, 10.0 / scale])
     obs, *_ = env.step({"uav_0": HOVER, "uav_1": action_of((1, -1, 0)), "uav_2": HOVER})

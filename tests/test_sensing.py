@@ -74,14 +74,18 @@ def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_r
         np.testing.assert_array_equal(a, b)
 
 
-def _neighbors_reference(positions, alive, k: int, scale: float, row: int) -> np.ndarray:
-    """The k nearest other alive UAVs of ``row``, nearest first, ties to the lower index."""
+def _neighbors_reference(positions, alive, k: int, scale: float, row: int, moves,
+                         goals) -> np.ndarray:
+    """The k nearest other alive UAVs of ``row``, nearest first, ties to the lower index:
+    offset, last move, same target, present."""
     others = [j for j in range(len(positions)) if alive[j] and j != row]
     others.sort(key=lambda j: (float(np.sum((positions[j] - positions[row]) ** 2)), j))
-    out = np.zeros((k, 4), dtype=np.float32)
+    out = np.zeros((k, 8), dtype=np.float32)
     for slot, j in enumerate(others[:k]):
         out[slot, :3] = np.clip((positions[j] - positions[row]) / scale, -1.0, 1.0)
-        out[slot, 3] = 1.0
+        out[slot, 3:6] = moves[j]
+        out[slot, 6] = goals[j] == goals[row]
+        out[slot, 7] = 1.0
     return out.ravel()
 
 
@@ -94,11 +98,13 @@ def test_neighbor_features_equal_the_definition(k: int):
         positions[: n // 2] += rng.uniform(-30, 30, (n // 2, 3))  # and some far away
         alive = rng.uniform(size=n) < 0.7
         rows = np.sort(rng.choice(n, size=int(rng.integers(1, n + 1)), replace=False))
-        got = neighbor_features(positions, alive, k, 20.0, rows)
-        assert got.shape == (len(rows), 4 * k)
+        moves = rng.integers(-1, 2, (n, 3)).astype(float)
+        goals = rng.integers(0, 3, n)
+        got = neighbor_features(positions, alive, k, 20.0, rows, moves, goals)
+        assert got.shape == (len(rows), 8 * k)
         for out, row in zip(got, rows, strict=True):
-            np.testing.assert_array_equal(out, _neighbors_reference(positions, alive, k, 20.0,
-                                                                    row))
+            np.testing.assert_array_equal(
+                out, _neighbors_reference(positions, alive, k, 20.0, row, moves, goals))
 
 
 def test_a_uav_that_left_the_world_does_not_disturb_the_others_sensing():

@@ -1,0 +1,53 @@
+"""Target allocation in ``shared`` mode: which inspection point each UAV flies to.
+
+``targets.assignment`` picks the rule:
+
+- ``nearest``: every UAV flies to its nearest point not yet inspected, chosen anew every step.
+  Simple, and the fleet converges on the same point (several UAVs, one point).
+- ``matching``: a minimum-total-distance matching of the flying UAVs to the points left
+  (``scipy.optimize.linear_sum_assignment``), so different UAVs fly to different points while
+  at least as many points as flying UAVs are left; UAVs beyond the points left are matched
+  again among the same points (each point then gets as few UAVs as possible). The matching is
+  made at reset and made again only when a point is inspected or a flight ends, so a UAV keeps
+  its point while nothing changes (no switching back and forth on the way).
+
+Both read the straight-line distances; a finished UAV keeps its last point (it is not observed).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+AssignmentRule = Literal["nearest", "matching"]
+ASSIGNMENT_RULES: tuple[str, ...] = ("nearest", "matching")
+
+
+def nearest(target_d2: np.ndarray, left: np.ndarray) -> np.ndarray:
+    """(N,) index of each UAV's nearest target among ``left`` (K_left,); ``target_d2`` (N, K):
+    squared distances to every target."""
+    if len(left) == target_d2.shape[1]:
+        return target_d2.argmin(axis=1)
+    return left[target_d2[:, left].argmin(axis=1)]
+
+
+def matching(target_d2: np.ndarray, left: np.ndarray, flying: np.ndarray,
+             previous: np.ndarray) -> np.ndarray:
+    """(N,) target index per UAV: the flying UAVs (``flying`` (N,) bool) matched to the targets
+    ``left`` at minimum total straight-line distance, in rounds while UAVs remain (a round
+    matches ``min(UAVs still to match, len(left))`` of them). UAVs that do not fly keep
+    ``previous`` (N,)."""
+    out = previous.copy()
+    todo = flying.nonzero()[0]
+    if len(todo) == 0 or len(left) == 0:
+        return out
+    dist = np.sqrt(target_d2[np.ix_(todo, left)])  # (U, K_left)
+    while len(todo):
+        rows, cols = linear_sum_assignment(dist)
+        out[todo[rows]] = left[cols]
+        keep = np.ones(len(todo), dtype=bool)
+        keep[rows] = False
+        todo, dist = todo[keep], dist[keep]
+    return out
