@@ -5,11 +5,13 @@
 - ``nearest``: every UAV flies to its nearest point not yet inspected, chosen anew every step.
   Simple, and the fleet converges on the same point (several UAVs, one point).
 - ``matching``: a minimum-total-distance matching of the flying UAVs to the points left
-  (``scipy.optimize.linear_sum_assignment``), so different UAVs fly to different points while
-  at least as many points as flying UAVs are left; UAVs beyond the points left are matched
-  again among the same points (each point then gets as few UAVs as possible). The matching is
-  made at reset and made again only when a point is inspected or a flight ends, so a UAV keeps
-  its point while nothing changes (no switching back and forth on the way).
+  (``scipy.optimize.linear_sum_assignment``), so different UAVs fly to different points. When
+  fewer points are left than UAVs fly, the UAVs left out are *spares* (:data:`SPARE`): each holds
+  where it was when it was left out (its goal becomes that position) instead of flying to a
+  point a teammate already flies to, where the two would meet. The matching is made at reset
+  and made again only when a point is inspected or a flight ends (a spare then takes over the
+  point of a UAV that crashed), so a UAV keeps its point while nothing changes (no switching
+  back and forth on the way).
 
 Both read the straight-line distances; a finished UAV keeps its last point (it is not observed).
 """
@@ -22,6 +24,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 AssignmentRule = Literal["nearest", "matching"]
+SPARE = -1  # the goal index of a UAV that no point is left for (it holds its position)
 ASSIGNMENT_RULES: tuple[str, ...] = ("nearest", "matching")
 
 
@@ -36,18 +39,13 @@ def nearest(target_d2: np.ndarray, left: np.ndarray) -> np.ndarray:
 def matching(target_d2: np.ndarray, left: np.ndarray, flying: np.ndarray,
              previous: np.ndarray) -> np.ndarray:
     """(N,) target index per UAV: the flying UAVs (``flying`` (N,) bool) matched to the targets
-    ``left`` at minimum total straight-line distance, in rounds while UAVs remain (a round
-    matches ``min(UAVs still to match, len(left))`` of them). UAVs that do not fly keep
-    ``previous`` (N,)."""
+    ``left`` at minimum total straight-line distance; flying UAVs left out (more of them than
+    targets) get :data:`SPARE`. UAVs that do not fly keep ``previous`` (N,)."""
     out = previous.copy()
     todo = flying.nonzero()[0]
     if len(todo) == 0 or len(left) == 0:
         return out
-    dist = np.sqrt(target_d2[np.ix_(todo, left)])  # (U, K_left)
-    while len(todo):
-        rows, cols = linear_sum_assignment(dist)
-        out[todo[rows]] = left[cols]
-        keep = np.ones(len(todo), dtype=bool)
-        keep[rows] = False
-        todo, dist = todo[keep], dist[keep]
+    rows, cols = linear_sum_assignment(np.sqrt(target_d2[np.ix_(todo, left)]))
+    out[todo] = SPARE
+    out[todo[rows]] = left[cols]
     return out

@@ -78,6 +78,7 @@ class _State:
     left: np.ndarray | None = None  # indices of the targets not yet inspected
     targets_left: float = 1.0  # the fraction of the targets not yet inspected (common: 1)
     reassign: bool = True  # targets.assignment matching: match again at the next sense
+    spares: bool = False  # some flying UAV has no target (allocation.SPARE): it holds position
     inside: bool = True  # every UAV still acting is in the world (none left it this step)
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
@@ -329,6 +330,10 @@ class InspectionEnv(ParallelEnv):
         field = self._st.geodesic
         if field is None:
             return _norm(goal - points)
+        if self._st.spares:  # a spare's goal is its hold point, not a target: straight line
+            out, aimed = _norm(goal - points), goal_index != allocation.SPARE
+            out[aimed] = field(points[aimed], goal_index[aimed])
+            return out
         return field(points, goal_index)  # unit-cell moves: cells, like the straight line
 
     def _shaping(self, old, new, goal, goal_index, idx, acting, used,
@@ -338,7 +343,8 @@ class InspectionEnv(ParallelEnv):
         st, rw = self._st, self.scenario.rewards
         if st.geodesic is None:  # straight line: |goal - old| is known from the last sense
             d_old = st.goal_dist
-            d_new = np.sqrt(target_d2[self._all_rows, goal_index])
+            d_new = (_norm(goal - new) if st.spares
+                     else np.sqrt(target_d2[self._all_rows, goal_index]))
         else:
             d_old = self._distances(old, goal, goal_index)
             d_new = self._distances(new, goal, goal_index)
@@ -432,7 +438,8 @@ class InspectionEnv(ParallelEnv):
         if target_d2 is None:
             target_d2 = self._target_d2(st.pos)
         self._choose_targets(target_d2)
-        st.goal_dist = np.sqrt(target_d2[self._all_rows, st.goal_index])
+        st.goal_dist = (_norm(st.goal - st.pos) if st.spares
+                        else np.sqrt(target_d2[self._all_rows, st.goal_index]))
 
     def _choose_targets(self, target_d2: np.ndarray) -> None:
         """Set each UAV's current target (``goal``, ``goal_index``) by ``targets.assignment``
@@ -449,8 +456,18 @@ class InspectionEnv(ParallelEnv):
         if not self._matching:
             st.goal_index = allocation.nearest(target_d2, st.left)
         elif st.reassign:
-            st.goal_index = allocation.matching(target_d2, st.left, st.alive, st.goal_index)
+            before = st.goal_index
+            st.goal_index = allocation.matching(target_d2, st.left, st.alive, before)
             st.reassign = False
+            spare = st.goal_index == allocation.SPARE
+            st.spares = bool(spare.any())
+            if st.spares:  # a spare holds: where it is, or where it already held
+                held = spare & (before == allocation.SPARE) & (st.t > 0)
+                goal = targets.take(np.maximum(st.goal_index, 0), axis=0)
+                goal[spare] = st.pos[spare]
+                goal[held] = st.goal[held]
+                st.goal = goal
+                return
         else:
             return  # the matching holds until a point is inspected or a flight ends
         st.goal = targets.take(st.goal_index, axis=0)
@@ -544,7 +561,8 @@ class InspectionEnv(ParallelEnv):
 
     @property
     def assignment(self) -> np.ndarray:
-        """(N,) int: the index of the target each UAV flies to now (common mode: all 0)."""
+        """(N,) int: the index of the target each UAV flies to now (common mode: all 0;
+        ``-1``, :data:`fleet.envs.allocation.SPARE`: no point is left for it, it holds)."""
         return self._require_state().goal_index.copy()
 
     def state(self) -> np.ndarray:

@@ -21,7 +21,8 @@ occupancy            26    1 where the neighbouring cell ``p + step * offset`` i
 neighbors            8 k   for the k nearest other UAVs (nearest first), 8 values each
                            (:data:`NEIGHBOR_FIELDS`): offset / neighbor_range (3), its last
                            commanded move (3, in {-1, 0, 1}), 1 when it flies to the same
-                           point as this UAV, 1 when present (0 padding);
+                           point as this UAV (never for a spare, which has no point), 1
+                           when present (0 padding);
                            k = min(sensing.neighbors, N - 1)
 targets_left         1     fraction of the targets not yet inspected
 time                 1     fraction of the step limit used
@@ -197,7 +198,8 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     if moves is not None:
         out[:, :m, 3:6] = moves.take(picked, axis=0) * present[:, :, None]
     if goals is not None:
-        out[:, :m, 6] = (goals.take(picked) == goals.take(rows)[:, None]) & present
+        own = goals.take(rows)[:, None]
+        out[:, :m, 6] = (goals.take(picked) == own) & (own >= 0) & present  # spares: -1
     out[:, :m, 7] = present
     return out.reshape(n, NEIGHBOR_SIZE * k)
 

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from fleet.scenario import ScenarioError, load_scenario
+from fleet.scenario import Scenario, ScenarioError, load_scenario
 
 EXIT_USAGE = 2
 
@@ -104,20 +104,38 @@ def cmd_train(args: argparse.Namespace) -> int:
     trainer = Trainer(scenario, settings, out, resume=bool(args.resume), quiet=args.quiet)
     summary = trainer.run()
     if not args.quiet:
-        _print_summary(summary, out)
+        _print_summary(summary, out, scenario)
     return 0
 
 
-def _print_summary(summary: dict, out: Path) -> None:
+def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
     ev = summary["eval"]
     print(f"done: {summary['episodes']} episodes, {summary['env_steps']} env steps in "
           f"{summary['wall_seconds']:.0f} s")
     if ev.get("episodes"):
-        print(f"greedy evaluation on {ev['episodes']} unseen plants: reached "
-              f"{ev['reached_rate']:.1%}, crashed {ev['crashed_rate']:.1%}, battery "
-              f"{ev['battery_rate']:.1%}, timeout {ev['timeout_rate']:.1%}, mean return "
-              f"{ev['mean_return']:.1f}")
+        print(f"greedy evaluation on {ev['episodes']} unseen plants: {_eval_line(ev, scenario)}")
     print(f"run folder: {out}  (summary.json, metrics.jsonl, learning_curve.png, paths.png)")
+
+
+def _eval_line(ev: dict, scenario: Scenario) -> str:
+    """The final evaluation in words, each rate saying what it is a rate of."""
+    scn = scenario.final
+    fleet = scn.n_agents > 1
+    crashed = f"crashed {ev['crashed_rate']:.1%}"
+    if fleet:
+        bounds = ev["crash_ground_rate"] + ev["crash_out_of_bounds_rate"]
+        uav = f", UAV–UAV {ev['crash_uav_rate']:.1%}" if scn.uavs.mutual_collisions else ""
+        crashed += (f" (obstacle {ev['crash_obstacle_rate']:.1%}{uav}, "
+                    f"ground/out {bounds:.1%})")
+    flights = (f"reached {ev['reached_rate']:.1%}, {crashed}, battery {ev['battery_rate']:.1%}, "
+               f"timeout {ev['timeout_rate']:.1%}")
+    line = f"{'UAV flights: ' if fleet else ''}{flights}, mean return {ev['mean_return']:.1f}"
+    if fleet:
+        line += f" per UAV, score (fleet sum) {ev['mean_return_sum']:.1f}"
+    if scn.targets.mode == "shared":
+        line = (f"points inspected {ev['targets_inspected']:.1f}/{scn.targets.count} "
+                f"({ev['inspected_rate']:.1%}); {line}")
+    return line
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -475,7 +475,8 @@ class Trainer:
         """The window's rates, each saying what it is a rate of: points inspected per episode
         (shared mode), then how the UAV flights ended."""
         scn = self.scenario.final
-        uav = f", uav {r['crash_uav']:.0%}" if scn.n_agents > 1 else ""
+        uav = f", uav {r['crash_uav']:.0%}" if scn.n_agents > 1 and scn.uavs.mutual_collisions \
+            else ""
         crashed = (f"crashed {r['crashed']:.0%} (obstacle {r['crash_obstacle']:.0%}{uav}, "
                    f"ground/out {r['crash_bounds']:.0%})")
         flights = (f"flights: reached {r['reached']:.0%}  {crashed}  battery {r['battery']:.0%}"

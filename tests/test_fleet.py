@@ -8,7 +8,7 @@ import pytest
 from conftest import NO_SHAPING, SCENARIO_FILES, SCENARIO_IDS, make_env, random_actions
 
 from fleet.envs import HOVER, InspectionEnv, action_of
-from fleet.envs.allocation import matching, nearest
+from fleet.envs.allocation import SPARE, matching, nearest
 from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
 
 EAST, WEST = action_of((1, 0, 0)), action_of((-1, 0, 0))
@@ -52,12 +52,10 @@ def test_matching_gives_distinct_points_while_enough_are_left():
         got = matching(d2, left, flying, prev)
         np.testing.assert_array_equal(got[~flying], -1)  # not flying: kept as it was
         chosen = got[flying]
-        assert set(chosen.tolist()) <= set(left.tolist())
-        if flying.sum() <= len(left):
-            assert len(set(chosen.tolist())) == len(chosen)  # every UAV a point of its own
-        else:  # every point gets a UAV, none gets more than its share
-            counts = np.bincount(chosen, minlength=k)[left]
-            assert counts.min() >= 1 and counts.max() - counts.min() <= 1
+        aimed = chosen[chosen != SPARE]
+        assert len(set(aimed.tolist())) == len(aimed)  # never two UAVs on one point
+        assert len(aimed) == min(flying.sum(), len(left))  # spares only when points run out
+        assert set(aimed.tolist()) <= set(left.tolist())
 
 
 def test_matching_minimises_the_total_distance():
@@ -86,16 +84,16 @@ def test_matching_holds_while_nothing_changes_and_reallocates_on_inspection():
         env.step({"uav_0": north, "uav_1": south_up, "uav_2": HOVER, "uav_3": HOVER})
     assert env.positions[0][1] > env.positions[1][1]  # they have passed each other
     np.testing.assert_array_equal(env.assignment, [0, 1, 2, 3])
-    # uav_3 flies east to its point: inspected, and the three others are matched again
+    # uav_3 flies east to its point: inspected, and the fleet is matched again
     for _ in range(24):
         _, _, _, _, info = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": HOVER,
                                      "uav_3": EAST})
         if info["uav_3"]["inspected"]:
             break
     assert env.inspected.tolist() == [False, False, False, True]
-    got = env.assignment
-    assert sorted(got[:3].tolist()) == [0, 1, 2]
-    assert got[0] == 1 and got[1] == 0  # the swap shows now: each to the point in its row
+    # matched again: uav_3 to the nearest point left, uav_0 and uav_1 to the points in their
+    # rows now (the swap shows), and uav_2, farthest, is a spare (three points, four UAVs)
+    np.testing.assert_array_equal(env.assignment, [1, 0, SPARE, 2])
 
 
 def test_matching_reallocates_when_a_flight_ends():
@@ -110,6 +108,30 @@ def test_matching_reallocates_when_a_flight_ends():
     assert term["uav_0"] and info["uav_0"]["crashed"]
     assert env.agents == ["uav_1"]
     assert env.assignment[1] == 0
+
+
+def test_spares_hold_their_position_and_take_over_a_crashed_uavs_point():
+    """Three UAVs, two points: the UAV left out holds where it is (its target vector is 0 and
+    no neighbour shares its point); when the UAV flying to a point crashes, the spare takes it."""
+    starts = [[10.5, 5.5, 1.0], [10.5, 30.5, 5.5], [5.5, 20.5, 5.5]]
+    points = [[30.5, 5.5, 1.0], [30.5, 30.5, 5.5]]
+    env, obs, _ = make_env(uavs={"count": 3, "positions": starts},
+                           targets={"mode": "shared", "count": 2, "points": points})
+    np.testing.assert_array_equal(env.assignment, [0, 1, SPARE])
+    vec = env.obs_layout.slices["target_vector"]
+    np.testing.assert_array_equal(obs["uav_2"][vec], 0.0)  # it holds where it is
+    nb = obs["uav_2"][env.obs_layout.slices["neighbors"]].reshape(-1, NEIGHBOR_SIZE)
+    np.testing.assert_array_equal(nb[:, NEIGHBOR_FIELDS["same_target"]], 0.0)
+    # uav_2 drifts one cell east: its hold point stays, so it sees the way back
+    obs, *_ = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": EAST})
+    bounds = np.array(env.scenario.world.bounds)
+    np.testing.assert_allclose(obs["uav_2"][vec] * bounds, [-1.0, 0.0, 0.0], atol=1e-6)
+    # uav_0 crashes into the ground: the spare is matched to its point
+    _, _, term, _, _ = env.step({"uav_0": action_of((0, 0, -1)), "uav_1": HOVER,
+                                 "uav_2": HOVER})
+    assert term["uav_0"]
+    np.testing.assert_array_equal(env.assignment[1:], [1, 0])
+    assert env.scene()["uavs"]["assigned"][1:] == [1, 0]
 
 
 def test_common_mode_assignment_is_the_one_target():

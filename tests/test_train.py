@@ -333,3 +333,28 @@ def test_validation_picks_the_model(tmp_path: Path):
         assert torch.equal(model["qnet"][key], value)
     checkpoint = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert checkpoint["best"]["env_steps"] == best_steps  # a resumed run keeps the choice
+
+
+@pytest.mark.slow
+def test_a_tiny_fleet_learns_to_share_its_points(tmp_path):
+    """Two UAVs, two shared points (matched one each): a short run's greedy fleet inspects
+    most points and crashes less than a random fleet, which inspects few."""
+    fleet = DATA / "train_fleet.yaml"
+    scn = load_scenario(fleet)
+    rng = np.random.default_rng(0)
+    random_policy = lambda obs: rng.integers(0, 27, size=obs.shape[:2])  # noqa: E731
+    baseline = evaluate(random_policy, scn, 40, seed=0).rates()
+
+    out = tmp_path / "run"
+    _train(fleet, "--steps 3000", out)
+    trained = _summary(out)["eval"]
+    assert trained["episodes"] == 40
+    assert baseline["inspected_rate"] <= 0.3, baseline
+    assert trained["inspected_rate"] >= 0.8, (trained, baseline)
+    assert trained["inspected_rate"] >= baseline["inspected_rate"] + 0.5
+    assert trained["crashed_rate"] <= max(baseline["crashed_rate"], 0.05), (trained, baseline)
+    assert trained["targets_inspected"] == pytest.approx(2 * trained["inspected_rate"])
+    rows = _rows(out)
+    assert all(r["targets"] == 2 for r in rows)
+    first, last = rows[:50], rows[-50:]
+    assert np.mean([r["success"] for r in last]) > np.mean([r["success"] for r in first])
