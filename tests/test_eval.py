@@ -129,11 +129,20 @@ def test_export_round_trips_and_replays(run_dir, tmp_path):
         first = policy(np.stack([obs[a] for a in agents])[None])[0]
         for i, a in enumerate(agents):  # the exported actions are the greedy policy's
             assert uavs[a]["actions"][0] == int(first[i])
+        assigned = {a: [int(g)] for a, g in zip(agents, env.assignment, strict=True)}
         t = 0
         while env.agents:
-            env.step({a: uavs[a]["actions"][t] for a in env.agents})
+            live = list(env.agents)
+            env.step({a: uavs[a]["actions"][t] for a in live})
+            for a in live:  # the assignment at every position the UAV flew through
+                assigned[a].append(int(env.assignment[agents.index(a)]))
             t += 1
         assert t == ep["steps"]
+        for a in agents:  # a fleet run's export carries who was assigned what, step by step
+            assert uavs[a]["assigned"] == assigned[a]
+            assert len(uavs[a]["assigned"]) == len(uavs[a]["positions"])
+        assert ep["scene"]["assignment"] == "matching"
+        assert ep["scene"]["uavs"]["assigned"] == env.assignment.tolist()
         for a, path in zip(agents, env.paths(), strict=True):
             np.testing.assert_array_equal(np.array(uavs[a]["positions"]), path)
             assert len(uavs[a]["actions"]) == len(path) - 1
