@@ -19,9 +19,10 @@ from .config import DQNConfig
 from .dqn import DQNLearner
 from .exploration import SeededEGreedy
 from .nstep import NStepAccumulator, Transitions
-from .qnet import QNet, make_qnet
+from .qnet import ActionMask, QNet, make_qnet
 
 __all__ = [
+    "ActionMask",
     "DQNConfig",
     "DQNLearner",
     "NStepAccumulator",

@@ -79,6 +79,12 @@ class DQNConfig:
     loss: LossKind = "huber"
     """TD loss: ``huber`` (smooth L1, beta 1) or ``l2`` (squared error)."""
 
+    mask_blocked: bool = False
+    """Never choose a move the observation marks blocked (the env's ``occupancy`` slice: the
+    neighbouring cell is within ``radius + 0.5`` of an obstacle or outside the world): masked
+    in the greedy choice, in the bootstrap action of the TD target and in ε's random actions.
+    A safety layer, not learned; hovering is never masked."""
+
     eps_start: float = 1.0
     """Exploration rate at env step 0, in [0, 1]."""
 
@@ -99,7 +105,7 @@ class DQNConfig:
         _check_choice("learner", self.learner, LearnerKind)
         _check_choice("target_update", self.target_update, TargetUpdateKind)
         _check_choice("loss", self.loss, LossKind)
-        for name in ("agent_id", "double_dqn", "dueling"):
+        for name in ("agent_id", "double_dqn", "dueling", "mask_blocked"):
             _check(isinstance(getattr(self, name), bool), name, "must be true or false")
         _check_hidden(self.hidden)
         _check_range("gamma", self.gamma, low=0.0, high=1.0, low_open=True)

@@ -40,7 +40,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 from .config import DQNConfig
 from .exploration import SeededEGreedy
 from .nstep import NStepAccumulator, Transitions
-from .qnet import QNet, make_qnet
+from .qnet import ActionMask, QNet, make_qnet
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)
 
@@ -60,6 +60,8 @@ class DQNLearner:
         device: where networks, replay storage and updates live (``"cpu"``, ``"cuda"``).
         seed: seeds network initialisation, exploration draws and replay sampling, each from its
             own generator (torch's global RNG is left as it was).
+        action_mask: the observation columns that mark actions blocked; needed by
+            ``cfg.mask_blocked`` (ignored without it).
 
     A training loop calls, per env step of E parallel copies: ``act`` -> env step ->
     ``NStepAccumulator.step`` -> ``add`` -> ``record_env_steps(E)`` -> that many ``update()``.
@@ -73,8 +75,10 @@ class DQNLearner:
         cfg: DQNConfig,
         device: torch.device | str = "cpu",
         seed: int = 0,
+        action_mask: ActionMask | None = None,
     ) -> None:
         self.obs_dim, self.n_actions, self.n_agents = obs_dim, n_actions, n_agents
+        self.action_mask = action_mask
         self.cfg = cfg
         self.seed = seed
         self.env_steps = 0
@@ -120,7 +124,8 @@ class DQNLearner:
             cuda = [torch.cuda.current_device() if index is None else index]
         with torch.random.fork_rng(devices=cuda):
             torch.manual_seed(self.seed)
-            return make_qnet(self.obs_dim, self.n_actions, self.n_agents, self.cfg, self.device)
+            return make_qnet(self.obs_dim, self.n_actions, self.n_agents, self.cfg, self.device,
+                             action_mask=self.action_mask)
 
     def _make_loss(self) -> DQNLoss:
         actor = QValueActor(
@@ -175,8 +180,11 @@ class DQNLearner:
                 f"DQNLearner.act: obs must have shape (B, {self.n_agents}, {self.obs_dim}), "
                 f"got {tuple(obs.shape)}"
             )
-        greedy = self.qnet.q_values(obs.to(self.device)).argmax(dim=-1).to(obs.device)
-        return self.exploration.explore(greedy) if explore else greedy
+        on_device = obs.to(self.device)
+        greedy = self.qnet.q_values(on_device).argmax(dim=-1).to(obs.device)
+        if not explore:
+            return greedy
+        return self.exploration.explore(greedy, self.qnet.blocked(on_device))
 
     # ---------------------------------------------------------------- replay
     def __len__(self) -> int:

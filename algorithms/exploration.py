@@ -70,7 +70,7 @@ class SeededEGreedy(EGreedyModule):
         """Advance the schedule by ``frames`` env steps (TorchRL's ``EGreedyModule.step``)."""
         self.set_frames(self.frames + frames)
 
-    def explore(self, greedy: Tensor) -> Tensor:
+    def explore(self, greedy: Tensor, blocked: Tensor | None = None) -> Tensor:
         """Replace each action by a uniform random one with probability ε.
 
         Always draws one uniform and one random action per entry, so the generator advances
@@ -78,13 +78,19 @@ class SeededEGreedy(EGreedyModule):
 
         Args:
             greedy: int64 actions of any shape, e.g. ``(B, N)``.
+            blocked: ``(*greedy.shape, A)`` bool, actions a random draw must not take (at least
+                one allowed per entry); None: all allowed.
 
         Returns:
             int64 actions, same shape and device as ``greedy``.
         """
         g = self.generator
         coin = torch.rand(greedy.shape, generator=g, device=g.device)
-        random = torch.randint(0, self.n_actions, greedy.shape, generator=g, device=g.device)
+        if blocked is None:
+            random = torch.randint(0, self.n_actions, greedy.shape, generator=g, device=g.device)
+        else:
+            weights = (~blocked.to(g.device)).reshape(-1, self.n_actions).float()
+            random = torch.multinomial(weights, 1, generator=g).reshape(greedy.shape)
         chosen = torch.where(coin < float(self.eps), random, greedy.to(g.device))
         return chosen.to(greedy.device)
 

@@ -11,6 +11,7 @@ tiny batches of action selection, ``MultiAgentMLP``'s ``to_module``/``vmap`` mac
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -18,6 +19,32 @@ from torch import Tensor, nn
 from torchrl.modules import MultiAgentMLP
 
 from .config import DQNConfig
+
+#: what a masked action's Q-value becomes: below any real value, finite (no inf - inf NaN)
+MASKED_Q = -1.0e6
+
+
+@dataclass(frozen=True)
+class ActionMask:
+    """Which actions an observation rules out: ``obs[..., start:stop] > 0.5`` marks
+    ``actions[j]`` as blocked for column ``start + j`` (the env's occupancy slice and the moves it
+    describes). Actions not listed (hover) are never blocked."""
+
+    start: int
+    stop: int
+    actions: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if self.stop - self.start != len(self.actions) or self.start < 0:
+            raise ValueError(f"ActionMask: columns {self.start}..{self.stop} for "
+                             f"{len(self.actions)} actions")
+
+    def blocked(self, obs: Tensor, n_actions: int) -> Tensor:
+        """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out."""
+        out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
+        index = torch.tensor(self.actions, device=obs.device)
+        out[..., index] = obs[..., self.start : self.stop] > 0.5
+        return out
 
 
 class QNet(nn.Module):
@@ -33,6 +60,8 @@ class QNet(nn.Module):
             ``shared`` and ``n_agents > 1``).
         dueling: the last layer gives ``1 + A`` outputs, a state value and A advantages, and
             ``Q = V + A - mean(A)`` (Wang et al., 2016).
+        action_mask: actions each observation rules out get ``MASKED_Q`` (both in ``forward``,
+            so TorchRL's loss never bootstraps from them, and in ``q_values``).
         device: where the parameters live.
     """
 
@@ -46,9 +75,11 @@ class QNet(nn.Module):
         shared: bool,
         agent_id: bool,
         dueling: bool = False,
+        action_mask: ActionMask | None = None,
         device: torch.device | str = "cpu",
     ) -> None:
         super().__init__()
+        self.action_mask = action_mask
         self.obs_dim, self.n_actions, self.n_agents = obs_dim, n_actions, n_agents
         self.shared = shared
         self.dueling = dueling
@@ -70,7 +101,7 @@ class QNet(nn.Module):
 
     def forward(self, obs: Tensor) -> Tensor:
         """Q-values through TorchRL's ``MultiAgentMLP``: ``(..., N, D) -> (..., N, A)``."""
-        return self._head(self.mlp(self._with_agent_id(obs)))
+        return self._masked(obs, self._head(self.mlp(self._with_agent_id(obs))))
 
     @torch.no_grad()
     def q_values(self, obs: Tensor) -> Tensor:
@@ -84,10 +115,20 @@ class QNet(nn.Module):
         """
         x = self._with_agent_id(obs)
         if self.shared:
-            return self._head(self._run_layers(x, _shared_linear))
+            return self._masked(obs, self._head(self._run_layers(x, _shared_linear)))
         # (B, N, D) -> (N, B, D): one batched matmul per layer over the N stacked networks.
         out = self._run_layers(x.transpose(0, 1), _stacked_linear).transpose(0, 1)
-        return self._head(out)
+        return self._masked(obs, self._head(out))
+
+    def blocked(self, obs: Tensor) -> Tensor | None:
+        """``(..., A)`` bool of the actions ``obs`` rules out, or None without a mask."""
+        if self.action_mask is None:
+            return None
+        return self.action_mask.blocked(obs, self.n_actions)
+
+    def _masked(self, obs: Tensor, q: Tensor) -> Tensor:
+        blocked = self.blocked(obs)
+        return q if blocked is None else q.masked_fill(blocked, MASKED_Q)
 
     def _head(self, out: Tensor) -> Tensor:
         """The network's last layer as Q-values (dueling: value + centred advantages)."""
@@ -118,13 +159,17 @@ def make_qnet(
     n_agents: int,
     cfg: DQNConfig,
     device: torch.device | str = "cpu",
+    action_mask: ActionMask | None = None,
 ) -> QNet:
     """Build the Q-network ``cfg`` asks for: ``(B, N, obs_dim) -> (B, N, n_actions)``.
 
     ``cfg.learner == "shared"`` gives one parameter set (plus a one-hot UAV id when
     ``cfg.agent_id``); ``"independent"`` gives N parameter sets. Initialisation draws from
     torch's global RNG: seed it (or fork it) around this call for reproducible weights.
+    ``cfg.mask_blocked`` needs ``action_mask`` (what the observation says is blocked).
     """
+    if cfg.mask_blocked and action_mask is None:
+        raise ValueError("make_qnet: mask_blocked needs an action_mask (obs columns -> actions)")
     for name, value in (("obs_dim", obs_dim), ("n_actions", n_actions), ("n_agents", n_agents)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"make_qnet: {name} must be a positive integer, got {value!r}")
@@ -136,6 +181,7 @@ def make_qnet(
         shared=cfg.learner == "shared",
         agent_id=cfg.agent_id,
         dueling=cfg.dueling,
+        action_mask=action_mask if cfg.mask_blocked else None,
         device=device,
     )
 

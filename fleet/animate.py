@@ -1,6 +1,7 @@
 """``fleet render``: one greedy flight as an animated 3D picture (GIF, or MP4 with ffmpeg).
 
-The plant, its targets (yellow, grey once inspected), every UAV with its trail, and a caption
+The plant, its targets (yellow, grey once inspected), every UAV with its trail (in shared mode a
+dashed line to the point it is assigned), and a caption
 with the step, each UAV's battery and the wind at the fleet. Headless (matplotlib's Agg).
 """
 
@@ -36,6 +37,7 @@ class Flight:
     battery: list[np.ndarray] = field(default_factory=list)
     wind: list[np.ndarray] = field(default_factory=list)  # km/h at the first flying UAV
     inspected: list[np.ndarray] = field(default_factory=list)
+    assigned: list[np.ndarray] = field(default_factory=list)  # (N,) target index, -1: spare
     outcomes: list[str] = field(default_factory=list)
 
     @property
@@ -62,6 +64,7 @@ def fly(policy: Callable[[np.ndarray], np.ndarray], scenario: Scenario, seed: in
         who = int(np.argmax(alive)) if alive.any() else 0
         flight.wind.append(x[who, wind_slice] * WIND_SCALE_KMH)
         flight.inspected.append(env.inspected)
+        flight.assigned.append(env.assignment)
 
     record(infos, x, np.ones(len(agents), dtype=bool))
     while env.agents:
@@ -130,6 +133,9 @@ def animate(
     heads = [
         ax.plot([], [], [], marker="o", markersize=5, color=c, linestyle="")[0] for c in colors
     ]
+    # a thin dashed line from each flying UAV to the point it is assigned (shared mode)
+    shared = flight.scene.get("target_mode") == "shared"
+    links = [ax.plot([], [], [], color=c, linewidth=0.8, linestyle="--")[0] for c in colors]
     targets = np.array([t["position"] for t in flight.scene["targets"]]).reshape(-1, 3)
     done_marks = ax.plot(
         [], [], [], marker="*", markersize=11, color="#999999", markeredgecolor="k", linestyle=""
@@ -143,10 +149,16 @@ def animate(
             trails[i].set_data_3d(path[:, 0], path[:, 1], path[:, 2])
             heads[i].set_data_3d(path[-1:, 0], path[-1:, 1], path[-1:, 2])
             heads[i].set_alpha(1.0 if flight.alive[t][i] else 0.35)
+            goal = int(flight.assigned[t][i]) if flight.assigned else -1
+            if shared and flight.alive[t][i] and goal >= 0:
+                seg = np.stack((path[-1], targets[goal]))
+                links[i].set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
+            else:
+                links[i].set_data_3d([], [], [])
         done = targets[flight.inspected[t]]
         done_marks.set_data_3d(done[:, 0], done[:, 1], done[:, 2])
         caption.set_text(_caption(flight, t))
-        return [*trails, *heads, done_marks, caption]
+        return [*trails, *heads, *links, done_marks, caption]
 
     anim = animation.FuncAnimation(fig, draw, frames=steps.tolist(), blit=False)
     if out.parent != Path():

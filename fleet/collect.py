@@ -12,8 +12,18 @@ from typing import Any
 
 import numpy as np
 
-from fleet.envs import InspectionEnv, crash_name, outcome_name
+from fleet.algorithms import ActionMask
+from fleet.envs import HOVER, N_ACTIONS, InspectionEnv, ObsLayout, crash_name, outcome_name
 from fleet.scenario import Scenario
+
+
+def blocked_moves(layout: ObsLayout) -> ActionMask:
+    """The observation's ``occupancy`` slice as an action mask: column j is the neighbouring
+    cell of move j (the 26 moves in action order, hover left out), see
+    :mod:`fleet.envs.sensing`."""
+    occupancy = layout.slices["occupancy"]
+    moves = tuple(a for a in range(N_ACTIONS) if a != HOVER)
+    return ActionMask(occupancy.start, occupancy.stop, moves)
 
 
 @dataclass

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
+from fleet.collect import blocked_moves
 from fleet.envs import InspectionEnv
 from fleet.evaluate import EvalResult, Metric, evaluate
 from fleet.scenario import Scenario
@@ -89,7 +90,8 @@ def load_run(run_dir: Path | str) -> LoadedRun:
         dims = {k: int(v) for k, v in state["dims"].items()}
         cfg = DQNConfig(**state["dqn"])
         with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
-            qnet = make_qnet(dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg)
+            qnet = make_qnet(dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg,
+                             action_mask=blocked_moves(InspectionEnv(scenario).obs_layout))
         qnet.load_state_dict(state["qnet"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None

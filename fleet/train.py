@@ -34,7 +34,8 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNLearner
-from fleet.collect import Collector, EpisodeRecord
+from fleet.collect import Collector, EpisodeRecord, blocked_moves
+from fleet.envs import N_ACTIONS
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
 from fleet.scenario import Scenario, ScenarioError, scenario_from_dict
@@ -264,8 +265,9 @@ class Trainer:
 
     def _make_learner(self) -> None:
         c = self.collector
-        self.learner = DQNLearner(c.obs_dim, 27, c.n_agents, self.settings.dqn_config(),
-                                  device=self.settings.device, seed=self.settings.seed)
+        self.learner = DQNLearner(c.obs_dim, N_ACTIONS, c.n_agents, self.settings.dqn_config(),
+                                  device=self.settings.device, seed=self.settings.seed,
+                                  action_mask=blocked_moves(c.envs[0].obs_layout))
         self.accumulator = self.learner.make_accumulator(c.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:
@@ -509,7 +511,8 @@ class Trainer:
     def _save_model(self) -> None:
         c = self.collector
         atomic_torch_save({"format": CHECKPOINT_FORMAT, "qnet": self.learner.qnet.state_dict(),
-                           "dims": {"obs_dim": c.obs_dim, "n_actions": 27, "n_agents": c.n_agents},
+                           "dims": {"obs_dim": c.obs_dim, "n_actions": N_ACTIONS,
+                                    "n_agents": c.n_agents},
                            "dqn": self.settings.dqn_config().to_dict()}, self.out / "model.pt")
 
     def greedy_policy(self) -> Callable[[np.ndarray], np.ndarray]:

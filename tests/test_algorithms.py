@@ -10,12 +10,14 @@ import pytest
 import torch
 
 from fleet.algorithms import (
+    ActionMask,
     DQNConfig,
     DQNLearner,
     NStepAccumulator,
     Transitions,
     make_qnet,
 )
+from fleet.algorithms.qnet import MASKED_Q
 
 D, A = 5, 27  # observation length, actions
 
@@ -672,3 +674,62 @@ def test_cuda_learner_matches_its_cpu_round_trip(learner):
     agent.to("cpu")
     assert agent.device.type == "cpu" and len(agent) == 200
     assert math.isfinite(agent.update()["loss"])
+
+
+# ---------------------------------------------------------------------- action mask
+#: observation columns 1..4 mark actions 0, 5, 20 and 26 blocked (column 0 is something else)
+MASK = ActionMask(1, 5, (0, 5, 20, 26))
+
+
+def _masked_obs(k: int, n: int, blocked: list[int]) -> torch.Tensor:
+    obs = torch.randn(k, n, D, generator=torch.Generator().manual_seed(k))
+    obs[..., 1:5] = 0.0
+    for column in blocked:
+        obs[..., 1 + column] = 1.0
+    return obs
+
+
+@pytest.mark.parametrize("learner", ["shared", "independent"])
+def test_action_mask_rules_out_blocked_moves_everywhere(learner):
+    """The greedy choice, the network's forward (what TorchRL's loss bootstraps from) and ε's
+    random actions never take an action the observation marks blocked."""
+    cfg = dataclasses.replace(SMALL, learner=learner, mask_blocked=True, eps_start=1.0,
+                              eps_end=1.0)
+    agent = DQNLearner(D, A, 3, cfg, seed=0, action_mask=MASK)
+    obs = _masked_obs(200, 3, blocked=[0, 2])  # actions 0 and 20 blocked, 5 and 26 allowed
+    for q in (agent.qnet(obs), agent.qnet.q_values(obs)):
+        assert torch.all(q[..., [0, 20]] == MASKED_Q)
+        assert torch.all(q[..., [5, 26]] > MASKED_Q)
+    taken = agent.act(obs, explore=True)  # ε = 1: every action random
+    assert not torch.isin(taken, torch.tensor([0, 20])).any()
+    assert len(taken.unique()) == A - 2  # every other action is drawn
+    unmasked = DQNLearner(D, A, 3, dataclasses.replace(cfg, mask_blocked=False), seed=0,
+                          action_mask=MASK)
+    assert torch.isin(unmasked.act(obs, explore=True), torch.tensor([0, 20])).any()
+
+
+def test_action_mask_changes_the_bootstrap_action():
+    """The TD target bootstraps from the best *allowed* next action."""
+    cfg = dataclasses.replace(SMALL, mask_blocked=True, loss="l2", gamma=0.9, double_dqn=False)
+    agent = DQNLearner(D, A, 1, cfg, seed=0, action_mask=MASK)
+    item = one_transition(1, terminated=False, steps=[1], reward=[1.0])
+    item.obs[..., 1:5] = 0.0
+    item.next_obs[..., 1:5] = 1.0  # every listed action blocked after the move
+    agent.add(item)
+    q_taken = agent.qnet.q_values(item.obs).gather(-1, item.action[..., None])[..., 0]
+    params = agent.loss_module.target_value_network_params
+    last_bias = [v for k, v in params.items(True, True) if k[-1] == "bias"][-1]
+    last_bias.data[..., 0] += 100.0  # unmasked, blocked action 0 would be the best by far
+    with params.to_module(agent.loss_module.value_network):
+        raw = agent.qnet.mlp(item.next_obs)  # the target net's values before the mask
+    raw = agent.qnet._head(raw)
+    allowed = [a for a in range(A) if a not in MASK.actions]
+    assert raw[..., 0].item() > raw[..., allowed].max().item() + 50
+    target = item.reward + 0.9 * raw[..., allowed].max(-1).values
+    assert agent.update()["loss"] == pytest.approx((q_taken - target).pow(2).mean().item(),
+                                                   rel=1e-5)
+
+
+def test_mask_blocked_needs_a_mask():
+    with pytest.raises(ValueError, match="action_mask"):
+        make_qnet(D, A, 1, dataclasses.replace(SMALL, mask_blocked=True))
