@@ -44,6 +44,19 @@ from fleet.settings import TrainSettings
 logging.getLogger("torchrl").setLevel(logging.WARNING)
 CHECKPOINT_FORMAT = 1
 OUTCOME_KEYS = ("reached", "crashed", "battery", "timeout")
+#: what each rate of summary.json is a rate of (written into it)
+RATE_DEFINITIONS = {
+    "reached / crashed / battery / timeout (_rate)": "fraction of the UAV flights that ended so "
+    "(a flight: one UAV in one episode; in shared mode 'reached' means the fleet inspected "
+    "every point while the UAV flew)",
+    "crash_<cause>_rate": "fraction of the UAV flights that crashed by that cause (they sum to "
+    "crashed_rate)",
+    "success / success_rate": "common mode: fraction of the flights that reached the target; "
+    "shared mode: fraction of the points inspected, per episode",
+    "targets_inspected / inspected": "points inspected per episode (of the scenario's count)",
+    "inspected_rate": "fraction of the points inspected, per episode",
+    "mean_return / return": "return per UAV; mean_return_sum: the fleet's sum (the paper's score)",
+}
 
 
 # ---------------------------------------------------------------------- run folder
@@ -538,6 +551,7 @@ class Trainer:
                       if self.best["env_steps"] is not None else "last weights"},
             "train_window": self.stats.rates(), "last_update": last_update,
             "eval": {"scenario_stage": "final", **result.rates()},
+            "definitions": RATE_DEFINITIONS,
         }
 
     def _plots(self, result: EvalResult) -> None:

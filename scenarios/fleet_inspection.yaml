@@ -79,6 +79,7 @@ training:
     train_every: 4
     double_dqn: true
     dueling: true
+    mask_blocked: true              # never a move into a blocked cell (README "Fleets")
     target_update: soft
     tau: 0.005
     eps_anneal_steps: 30000
