@@ -78,6 +78,9 @@ def fly(policy: Callable[[np.ndarray], np.ndarray], scenario: Scenario, seed: in
     return flight
 
 
+_TODO, _DONE = "#ffbf00", "#999999"  # a target's colour before and after its inspection
+
+
 def frame_steps(steps: int, max_frames: int) -> np.ndarray:
     """The steps shown: every step, or ``max_frames`` evenly spaced ones (first and last kept)."""
     if steps + 1 <= max_frames:
@@ -119,10 +122,7 @@ def animate(
     else:
         raise RunError(f"{out}: unknown picture format {suffix or '(none)'}; use .gif or .mp4")
     steps = frame_steps(flight.steps, max_frames)
-    scene = {
-        **flight.scene,
-        "targets": [{**t, "inspected": False} for t in flight.scene["targets"]],
-    }
+    scene = {**flight.scene, "targets": []}  # drawn below, recoloured as they are inspected
     fig = plt.figure(figsize=(7.0, 5.6))
     ax = fig.add_subplot(111, projection="3d")
     draw_scene(ax, scene, (), title)
@@ -137,9 +137,8 @@ def animate(
     shared = flight.scene.get("target_mode") == "shared"
     links = [ax.plot([], [], [], color=c, linewidth=0.8, linestyle="--")[0] for c in colors]
     targets = np.array([t["position"] for t in flight.scene["targets"]]).reshape(-1, 3)
-    done_marks = ax.plot(
-        [], [], [], marker="*", markersize=11, color="#999999", markeredgecolor="k", linestyle=""
-    )[0]
+    marks = ax.scatter(*targets.T, marker="*", s=120, color=_TODO, edgecolors="k",
+                       depthshade=False)
     caption = fig.text(0.02, 0.02, "", fontsize=8, family="monospace")
     track = np.stack(flight.positions)  # (T + 1, N, 3)
 
@@ -155,10 +154,9 @@ def animate(
                 links[i].set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
             else:
                 links[i].set_data_3d([], [], [])
-        done = targets[flight.inspected[t]]
-        done_marks.set_data_3d(done[:, 0], done[:, 1], done[:, 2])
+        marks.set_facecolor([_DONE if done else _TODO for done in flight.inspected[t]])
         caption.set_text(_caption(flight, t))
-        return [*trails, *heads, *links, done_marks, caption]
+        return [*trails, *heads, *links, marks, caption]
 
     anim = animation.FuncAnimation(fig, draw, frames=steps.tolist(), blit=False)
     if out.parent != Path():
