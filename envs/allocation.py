@@ -45,7 +45,7 @@ def matching(target_d2: np.ndarray, left: np.ndarray, flying: np.ndarray,
     todo = flying.nonzero()[0]
     if len(todo) == 0 or len(left) == 0:
         return out
-    rows, cols = linear_sum_assignment(np.sqrt(target_d2[np.ix_(todo, left)]))
+    rows, cols = linear_sum_assignment(np.sqrt(target_d2.take(todo, axis=0).take(left, axis=1)))
     out[todo] = SPARE
     out[todo[rows]] = left[cols]
     return out

@@ -67,9 +67,11 @@ class _State:
     crash: np.ndarray  # (N,) int code, index into CRASH_KINDS (0 = none)
     goal: np.ndarray  # (N, 3) each UAV's current target
     goal_index: np.ndarray  # (N,) int, index of that target
+    goal_code: np.ndarray  # (N,) int: goal_index, but -1 - i for a spare i (sensing's same-target)
     occupancy: OccupancySensor
     geodesic: GeodesicField | None  # rewards.distance: geodesic
     live: list[int] = field(default_factory=list)  # indices of the UAVs still flying
+    live_rows: np.ndarray | None = None  # the same as an int array
     live_factor: np.ndarray | None = None  # (N,) 1.0 where still flying, else 0.0
     drift_gain: np.ndarray | None = None  # (N, 1) wind.drift_gain where flying, else 0.0
     drift: np.ndarray | None = None  # (N, 3) wind drift of the next step (0 once finished)
@@ -185,6 +187,8 @@ class InspectionEnv(ParallelEnv):
         self._step_cost = np.array(rw.step)
         self._reach2 = np.array(scn.targets.radius**2)
         self._matching = scn.targets.assignment == "matching"
+        self._sep_r2 = scn.rewards.separation_radius**2
+        self._sep_inv = 1.0 / scn.rewards.separation_radius
         self._moves = kin.commanded_moves(np.arange(kin.N_ACTIONS), scn.uavs.step)  # (27, 3)
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._low, self._high = np.array(scn.uavs.radius), self._bounds - scn.uavs.radius
@@ -225,6 +229,7 @@ class InspectionEnv(ParallelEnv):
             clearance_dir=np.zeros((n, 3)), wind_now=np.zeros((n, 3)),
             outcome=np.zeros(n, dtype=np.int64), crash=np.zeros(n, dtype=np.int64),
             goal=np.zeros((n, 3)), goal_index=np.zeros(n, dtype=np.intp),
+            goal_code=np.zeros(n, dtype=np.intp),
             occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step,
                                       scn.sensing.ray_range),
             geodesic=(GeodesicField(layout.free, layout.targets)
@@ -364,13 +369,19 @@ class InspectionEnv(ParallelEnv):
         return reward
 
     def _crowding(self, pos: np.ndarray, acting: np.ndarray) -> np.ndarray:
-        """(N,) ``Σ_j max(0, 1 − d_ij / separation_radius)`` over the other acting UAVs j."""
-        diff = pos[:, None, :] - pos[None, :, :]
-        d = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff))
-        near = np.maximum(0.0, 1.0 - d / self.scenario.rewards.separation_radius)
-        near *= acting[None, :] & acting[:, None]
-        np.fill_diagonal(near, 0.0)
-        return near.sum(axis=1)
+        """(N,) ``Σ_j max(0, 1 − d_ij / separation_radius)`` over the other acting UAVs j (0 for
+        UAVs not acting); few numpy calls when no two UAVs are that close."""
+        rows = self._st.live_rows
+        out = np.zeros(len(pos))
+        p = pos.take(rows, axis=0)
+        diff = p[:, None, :] - p[None, :, :]
+        d2 = np.einsum("ijc,ijc->ij", diff, diff)
+        i, j = (d2 < self._sep_r2).nonzero()
+        if len(i) == len(rows):  # each UAV is only close to itself
+            return out
+        near = 1.0 - np.sqrt(d2[i, j]) * self._sep_inv  # itself: d = 0, near = 1
+        out[rows] = np.bincount(i, weights=near, minlength=len(rows)) - 1.0
+        return out
 
     def _arrivals(self, flying: np.ndarray, dist2: np.ndarray, reward: np.ndarray,
                   all_fly: bool) -> bool:
@@ -416,12 +427,14 @@ class InspectionEnv(ParallelEnv):
         ended = acting & (out != 0)
         st.alive = acting & ~ended
         self._set_live(st)
-        st.reassign = True
+        if not st.reassign and (st.goal_index[ended] != allocation.SPARE).any():
+            st.reassign = True  # a point is free again (a spare's end frees none)
         return ended
 
     def _set_live(self, st: _State) -> None:
         """Who still flies, in the forms the step uses (``st.alive`` is set)."""
-        st.live = st.alive.nonzero()[0].tolist()
+        st.live_rows = st.alive.nonzero()[0]
+        st.live = st.live_rows.tolist()
         st.live_factor = st.alive.astype(float)
         st.drift_gain = self._drift_gain * st.live_factor[:, None]
 
@@ -454,14 +467,16 @@ class InspectionEnv(ParallelEnv):
             left = (~st.inspected).nonzero()[0]
             st.left = left if len(left) else np.arange(len(targets))
         if not self._matching:
-            st.goal_index = allocation.nearest(target_d2, st.left)
+            st.goal_index = st.goal_code = allocation.nearest(target_d2, st.left)
         elif st.reassign:
             before = st.goal_index
             st.goal_index = allocation.matching(target_d2, st.left, st.alive, before)
             st.reassign = False
             spare = st.goal_index == allocation.SPARE
             st.spares = bool(spare.any())
+            st.goal_code = st.goal_index
             if st.spares:  # a spare holds: where it is, or where it already held
+                st.goal_code = np.where(spare, -1 - self._all_rows, st.goal_index)
                 held = spare & (before == allocation.SPARE) & (st.t > 0)
                 goal = targets.take(np.maximum(st.goal_index, 0), axis=0)
                 goal[spare] = st.pos[spare]
@@ -489,7 +504,7 @@ class InspectionEnv(ParallelEnv):
             targets_left=st.targets_left,
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
             fleet=st.pos, fleet_alive=st.alive, fleet_moves=st.last_offsets,
-            fleet_goals=st.goal_index,
+            fleet_goals=st.goal_code,
             rows=at,
         )
         return observe(sensed, self.obs_layout, st.occupancy, self._head_affine,

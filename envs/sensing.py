@@ -91,7 +91,8 @@ class Sensed:
     fleet: np.ndarray  # (N, 3) every UAV's position
     fleet_alive: np.ndarray  # (N,) bool: who still flies (and can be a neighbour)
     fleet_moves: np.ndarray  # (N, 3) every UAV's last commanded move (offsets in {-1, 0, 1})
-    fleet_goals: np.ndarray  # (N,) int: the target each UAV flies to
+    fleet_goals: np.ndarray  # (N,) int: the target each UAV flies to (a spare: a code < 0 of
+    #                           its own, so that no two spares share a target)
     rows: np.ndarray  # (M,) int: the observers' indices in the fleet
 
 
@@ -177,7 +178,8 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     """(M, 8k): for the UAVs ``rows`` (M,) (default: all N), the k nearest other alive UAVs of
     ``positions`` (N, 3) (ties: lower index first), each as :data:`NEIGHBOR_FIELDS`: offset
     (scaled, clipped), last move (``moves`` (N, 3), zeros when None), same target (``goals``
-    (N,) int, none when None) and presence."""
+    (N,) int codes: equal codes share a target, so give each spare a code of its own; none when
+    None) and presence."""
     rows = np.arange(len(positions)) if rows is None else np.asarray(rows)
     n = len(rows)
     out = np.zeros((n, k, NEIGHBOR_SIZE), dtype=np.float32)
@@ -190,17 +192,18 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     dist2[rows[:, None] == others[None, :]] = np.inf  # itself
     order = np.argsort(dist2, axis=1, kind="stable")[:, :k]  # nearest first, ties by index
     m = order.shape[1]  # fewer than k candidates: the rest stays absent (zeros)
-    # the only candidate that is not a neighbour is the UAV itself (offset 0 anyway)
-    offs = candidates.take(order, axis=0) - observers[:, None, :]
     picked = others.take(order)  # (M, m) fleet indices of the neighbours
-    present = picked != rows[:, None]
-    out[:, :m, :3] = np.minimum(np.maximum(offs * (1.0 / scale), _MINUS_ONE), _ONE)
+    near = out[:, :m]
+    offs = candidates.take(order, axis=0) - observers[:, None, :]
+    near[:, :, :3] = np.minimum(np.maximum(offs * (1.0 / scale), _MINUS_ONE), _ONE)
     if moves is not None:
-        out[:, :m, 3:6] = moves.take(picked, axis=0) * present[:, :, None]
+        near[:, :, 3:6] = moves.take(picked, axis=0)
     if goals is not None:
-        own = goals.take(rows)[:, None]
-        out[:, :m, 6] = (goals.take(picked) == own) & (own >= 0) & present  # spares: -1
-    out[:, :m, 7] = present
+        near[:, :, 6] = goals.take(picked) == goals.take(rows)[:, None]
+    near[:, :, 7] = 1.0
+    if len(others) <= k:  # an observer may have fewer than k others: itself is no neighbour
+        itself = picked == rows[:, None]
+        near[itself] = 0.0
     return out.reshape(n, NEIGHBOR_SIZE * k)
 
 
