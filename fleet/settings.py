@@ -100,7 +100,10 @@ def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSett
     except ValidationError as exc:
         err = exc.errors()[0]
         if err["loc"] == ():  # raised by _check_dqn: "dqn.<field>: problem"
-            key, _, problem = err["msg"].removeprefix("Value error, ").partition(": ")
+            msg = err["msg"].removeprefix("Value error, ")
+            key, _, problem = msg.partition(": ")
+            if " " in key:  # "dqn.<field> must be ...": the field, then the problem
+                key, _, problem = msg.partition(" ")
         else:
             key, problem = _format_error(err)
         origin = "command line" if key.split(".")[0] in cli else scenario.source

@@ -224,8 +224,10 @@ def test_scenario_with_bad_value(tmp_path, capsys):
         ({"dqn": {"learner": "shared"}}, "training.dqn.learner"),
         ({"n_envz": 2}, "training.n_envz"),
         ({"n_envs": 0}, "training.n_envs"),
+        ({"dqn": {"mask_blocked": "yes"}}, "training.dqn.mask_blocked: must be true or false"),
     ],
-    ids=["unknown-dqn-key", "dqn-out-of-range", "dqn-learner", "unknown-key", "bad-value"],
+    ids=["unknown-dqn-key", "dqn-out-of-range", "dqn-learner", "unknown-key", "bad-value",
+         "dqn-not-a-bool"],
 )
 def test_scenario_with_bad_training_key(tmp_path, capsys, training, key):
     path = _write_scenario(tmp_path / "bad.yaml", training=training)
