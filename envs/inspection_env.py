@@ -246,7 +246,7 @@ class InspectionEnv(ParallelEnv):
 
     # ---------------------------------------------------------------- step
     def step(self, actions: dict[str, int]):
-        st, scn = self._require_state(), self.scenario
+        st, scn = self._require_flying(), self.scenario
         acting, live = st.alive, st.live  # both are replaced, never changed, when flights end
         everyone = len(live) == len(acting)
         idx = self._action_indices(actions, live)
@@ -294,6 +294,12 @@ class InspectionEnv(ParallelEnv):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         return self._state
+
+    def _require_flying(self) -> _State:
+        st = self._require_state()
+        if not st.live:
+            raise RuntimeError("the episode is over (every flight has ended): call reset()")
+        return st
 
     @property
     def _st(self) -> _State:

@@ -130,6 +130,17 @@ def test_finished_agents_actions_are_ignored():
         assert a not in obs and a not in rewards
 
 
+def test_step_after_the_episode_ended_says_call_reset():
+    env = InspectionEnv(SINGLE)
+    env.reset(seed=0)
+    while env.agents:
+        env.step(dict.fromkeys(env.agents, 0))
+    with pytest.raises(RuntimeError, match=r"episode is over.*call reset\(\)"):
+        env.step({})
+    env.reset(seed=1)  # and the env goes on
+    assert env.agents
+
+
 def test_step_before_reset_raises():
     env = InspectionEnv(SINGLE)
     with pytest.raises(RuntimeError, match="reset"):
