@@ -82,6 +82,17 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+#: the files of a run folder written through a temp file (``atomic_write_bytes`` / ``_save``)
+_ATOMIC_FILES = ("checkpoint.pt", "model.pt", "config.json", "summary.json", "metrics.jsonl")
+
+
+def _remove_stale_temp_files(folder: Path) -> None:
+    """Delete the temp files that killed atomic writes left behind (``.<name>.tmp<pid>``)."""
+    for name in _ATOMIC_FILES:
+        for tmp in folder.glob(f".{name}.tmp*"):
+            tmp.unlink(missing_ok=True)
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -288,6 +299,7 @@ class Trainer:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise RunError(f"{self.out}: cannot make the run folder ({exc.strerror})") from None
+        _remove_stale_temp_files(self.out)
         self.metrics = MetricsLog(self.out / "metrics.jsonl")
         self.episodes = 0
         self.elapsed_before = 0.0

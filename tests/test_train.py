@@ -171,6 +171,20 @@ def test_resume_after_sigkill(tmp_path):
     assert stray == []
 
 
+def test_resume_removes_the_temp_files_of_killed_writes(tmp_path):
+    out = tmp_path / "run"
+    _train(TINY, "--steps 100 --eval-episodes 0", out)
+    stale = [out / ".checkpoint.pt.tmp4242", out / ".metrics.jsonl.tmp7"]
+    for path in stale:
+        path.write_bytes(b"half a write")
+    keep = out / "notes.txt"  # not fleet's: left alone
+    keep.write_text("mine")
+    _train(None, f"--resume {out} --steps 200")
+    assert not any(p.exists() for p in stale)
+    assert keep.read_text() == "mine"
+    assert _summary(out)["env_steps"] == 200
+
+
 def test_resume_after_finish_extends_the_budget(tmp_path):
     out = tmp_path / "run"
     _train(TINY, "--steps 300 --eval-episodes 0", out)
