@@ -308,6 +308,8 @@ class Trainer:
         self._next_validation = self.settings.validate_every
         self._validated_at: int | None = None  # env steps of the last validation (this process)
         self.stats = WindowStats(self.settings.window)
+        if resume and not (self.out / "checkpoint.pt").exists():
+            resume = False  # killed before its first checkpoint: nothing to lose, start afresh
         if resume:
             self._resume()
         else:

@@ -171,6 +171,20 @@ def test_resume_after_sigkill(tmp_path):
     assert stray == []
 
 
+def test_resume_of_a_run_killed_before_its_first_checkpoint_starts_it_afresh(tmp_path):
+    """A kill after config.json and before the first checkpoint: --resume runs the whole
+    budget from the start, and gives what an uninterrupted run gives."""
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    _train(TINY, "--steps 300 --eval-episodes 0", whole)
+    _train(TINY, "--steps 300 --eval-episodes 0", killed)
+    (killed / "checkpoint.pt").unlink()  # what a kill in the first second leaves
+    (killed / "summary.json").unlink()
+    (killed / "metrics.jsonl").write_text('{"episode": 1, "env_st')
+    _train(None, f"--resume {killed} --steps 300")
+    assert _without_time(_rows(killed)) == _without_time(_rows(whole))
+    assert _summary(killed)["env_steps"] == 300
+
+
 def test_resume_removes_the_temp_files_of_killed_writes(tmp_path):
     out = tmp_path / "run"
     _train(TINY, "--steps 100 --eval-episodes 0", out)
