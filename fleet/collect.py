@@ -1,8 +1,9 @@
 """Stepping E copies of the PettingZoo env directly, all agents batched into arrays.
 
-TorchRL's ``PettingZooWrapper`` costs 0.7–2.5 ms a step (see STACK.md) against tens of µs for
-the env itself, so collection talks to :class:`fleet.envs.InspectionEnv` directly and turns its
-per-agent dicts into ``(E, N, D)`` arrays for one batched forward pass.
+TorchRL's ``PettingZooWrapper`` costs 0.66 ms a step with one agent and 2.5 ms with 16 (measured
+on a toy env whose own step takes 4–43 µs; a minimal native ``EnvBase`` took 0.2–0.26 ms), many
+times the env itself. So collection talks to :class:`fleet.envs.InspectionEnv` directly and turns
+its per-agent dicts into ``(E, N, D)`` arrays for one batched forward pass.
 """
 
 from __future__ import annotations
