@@ -181,10 +181,9 @@ class DQNLearner:
                 f"got {tuple(obs.shape)}"
             )
         on_device = obs.to(self.device)
-        greedy = self.qnet.q_values(on_device).argmax(dim=-1).to(obs.device)
-        if not explore:
-            return greedy
-        return self.exploration.explore(greedy, self.qnet.blocked(on_device))
+        blocked = self.qnet.blocked(on_device)
+        greedy = self.qnet.q_values(on_device, blocked).argmax(dim=-1).to(obs.device)
+        return self.exploration.explore(greedy, blocked) if explore else greedy
 
     # ---------------------------------------------------------------- replay
     def __len__(self) -> int:

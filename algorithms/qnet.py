@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 import torch.nn.functional as F
@@ -39,11 +40,14 @@ class ActionMask:
             raise ValueError(f"ActionMask: columns {self.start}..{self.stop} for "
                              f"{len(self.actions)} actions")
 
+    @cached_property
+    def _index(self) -> Tensor:
+        return torch.tensor(self.actions)
+
     def blocked(self, obs: Tensor, n_actions: int) -> Tensor:
         """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out."""
         out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
-        index = torch.tensor(self.actions, device=obs.device)
-        out[..., index] = obs[..., self.start : self.stop] > 0.5
+        out[..., self._index.to(obs.device)] = obs[..., self.start : self.stop] > 0.5
         return out
 
 
@@ -104,7 +108,7 @@ class QNet(nn.Module):
         return self._masked(obs, self._head(self.mlp(self._with_agent_id(obs))))
 
     @torch.no_grad()
-    def q_values(self, obs: Tensor) -> Tensor:
+    def q_values(self, obs: Tensor, blocked: Tensor | None = None) -> Tensor:
         """Same values as ``forward`` without autograd or TensorDict overhead.
 
         Args:
@@ -115,10 +119,10 @@ class QNet(nn.Module):
         """
         x = self._with_agent_id(obs)
         if self.shared:
-            return self._masked(obs, self._head(self._run_layers(x, _shared_linear)))
-        # (B, N, D) -> (N, B, D): one batched matmul per layer over the N stacked networks.
-        out = self._run_layers(x.transpose(0, 1), _stacked_linear).transpose(0, 1)
-        return self._masked(obs, self._head(out))
+            out = self._run_layers(x, _shared_linear)
+        else:  # (B, N, D) -> (N, B, D): one batched matmul per layer over the N stacked nets
+            out = self._run_layers(x.transpose(0, 1), _stacked_linear).transpose(0, 1)
+        return self._masked(obs, self._head(out), blocked)
 
     def blocked(self, obs: Tensor) -> Tensor | None:
         """``(..., A)`` bool of the actions ``obs`` rules out, or None without a mask."""
@@ -126,8 +130,11 @@ class QNet(nn.Module):
             return None
         return self.action_mask.blocked(obs, self.n_actions)
 
-    def _masked(self, obs: Tensor, q: Tensor) -> Tensor:
-        blocked = self.blocked(obs)
+    def _masked(self, obs: Tensor, q: Tensor, blocked: Tensor | None = None) -> Tensor:
+        """``q`` with the actions ``obs`` rules out at ``MASKED_Q`` (``blocked``: already
+        computed from ``obs``)."""
+        if blocked is None:
+            blocked = self.blocked(obs)
         return q if blocked is None else q.masked_fill(blocked, MASKED_Q)
 
     def _head(self, out: Tensor) -> Tensor:

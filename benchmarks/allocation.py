@@ -25,13 +25,14 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 
 from fleet.envs import ACTION_OFFSETS, CRASH_CODE, HOVER, InspectionEnv
-from fleet.envs.allocation import ASSIGNMENT_RULES, SPARE
+from fleet.envs.allocation import SPARE
 from fleet.envs.sensing import NEIGHBOR_OFFSETS
-from fleet.scenario import load_scenario
+from fleet.scenario import Targets, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "fleet_inspection.yaml"
@@ -98,7 +99,7 @@ def main() -> None:
     print("| assignment | close encounters per episode (< 2.5 cells) | UAV–UAV crashes per "
           "flight | points inspected (of 12) | seconds |")
     print("|---|---:|---:|---:|---:|")
-    for rule in ASSIGNMENT_RULES:
+    for rule in get_args(Targets.model_fields["assignment"].annotation):
         r = run(rule, args.episodes, args.keep)
         print(f"| {rule} | {r['encounters']:.1f} | {100 * r['uav_crashes']:.1f}% | "
               f"{r['inspected']:.1f} | {r['seconds']:.0f} |")

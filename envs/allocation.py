@@ -18,14 +18,10 @@ Both read the straight-line distances; a finished UAV keeps its last point (it i
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-AssignmentRule = Literal["nearest", "matching"]
 SPARE = -1  # the goal index of a UAV that no point is left for (it holds its position)
-ASSIGNMENT_RULES: tuple[str, ...] = ("nearest", "matching")
 
 
 def nearest(target_d2: np.ndarray, left: np.ndarray) -> np.ndarray:

@@ -483,7 +483,7 @@ class InspectionEnv(ParallelEnv):
             st.goal_code = st.goal_index
             if st.spares:  # a spare holds: where it is, or where it already held
                 st.goal_code = np.where(spare, -1 - self._all_rows, st.goal_index)
-                held = spare & (before == allocation.SPARE) & (st.t > 0)
+                held = spare & (before == allocation.SPARE)
                 goal = targets.take(np.maximum(st.goal_index, 0), axis=0)
                 goal[spare] = st.pos[spare]
                 goal[held] = st.goal[held]

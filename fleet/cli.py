@@ -119,22 +119,11 @@ def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
 
 def _eval_line(ev: dict, scenario: Scenario) -> str:
     """The final evaluation in words, each rate saying what it is a rate of."""
-    scn = scenario.final
-    fleet = scn.n_agents > 1
-    crashed = f"crashed {ev['crashed_rate']:.1%}"
-    if fleet:
-        bounds = ev["crash_ground_rate"] + ev["crash_out_of_bounds_rate"]
-        uav = f", UAV–UAV {ev['crash_uav_rate']:.1%}" if scn.uavs.mutual_collisions else ""
-        crashed += (f" (obstacle {ev['crash_obstacle_rate']:.1%}{uav}, "
-                    f"ground/out {bounds:.1%})")
-    flights = (f"reached {ev['reached_rate']:.1%}, {crashed}, battery {ev['battery_rate']:.1%}, "
-               f"timeout {ev['timeout_rate']:.1%}")
-    line = f"{'UAV flights: ' if fleet else ''}{flights}, mean return {ev['mean_return']:.1f}"
-    if fleet:
+    from fleet.collect import describe_rates  # torch: only once a run has finished
+
+    line = f"{describe_rates(ev, scenario)}, mean return {ev['mean_return']:.1f}"
+    if scenario.n_agents > 1:
         line += f" per UAV, score (fleet sum) {ev['mean_return_sum']:.1f}"
-    if scn.targets.mode == "shared":
-        line = (f"points inspected {ev['targets_inspected']:.1f}/{scn.targets.count} "
-                f"({ev['inspected_rate']:.1%}); {line}")
     return line
 
 

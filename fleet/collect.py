@@ -8,13 +8,23 @@ its per-agent dicts into ``(E, N, D)`` arrays for one batched forward pass.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from fleet.algorithms import ActionMask
-from fleet.envs import HOVER, N_ACTIONS, InspectionEnv, ObsLayout, crash_name, outcome_name
+from fleet.envs import (
+    CRASH_KINDS,
+    HOVER,
+    N_ACTIONS,
+    OUTCOMES,
+    InspectionEnv,
+    ObsLayout,
+    crash_name,
+    outcome_name,
+)
 from fleet.scenario import Scenario
 
 
@@ -61,6 +71,49 @@ class EpisodeRecord:
             "steps": self.steps,
             "stage": self.stage,
         }
+
+
+def flight_rates(records: Sequence[EpisodeRecord]) -> dict[str, float]:
+    """Rates over finished episodes: how the UAV flights ended (``<outcome>_rate`` and
+    ``crash_<cause>_rate``, fractions of the flights), ``success_rate``, points inspected per
+    episode (``targets_inspected``) and as a fraction (``inspected_rate``), and the return per
+    UAV (``mean_return``) and summed over the fleet (``mean_return_sum``)."""
+    outcomes = [o for r in records for o in r.outcomes]
+    crashes = [c for r in records for c in r.crashes if c]
+    n = max(len(outcomes), 1)
+    out = {f"{k}_rate": sum(o == k for o in outcomes) / n for k in OUTCOMES}
+    for kind in CRASH_KINDS[1:]:
+        out[f"crash_{kind}_rate"] = sum(c == kind for c in crashes) / n
+    mean = lambda values: float(np.mean(values)) if records else 0.0  # noqa: E731
+    out["success_rate"] = mean([r.success for r in records])
+    out["targets_inspected"] = mean([r.inspected for r in records])
+    out["inspected_rate"] = mean([r.inspected / r.targets for r in records])
+    out["mean_return"] = mean([np.mean(r.returns) for r in records])
+    out["mean_return_sum"] = mean([sum(r.returns) for r in records])
+    return out
+
+
+def describe_rates(rates: dict[str, float], scenario: Scenario, decimals: int = 1) -> str:
+    """:func:`flight_rates` in words, each rate saying what it is a rate of: the points
+    inspected per episode (shared mode), then how the UAV flights ended."""
+    scn = scenario.final
+
+    def pct(value: float) -> str:
+        return f"{100 * value:.{decimals}f}%"
+
+    causes = [f"obstacle {pct(rates['crash_obstacle_rate'])}"]
+    if scn.n_agents > 1 and scn.uavs.mutual_collisions:
+        causes.append(f"UAV–UAV {pct(rates['crash_uav_rate'])}")
+    out = rates["crash_ground_rate"] + rates["crash_out_of_bounds_rate"]
+    causes.append(f"ground/out {pct(out)}")
+    line = (f"{'UAV flights' if scn.n_agents > 1 else 'flights'}: "
+            f"reached {pct(rates['reached_rate'])}, crashed {pct(rates['crashed_rate'])} "
+            f"({', '.join(causes)}), battery {pct(rates['battery_rate'])}, "
+            f"timeout {pct(rates['timeout_rate'])}")
+    if scn.targets.mode == "shared":
+        line = (f"points inspected {rates['targets_inspected']:.1f}/{scn.targets.count} "
+                f"({pct(rates['inspected_rate'])}); {line}")
+    return line
 
 
 @dataclass

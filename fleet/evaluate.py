@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from fleet.collect import EpisodeRecord
+from fleet.collect import EpisodeRecord, flight_rates
 from fleet.envs import InspectionEnv, crash_name, outcome_name
 from fleet.oracle import count_turns
 from fleet.scenario import Scenario
@@ -150,25 +150,11 @@ class EvalResult:
     episodes: list[EvalEpisode] = field(default_factory=list)
 
     def rates(self) -> dict[str, float]:
-        """Per-UAV outcome rates and episode means."""
-        outcomes = [o for ep in self.episodes for o in ep.record.outcomes]
-        n = max(len(outcomes), 1)
-        out = {
-            f"{k}_rate": sum(o == k for o in outcomes) / n
-            for k in ("reached", "crashed", "battery", "timeout")
-        }
-        crashes = [c for ep in self.episodes for c in ep.record.crashes if c]
-        for kind in ("obstacle", "uav", "ground", "out_of_bounds"):
-            out[f"crash_{kind}_rate"] = sum(c == kind for c in crashes) / n
+        """:func:`fleet.collect.flight_rates` of the episodes, and the mean steps and energy."""
         recs = [ep.record for ep in self.episodes]
-        out["success_rate"] = float(np.mean([r.success for r in recs])) if recs else 0.0
-        out["mean_return"] = float(np.mean([np.mean(r.returns) for r in recs])) if recs else 0.0
-        out["mean_return_sum"] = float(np.mean([sum(r.returns) for r in recs])) if recs else 0.0
+        out = flight_rates(recs)
         out["mean_steps"] = float(np.mean([r.steps for r in recs])) if recs else 0.0
         out["mean_energy"] = float(np.mean([np.mean(r.energy) for r in recs])) if recs else 0.0
-        out["targets_inspected"] = float(np.mean([r.inspected for r in recs])) if recs else 0.0
-        out["inspected_rate"] = (float(np.mean([r.inspected / r.targets for r in recs]))
-                                 if recs else 0.0)
         out["episodes"] = len(recs)
         return out
 
@@ -269,7 +255,8 @@ def evaluate(
             obs[e, i] = o[a]
         current[e], returns[e], steps[e] = k, 0.0, 0
         actions_of[e] = [[] for _ in agents]
-        assigned_of[e] = [[g] for g in envs[e].assignment.tolist()]
+        # who flies to which point, kept (like paths) for the first ``keep`` episodes only
+        assigned_of[e] = [[g] for g in envs[e].assignment.tolist()] if k < keep else []
         first_leg[e] = [None] * n
 
     for e in range(n_envs):
@@ -284,13 +271,14 @@ def evaluate(
             chosen = {a: int(actions[e, row[a]]) for a in live}
             o, r, _, _, info = env.step(chosen)
             steps[e] += 1
-            assigned = env.assignment.tolist()
+            assigned = env.assignment.tolist() if assigned_of[e] else None
             for a in live:
                 i = row[a]
                 obs[e, i] = o[a]
                 returns[e, i] += r[a]
                 actions_of[e][i].append(chosen[a])
-                assigned_of[e][i].append(assigned[i])
+                if assigned is not None:
+                    assigned_of[e][i].append(assigned[i])
                 if first_leg[e][i] is None and info[a]["inspected"] > 0:
                     first_leg[e][i] = int(steps[e])
             if not env.agents:
@@ -348,7 +336,7 @@ def _finish(
         scene=env.scene() if keep_paths else {},
         flights=flights,
         actions=[list(a) for a in actions] if keep_paths else [],
-        assigned=[list(a) for a in assigned or []] if keep_paths else [],
+        assigned=assigned or [],
     )
 
 

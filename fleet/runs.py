@@ -90,8 +90,9 @@ def load_run(run_dir: Path | str) -> LoadedRun:
         dims = {k: int(v) for k, v in state["dims"].items()}
         cfg = DQNConfig(**state["dqn"])
         with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
+            mask = blocked_moves(InspectionEnv(scenario).obs_layout) if cfg.mask_blocked else None
             qnet = make_qnet(dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg,
-                             action_mask=blocked_moves(InspectionEnv(scenario).obs_layout))
+                             action_mask=mask)
         qnet.load_state_dict(state["qnet"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNLearner
-from fleet.collect import Collector, EpisodeRecord, blocked_moves
+from fleet.collect import Collector, EpisodeRecord, blocked_moves, describe_rates, flight_rates
 from fleet.envs import N_ACTIONS
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
@@ -43,19 +43,18 @@ from fleet.settings import TrainSettings
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)
 CHECKPOINT_FORMAT = 1
-OUTCOME_KEYS = ("reached", "crashed", "battery", "timeout")
 #: what each rate of summary.json is a rate of (written into it)
 RATE_DEFINITIONS = {
-    "reached / crashed / battery / timeout (_rate)": "fraction of the UAV flights that ended so "
-    "(a flight: one UAV in one episode; in shared mode 'reached' means the fleet inspected "
-    "every point while the UAV flew)",
+    "<outcome>_rate (reached, crashed, battery, timeout)": "fraction of the UAV flights that "
+    "ended so (a flight: one UAV in one episode; in shared mode 'reached' means the fleet "
+    "inspected every point while the UAV flew)",
     "crash_<cause>_rate": "fraction of the UAV flights that crashed by that cause (they sum to "
     "crashed_rate)",
-    "success / success_rate": "common mode: fraction of the flights that reached the target; "
-    "shared mode: fraction of the points inspected, per episode",
-    "targets_inspected / inspected": "points inspected per episode (of the scenario's count)",
+    "success_rate": "common mode: fraction of the flights that reached the target; shared "
+    "mode: fraction of the points inspected, per episode",
+    "targets_inspected": "points inspected per episode (of the scenario's count)",
     "inspected_rate": "fraction of the points inspected, per episode",
-    "mean_return / return": "return per UAV; mean_return_sum: the fleet's sum (the paper's score)",
+    "mean_return": "return per UAV; mean_return_sum: the fleet's sum (the paper's score)",
 }
 
 
@@ -199,19 +198,7 @@ class WindowStats:
         self.records.append(rec)
 
     def rates(self) -> dict[str, float]:
-        outcomes = [o for r in self.records for o in r.outcomes]
-        n = max(len(outcomes), 1)
-        out = {k: sum(o == k for o in outcomes) / n for k in OUTCOME_KEYS}
-        crashes = [c for r in self.records for c in r.crashes if c]
-        for kind in ("obstacle", "uav"):
-            out[f"crash_{kind}"] = sum(c == kind for c in crashes) / n
-        out["crash_bounds"] = sum(c in ("ground", "out_of_bounds") for c in crashes) / n
-        out["inspected"] = (float(np.mean([r.inspected for r in self.records]))
-                            if self.records else 0.0)
-        out["success"] = float(np.mean([r.success for r in self.records])) if self.records else 0.0
-        out["return"] = (float(np.mean([sum(r.returns) for r in self.records]))
-                         if self.records else 0.0)
-        return out
+        return flight_rates(list(self.records))
 
 
 # ---------------------------------------------------------------------- progress
@@ -498,22 +485,8 @@ class Trainer:
         stages = self.scenario.n_stages if self.curriculum.stage is not None else 0
         stage = f"{self.curriculum.stage + 1}/{stages} {self.curriculum.name}" if stages else "-"
         return (f"ep {self.episodes}  {rate:,.0f} agent-steps/s  ε {self.learner.epsilon:.3f}  "
-                f"{self._task_status(r)}  return {r['return']:.1f}  stage {stage}")
-
-    def _task_status(self, r: dict[str, float]) -> str:
-        """The window's rates, each saying what it is a rate of: points inspected per episode
-        (shared mode), then how the UAV flights ended."""
-        scn = self.scenario.final
-        uav = f", uav {r['crash_uav']:.0%}" if scn.n_agents > 1 and scn.uavs.mutual_collisions \
-            else ""
-        crashed = (f"crashed {r['crashed']:.0%} (obstacle {r['crash_obstacle']:.0%}{uav}, "
-                   f"ground/out {r['crash_bounds']:.0%})")
-        flights = (f"flights: reached {r['reached']:.0%}  {crashed}  battery {r['battery']:.0%}"
-                   f"  timeout {r['timeout']:.0%}")
-        if scn.targets.mode != "shared":
-            return flights
-        return (f"points {r['inspected']:.1f}/{scn.targets.count} ({r['success']:.0%})  "
-                f"{flights}")
+                f"{describe_rates(r, self.scenario, decimals=0)}  "
+                f"score {r['mean_return_sum']:.1f}  stage {stage}")
 
     # ------------------------------------------------------------------ end
     def _finish(self, last_update: dict[str, float]) -> dict[str, Any]:

@@ -334,4 +334,6 @@ def test_final_line_says_what_each_rate_is_a_rate_of():
     assert "crashed 8.0% (obstacle 5.0%, UAV–UAV 2.0%, ground/out 1.0%)" in line
     assert "score (fleet sum) 7600.0" in line
     single = _eval_line(ev, load_scenario(SCENARIO_DIR / "single_uav.yaml"))
-    assert single.startswith("reached 90.0%, crashed 8.0%, battery") and "points" not in single
+    assert single.startswith("flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, "
+                             "ground/out 1.0%)")
+    assert "points" not in single and "UAV–UAV" not in single

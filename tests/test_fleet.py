@@ -249,3 +249,19 @@ def test_state_holds_positions_batteries_targets_and_flags():
     s = env.state()
     assert s[10 * n] == 0.0  # uav_0 left the world: no longer flying
     assert s[9 * n + 1] < 1.0  # uav_1's battery drains
+
+
+def test_geodesic_progress_of_a_spare_is_measured_to_its_hold_point():
+    """With ``distance: geodesic`` a spare has no target field: its progress is the straight
+    line to where it holds, and the UAVs with a point keep the geodesic one."""
+    starts = [[10.5, 5.5, 5.5], [10.5, 30.5, 5.5], [5.5, 20.5, 5.5]]
+    points = [[30.5, 5.5, 5.5], [30.5, 30.5, 5.5]]
+    env, _, _ = make_env(uavs={"count": 3, "positions": starts},
+                         targets={"mode": "shared", "count": 2, "points": points},
+                         rewards={**NO_SHAPING, "target_weight": 1.0, "distance": "geodesic"})
+    np.testing.assert_array_equal(env.assignment, [0, 1, SPARE])
+    _, rew, *_ = env.step({"uav_0": EAST, "uav_1": EAST, "uav_2": EAST})
+    assert rew["uav_0"] == pytest.approx(1.0) and rew["uav_1"] == pytest.approx(1.0)
+    assert rew["uav_2"] == pytest.approx(-1.0)  # one cell away from where it holds
+    _, rew, *_ = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": WEST})
+    assert rew["uav_2"] == pytest.approx(1.0)  # and back
