@@ -231,7 +231,7 @@ class InspectionEnv(ParallelEnv):
             goal=np.zeros((n, 3)), goal_index=np.zeros(n, dtype=np.intp),
             goal_code=np.zeros(n, dtype=np.intp),
             occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step,
-                                      scn.sensing.ray_range),
+                                      scn.sensing.ray_range, scn.sensing.occupancy_margin),
             geodesic=(GeodesicField(layout.free, layout.targets)
                       if scn.rewards.distance == "geodesic" else None),
         )

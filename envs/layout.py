@@ -215,7 +215,8 @@ def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndar
 def grid_cap(scn: Scenario) -> float:
     """How far the clearance grid must see (cells): enough for every check made on it."""
     t = scn.targets
-    need = max(t.clearance + (t.near_structures or 0.0), scn.uavs.radius + HALF_CELL + 0.5)
+    blocked = scn.uavs.radius + HALF_CELL + scn.sensing.occupancy_margin  # OccupancySensor
+    need = max(t.clearance + (t.near_structures or 0.0), blocked + 0.5)
     return float(need + 1.0)
 
 

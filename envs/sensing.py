@@ -17,7 +17,8 @@ clearance_direction  3     unit vector towards that obstacle (0 when out of rang
 rays                 26    along each of the 26 directions (unit steps), the free cells before
                            the first blocked one / ``ray_range``: 1 = clear that far
 occupancy            26    1 where the neighbouring cell ``p + step * offset`` is blocked
-                           (within ``radius + 0.5`` of an obstacle, or outside the world)
+                           (centre within ``radius + 0.5 + sensing.occupancy_margin`` of
+                           an obstacle, or outside the world)
 neighbors            8 k   for the k nearest other UAVs (nearest first), 8 values each
                            (:data:`NEIGHBOR_FIELDS`): offset / neighbor_range (3), its last
                            commanded move (3, in {-1, 0, 1}), 1 when it flies to the same
@@ -100,8 +101,8 @@ class OccupancySensor:
     """Occupancy of the 26 neighbouring cells and the 26 range rays, from the clearance grid
     rasterised at reset.
 
-    A cell is blocked when its centre is within ``radius + 0.5`` of an obstacle; the grid is
-    padded with blocked cells so that anything outside the world reads as blocked too.
+    A cell is blocked when its centre is within ``radius + 0.5 + margin`` of an obstacle; the
+    grid is padded with blocked cells so that anything outside the world reads as blocked too.
 
     Every sample point is ``p + o`` for a fixed offset ``o``, and a cell index is separable
     per axis: ``floor(p_c + o_c)``. The offsets' coordinates take few distinct values (57 for
@@ -110,10 +111,10 @@ class OccupancySensor:
     """
 
     def __init__(self, grid: ClearanceGrid, radius: float, step: float,
-                 ray_range: int = 8) -> None:
+                 ray_range: int = 8, margin: float = 0.0) -> None:
         # wide enough that every sample of a UAV inside the world falls in the array
         pad = int(np.ceil(step)) + ray_range + 2
-        blocked = np.pad(grid.dist < radius + 0.5, pad, constant_values=True)
+        blocked = np.pad(grid.dist < radius + 0.5 + margin, pad, constant_values=True)
         self._flat = blocked.ravel()
         self._ray_range = ray_range
         self._inv_range = np.array(1.0 / ray_range)

@@ -380,12 +380,16 @@ class Episode(_Strict):
 class Sensing(_Strict):
     """``neighbors``: how many nearest other UAVs each observation lists; ``clearance_range``:
     the clearance sensor saturates at this distance; ``neighbor_range`` scales their offsets;
-    ``ray_range``: how many cells the 26 range rays look ahead."""
+    ``ray_range``: how many cells the 26 range rays look ahead; ``occupancy_margin``: a cell
+    reads as blocked (occupancy, rays and the ``mask_blocked`` action mask) when its centre lies
+    within ``uavs.radius + 0.5 + occupancy_margin`` of an obstacle. At 0 a free cell's centre
+    keeps the UAV clear, but a UAV anywhere in it, drifted by the wind, may not be."""
 
     neighbors: int = Field(3, ge=0)
     ray_range: int = Field(8, ge=1, le=32)
     clearance_range: float = Field(8.0, gt=0)
     neighbor_range: float = Field(20.0, gt=0)
+    occupancy_margin: float = Field(0.0, ge=0, le=4)
 
 
 class Stage(_Strict):

@@ -48,7 +48,7 @@ rewards:
   separation_radius: 3.0
   team: false
 episode: {max_steps: 400}
-sensing: {neighbors: 3}
+sensing: {neighbors: 3, occupancy_margin: 0.5}  # README "Fleets": a wider berth than the cell centre
 
 curriculum:
   window: 100

@@ -11,24 +11,26 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SCENARIO_DIR, make_env
+import yaml
+from conftest import SCENARIO_DIR, make_env, merged
 
 from fleet.envs import InspectionEnv, action_of
 from fleet.envs.sensing import NEIGHBOR_OFFSETS, OccupancySensor, neighbor_features
+from fleet.scenario import scenario_from_dict
 
 WEST, EAST = action_of((-1, 0, 0)), action_of((1, 0, 0))
 
 
-def _blocked_at(grid_dist: np.ndarray, radius: float, point) -> bool:
+def _blocked_at(grid_dist: np.ndarray, radius: float, point, margin: float = 0.0) -> bool:
     """The definition: a point's cell is blocked when it is outside the world or its centre
-    is within ``radius + 0.5`` of an obstacle."""
+    is within ``radius + 0.5 + margin`` of an obstacle."""
     cell = [math.floor(c) for c in point]
     if any(c < 0 or c >= n for c, n in zip(cell, grid_dist.shape, strict=True)):
         return True
-    return bool(grid_dist[tuple(cell)] < radius + 0.5)
+    return bool(grid_dist[tuple(cell)] < radius + 0.5 + margin)
 
 
-def _reference(grid_dist, radius: float, step: float, ray_range: int, p):
+def _reference(grid_dist, radius: float, step: float, ray_range: int, p, margin: float = 0.0):
     """Rays (26,) and occupancy (26,) at ``p``, one sample at a time (rays: the free cells
     before the first blocked one, as a count; the sensor divides it by ``ray_range``)."""
     rays, occupancy = [], []
@@ -36,23 +38,30 @@ def _reference(grid_dist, radius: float, step: float, ray_range: int, p):
         unit = offset / np.linalg.norm(offset)
         free = 0
         for k in range(1, ray_range + 1):
-            if _blocked_at(grid_dist, radius, p + k * unit):
+            if _blocked_at(grid_dist, radius, p + k * unit, margin):
                 break
             free += 1
         rays.append(free)
-        occupancy.append(_blocked_at(grid_dist, radius, p + step * offset))
+        occupancy.append(_blocked_at(grid_dist, radius, p + step * offset, margin))
     return np.array(rays), np.array(occupancy)
 
 
-@pytest.mark.parametrize(("name", "step", "ray_range"),
-                         [("fleet_inspection", 1.0, 8), ("substation", 1.0, 5),
-                          ("single_uav", 2.0, 8)])
-def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_range):
-    env = InspectionEnv(SCENARIO_DIR / f"{name}.yaml")
-    env.reset(seed=2)
+@pytest.mark.parametrize(("name", "step", "ray_range", "margin"),
+                         [("fleet_inspection", 1.0, 8, 0.0), ("fleet_inspection", 1.0, 8, 0.5),
+                          ("substation", 1.0, 5, 0.0), ("single_uav", 2.0, 8, 0.0),
+                          ("single_uav", 1.0, 6, 1.25)])
+def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_range, margin):
+    raw = yaml.safe_load((SCENARIO_DIR / f"{name}.yaml").read_text())
+    env = InspectionEnv(scenario_from_dict(merged(raw, {"sensing": {"occupancy_margin": margin}})))
+    obs, _ = env.reset(seed=2)
     grid = env.layout.grid
     radius = env.scenario.uavs.radius
-    sensor = OccupancySensor(grid, radius, step, ray_range)
+    # the env's own observation uses the margin (at each UAV's start, with its own step)
+    for a, p in zip(env.possible_agents, env.positions, strict=True):
+        want = _reference(grid.dist, radius, env.scenario.uavs.step, 1, p, margin)[1]
+        np.testing.assert_array_equal(obs[a][env.obs_layout.slices["occupancy"]], want)
+    assert grid.cap > radius + 0.5 + margin  # the grid sees every distance the sensor asks
+    sensor = OccupancySensor(grid, radius, step, ray_range, margin)
     bounds = np.asarray(env.scenario.world.bounds, dtype=float)
     rng = np.random.default_rng(0)
     # in the world: near obstacles, anywhere, and hugging the borders (rays leave the world)
@@ -65,7 +74,7 @@ def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_r
     for points, in_world in ((inside, True), (outside, False)):
         rays, occupancy = sensor.sense(points, inside=in_world)
         for p, r, o in zip(points, rays, occupancy, strict=True):
-            want_r, want_o = _reference(grid.dist, radius, step, ray_range, p)
+            want_r, want_o = _reference(grid.dist, radius, step, ray_range, p, margin)
             np.testing.assert_array_equal(np.rint(r * ray_range), want_r)
             np.testing.assert_allclose(r, want_r / ray_range, rtol=0, atol=1e-12)
             np.testing.assert_array_equal(o, want_o)
