@@ -3,18 +3,23 @@
 ``DQNConfig`` is a frozen dataclass: each field is documented below, every value is checked in
 ``__post_init__`` and a bad one raises ``ValueError`` naming the field. Unknown keys fail at
 construction (``TypeError: unexpected keyword argument``), like pydantic's ``extra="forbid"``.
+:meth:`DQNConfig.problems` lists every bad or unknown key at once (``fleet scenarios validate``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any, Literal, get_args
 
 LearnerKind = Literal["shared", "independent"]
 TargetUpdateKind = Literal["soft", "hard"]
 LossKind = Literal["huber", "l2"]
+#: the most hidden layers and the widest one (a 16384-wide square layer alone is 1 GiB)
+MAX_LAYERS, MAX_WIDTH = 16, 16_384
 
 
 @dataclass(frozen=True)
@@ -29,7 +34,8 @@ class DQNConfig:
     ``independent`` and when there is a single UAV)."""
 
     hidden: tuple[int, ...] = (256, 256)
-    """Widths of the hidden layers of each Q-network (ReLU between layers); ``()`` = linear."""
+    """Widths of the hidden layers of each Q-network (ReLU between layers); ``()`` = linear.
+    At most ``MAX_LAYERS`` layers of at most ``MAX_WIDTH`` units."""
 
     gamma: float = 0.99
     """Discount per env step, in (0, 1]."""
@@ -102,30 +108,19 @@ class DQNConfig:
         # YAML and JSON give lists: accept them for `hidden` and keep the field hashable.
         if isinstance(self.hidden, list):
             object.__setattr__(self, "hidden", tuple(self.hidden))
-        _check_choice("learner", self.learner, LearnerKind)
-        _check_choice("target_update", self.target_update, TargetUpdateKind)
-        _check_choice("loss", self.loss, LossKind)
-        for name in ("agent_id", "double_dqn", "dueling", "mask_blocked"):
-            _check(isinstance(getattr(self, name), bool), name, "must be true or false")
-        _check_hidden(self.hidden)
-        _check_range("gamma", self.gamma, low=0.0, high=1.0, low_open=True)
-        _check_range("lr", self.lr, low=0.0, low_open=True)
-        _check_range("tau", self.tau, low=0.0, high=1.0, low_open=True)
-        _check_range("reward_scale", self.reward_scale, low=0.0, low_open=True)
-        _check_range("eps_start", self.eps_start, low=0.0, high=1.0)
-        _check_range("eps_end", self.eps_end, low=0.0, high=self.eps_start)
-        positive = ("batch_size", "buffer_size", "train_every", "updates_per_step")
-        for name in (*positive, "target_every", "n_step"):
-            _check_int(name, getattr(self, name), minimum=1)
-        for name in ("learning_starts", "eps_anneal_steps"):
-            _check_int(name, getattr(self, name), minimum=0)
-        _check(
-            self.buffer_size >= self.batch_size,
-            "buffer_size",
-            f"must be >= batch_size ({self.batch_size}), got {self.buffer_size}",
-        )
-        if self.grad_clip is not None:
-            _check_range("grad_clip", self.grad_clip, low=0.0, low_open=True)
+        for field, problem in _problems(self):
+            raise ValueError(f"DQNConfig.{field} {problem}")
+
+    @classmethod
+    def problems(cls, values: Mapping[str, Any]) -> list[tuple[str, str]]:
+        """Every ``(field, problem)`` of the settings ``values`` (unset fields take their
+        defaults), where constructing ``DQNConfig(**values)`` reports only the first."""
+        fields = {f.name: f.default for f in dataclasses.fields(cls)}
+        unknown = [(k, "unknown key") for k in values if k not in fields]
+        merged = {**fields, **{k: v for k, v in values.items() if k in fields}}
+        if isinstance(merged["hidden"], list):
+            merged["hidden"] = tuple(merged["hidden"])
+        return unknown + list(_problems(SimpleNamespace(**merged)))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-type snapshot (``hidden`` as a list), e.g. for a run's config file."""
@@ -134,41 +129,70 @@ class DQNConfig:
         return out
 
 
-def _check(ok: bool, field: str, message: str) -> None:
-    if not ok:
-        raise ValueError(f"DQNConfig.{field} {message}")
+def _problems(c: Any) -> Iterator[tuple[str, str]]:
+    """Every ``(field, problem)`` of the settings ``c`` (a DQNConfig or a namespace of its
+    fields), in the order of the fields."""
+    yield from _choice("learner", c.learner, LearnerKind)
+    yield from _choice("target_update", c.target_update, TargetUpdateKind)
+    yield from _choice("loss", c.loss, LossKind)
+    for name in ("agent_id", "double_dqn", "dueling", "mask_blocked"):
+        if not isinstance(getattr(c, name), bool):
+            yield name, "must be true or false"
+    yield from _hidden(c.hidden)
+    yield from _range("gamma", c.gamma, low=0.0, high=1.0, low_open=True)
+    yield from _range("lr", c.lr, low=0.0, low_open=True)
+    yield from _range("tau", c.tau, low=0.0, high=1.0, low_open=True)
+    yield from _range("reward_scale", c.reward_scale, low=0.0, low_open=True)
+    yield from _range("eps_start", c.eps_start, low=0.0, high=1.0)
+    eps_high = c.eps_start if _is_real(c.eps_start) else 1.0
+    yield from _range("eps_end", c.eps_end, low=0.0, high=eps_high)
+    positive = ("batch_size", "buffer_size", "train_every", "updates_per_step")
+    for name in (*positive, "target_every", "n_step"):
+        yield from _integer(name, getattr(c, name), minimum=1)
+    for name in ("learning_starts", "eps_anneal_steps"):
+        yield from _integer(name, getattr(c, name), minimum=0)
+    if _is_int(c.buffer_size) and _is_int(c.batch_size) and c.buffer_size < c.batch_size:
+        yield "buffer_size", f"must be >= batch_size ({c.batch_size}), got {c.buffer_size}"
+    if c.grad_clip is not None:
+        yield from _range("grad_clip", c.grad_clip, low=0.0, low_open=True)
 
 
-def _check_choice(field: str, value: object, kind: Any) -> None:
+def _choice(field: str, value: object, kind: Any) -> list[tuple[str, str]]:
     choices = get_args(kind)
-    _check(value in choices, field, f"must be one of {list(choices)}, got {value!r}")
+    return [] if value in choices else [(field, f"must be one of {list(choices)}, got {value!r}")]
 
 
 def _is_real(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _check_range(
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _range(
     field: str,
     value: object,
     *,
     low: float,
     high: float = math.inf,
     low_open: bool = False,
-) -> None:
+) -> list[tuple[str, str]]:
     bracket = "(" if low_open else "["
     ok = _is_real(value) and (value > low if low_open else value >= low) and value <= high
     upper = "inf)" if high == math.inf else f"{high}]"
-    _check(ok, field, f"must be a number in {bracket}{low}, {upper}, got {value!r}")
+    return [] if ok else [(field, f"must be a number in {bracket}{low}, {upper}, got {value!r}")]
 
 
-def _check_int(field: str, value: object, *, minimum: int) -> None:
-    ok = isinstance(value, int) and not isinstance(value, bool) and value >= minimum
-    _check(ok, field, f"must be an integer >= {minimum}, got {value!r}")
+def _integer(field: str, value: object, *, minimum: int) -> list[tuple[str, str]]:
+    ok = _is_int(value) and value >= minimum
+    return [] if ok else [(field, f"must be an integer >= {minimum}, got {value!r}")]
 
 
-def _check_hidden(hidden: object) -> None:
-    ok = isinstance(hidden, tuple) and all(
-        isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden
+def _hidden(hidden: object) -> list[tuple[str, str]]:
+    ok = isinstance(hidden, tuple) and len(hidden) <= MAX_LAYERS and all(
+        _is_int(h) and 1 <= h <= MAX_WIDTH for h in hidden
     )
-    _check(ok, "hidden", f"must be a sequence of positive integers, got {hidden!r}")
+    problem = (f"must be at most {MAX_LAYERS} layer widths, each an integer in [1, {MAX_WIDTH}] "
+               f"(none: a linear Q-network), got {hidden!r}")
+    return [] if ok else [("hidden", problem)]

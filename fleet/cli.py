@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from fleet.scenario import Scenario, ScenarioError, load_scenario
+from fleet.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario
 
 EXIT_USAGE = 2
 
@@ -22,8 +22,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def int_at_least(minimum: int):
-    """An argparse ``type``: a whole number >= ``minimum``, else a one-line usage error."""
+def int_at_least(minimum: int, maximum: int | None = None):
+    """An argparse ``type``: a whole number >= ``minimum`` (and <= ``maximum``), else a
+    one-line usage error."""
 
     def parse(text: str) -> int:
         try:
@@ -32,12 +33,15 @@ def int_at_least(minimum: int):
             raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {value}")
         return value
 
     return parse
 
 
 _positive_int = int_at_least(1)
+seed_int = int_at_least(0, MAX_SEED)
 
 
 def _add_train(sub) -> None:
@@ -49,8 +53,8 @@ def _add_train(sub) -> None:
     p.add_argument("--learner", choices=["shared", "independent"],
                    help="one Q-network for all UAVs (shared) or one per UAV (independent); "
                         "default: shared")
-    p.add_argument("--seed", type=int, help="seed of networks, exploration, replay and layouts "
-                                            "(default 0)")
+    p.add_argument("--seed", type=seed_int, help="seed of networks, exploration, replay and "
+                                                 "layouts (default 0)")
     p.add_argument("--steps", type=_positive_int, help="budget: env steps summed over the env "
                                                        "copies")
     p.add_argument("--episodes", type=_positive_int, help="budget: finished episodes")

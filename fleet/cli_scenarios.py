@@ -4,7 +4,9 @@
   the registered layout generators and wind models (built-ins and installed entry points);
 - ``fleet scenarios validate FILE``: every error in FILE, one per line as ``file: key:
   problem`` (exit 2 if any): the schema, the cross checks, each curriculum stage, the plugins
-  (found, importable, params accepted), then a trial episode (the layout is certified
+  (found, importable, params accepted) and the ``training:`` section, through the same checks
+  as ``fleet train`` (:func:`fleet.scenario.scenario_errors`,
+  :func:`fleet.settings.settings_errors`), then a trial episode (the layout is certified
   solvable, the plugins' results have the right shapes);
 - ``fleet scenarios show FILE --out plant.png [--seed S]``: a picture of one episode's layout
   with the UAVs' starts (green) and the targets (stars).
@@ -18,9 +20,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from fleet.scenario import ScenarioError, read_scenario_file, scenario_errors
+from fleet.cli import seed_int
+from fleet.scenario import ScenarioError, read_scenario_file, read_yaml, scenario_errors
+from fleet.yaml_safe import YamlError
 
 EXIT_USAGE = 2
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -50,10 +52,12 @@ def add_scenarios_parser(subparsers: Any) -> None:
         help="every error in a scenario file (exit 2 if any)",
         description="Print every error in FILE, one per line as 'file: key: problem', and exit "
         "with code 2 if there is any. Checks the schema, the cross checks, each curriculum "
-        "stage and the plugins, then builds a trial episode of each stage.",
+        "stage, the plugins and the training: section (everything fleet train checks), then "
+        "builds a trial episode of each stage.",
     )
     val.add_argument("file", type=Path, help="scenario YAML file")
-    val.add_argument("--seed", type=int, default=0, help="seed of the trial episode (default 0)")
+    val.add_argument("--seed", type=seed_int, default=0,
+                     help="seed of the trial episode (default 0)")
     val.set_defaults(func=cmd_validate)
 
     show = sub.add_parser(
@@ -64,7 +68,7 @@ def add_scenarios_parser(subparsers: Any) -> None:
     )
     show.add_argument("file", type=Path, help="scenario YAML file")
     show.add_argument("--out", type=Path, help="picture file (default: <scenario name>.png)")
-    show.add_argument("--seed", type=int, default=0, help="seed of the episode (default 0)")
+    show.add_argument("--seed", type=seed_int, default=0, help="seed of the episode (default 0)")
     show.add_argument("--stage", type=int, help="curriculum stage to draw (default: the file)")
     show.set_defaults(func=cmd_show)
 
@@ -78,8 +82,8 @@ def _usage(parser: argparse.ArgumentParser) -> int:
 def _summary(path: Path) -> tuple[str, str, str]:
     """(name, UAVs, description) of a scenario file, read without validating it."""
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError):
+        data = read_yaml(path)
+    except YamlError:
         return path.stem, "?", "(unreadable)"
     if not isinstance(data, dict):
         return path.stem, "?", "(not a mapping)"
@@ -128,12 +132,15 @@ def file_errors(path: Path, seed: int = 0) -> list[ScenarioError]:
     """Every error of the scenario file ``path`` (see the module docstring); empty if none."""
     from fleet.plugins import dry_run
     from fleet.scenario import scenario_from_dict
+    from fleet.settings import settings_errors
 
     try:
         data = read_scenario_file(path)
     except ScenarioError as err:
         return [err]
     errors = scenario_errors(data, source=str(path))
+    if isinstance(data, dict):
+        errors += settings_errors(data.get("training", {}), str(path))
     if errors:
         return errors
     return dry_run(scenario_from_dict(data, source=str(path)), seed=seed)

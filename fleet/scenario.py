@@ -10,6 +10,10 @@ is wrong, for example::
 Units: lengths are grid cells (one cell = one metre of the plant model), angles in
 degrees, wind speeds in km/h, time in environment steps.
 
+Every number must be finite, and an integer key takes a whole number, never ``true``/``false``
+or ``3.0``. The stated limits (:data:`MAX_GRID_CELLS` and the ``MAX_*`` constants below) keep
+every array an episode allocates bounded; the world's grid is checked before anything is built.
+
 Paths in a scenario (a mesh's ``file``; a ``file`` or ``*_file`` key in ``layout.params`` or
 ``wind.params``) are relative to the scenario file and stored absolute when it is loaded, so a
 loaded scenario (and a run's ``config.json``) works from any directory. Plugins named in
@@ -20,6 +24,9 @@ see :mod:`fleet.plugins`.
 from __future__ import annotations
 
 import copy
+import math
+import numbers
+import reprlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -27,17 +34,56 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
+    StrictBool,
+    StrictFloat,
     ValidationError,
     ValidationInfo,
     field_validator,
     model_validator,
 )
 
-Vec3 = tuple[float, float, float]
-Range = tuple[float, float]
-IntRange = tuple[int, int]
+from fleet.yaml_safe import YamlError, load_yaml
+
+#: the most cells of the world's unit grid (X * Y * Z, each extent rounded up): 76 times the
+#: paper's 100 x 100 x 22 plant; an episode's grids (clearance float32, free-space labels int32,
+#: masks) then take about 160 MB per env copy
+MAX_GRID_CELLS = 2**24
+MAX_UAVS = 1_000
+MAX_TARGETS = 1_000
+#: the most obstacles one ``obstacles.random`` generator may draw per episode
+MAX_RANDOM_OBSTACLES = 1_000
+MAX_EPISODE_STEPS = 1_000_000
+#: wind speeds (km/h): well above the strongest gust ever measured (408 km/h)
+MAX_WIND_KMH = 500.0
+#: the largest magnitude of a reward term (the paper's largest is 500)
+MAX_REWARD = 1e6
+#: the largest seed (training.seed, every --seed): 32 bits, so that every seed derived from it
+#: (torch's, each env copy's, the validation and evaluation ranges) stays far inside the 64
+#: bits torch takes
+MAX_SEED = 2**32 - 1
+
+
+def _integer(value: Any) -> Any:
+    """An integer key takes a whole number: not a bool (YAML's ``true`` is 1 to Python), not a
+    float, not a string."""
+    if isinstance(value, bool):
+        raise ValueError("must be an integer, not true or false")
+    if not isinstance(value, numbers.Integral):
+        raise ValueError("must be an integer")
+    return int(value)
+
+
+Int = Annotated[int, BeforeValidator(_integer)]
+Real = StrictFloat  # an int or a float (never a bool or a string); finite, see _Strict
+Positive = Annotated[Real, Field(gt=0)]
+NonNegative = Annotated[Real, Field(ge=0)]
+Vec3 = tuple[Real, Real, Real]
+Range = tuple[Real, Real]
+IntRange = tuple[Int, Int]
+Reward = Annotated[Real, Field(ge=-MAX_REWARD, le=MAX_REWARD)]
 
 
 class ScenarioError(ValueError):
@@ -50,7 +96,7 @@ class ScenarioError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _base_dir(info: ValidationInfo) -> Path:
@@ -76,7 +122,7 @@ def _resolve_params(value: dict[str, Any], info: ValidationInfo) -> dict[str, An
 
 def _ordered(value: tuple[float, float], what: str = "range") -> tuple[float, float]:
     if value[0] > value[1]:
-        raise ValueError(f"{what} must be [low, high] with low <= high (got {list(value)})")
+        raise ValueError(f"{what} must be [low, high] with low <= high")
     return value
 
 
@@ -108,7 +154,12 @@ class World(_Strict):
     @classmethod
     def _positive(cls, v: Vec3) -> Vec3:
         if min(v) <= 0:
-            raise ValueError(f"every extent must be > 0 (got {list(v)})")
+            raise ValueError("every extent must be > 0")
+        shape = [math.ceil(b) for b in v]
+        cells = math.prod(shape)
+        if cells > MAX_GRID_CELLS:
+            raise ValueError(f"the {' x '.join(map(str, shape))} grid has {cells:,} cells: "
+                             f"at most {MAX_GRID_CELLS:,} (2**24) are allowed")
         return v
 
 
@@ -118,8 +169,8 @@ class BoxSpec(_Strict):
 
     shape: Literal["box"]
     center: Vec3
-    size: Vec3
-    yaw: float = 0.0
+    size: tuple[Positive, Positive, Positive]
+    yaw: Real = 0.0
 
 
 class CylinderSpec(_Strict):
@@ -128,8 +179,8 @@ class CylinderSpec(_Strict):
 
     shape: Literal["cylinder"]
     base: Vec3
-    radius: float = Field(gt=0)
-    height: float = Field(gt=0)
+    radius: Real = Field(gt=0)
+    height: Real = Field(gt=0)
 
 
 class CapsuleSpec(_Strict):
@@ -138,13 +189,13 @@ class CapsuleSpec(_Strict):
     shape: Literal["capsule"]
     start: Vec3
     end: Vec3
-    radius: float = Field(gt=0)
+    radius: Real = Field(gt=0)
 
 
 class SphereSpec(_Strict):
     shape: Literal["sphere"]
     center: Vec3
-    radius: float = Field(gt=0)
+    radius: Real = Field(gt=0)
 
 
 class MeshSpec(_Strict):
@@ -156,8 +207,8 @@ class MeshSpec(_Strict):
     shape: Literal["mesh"]
     file: str
     position: Vec3 = (0.0, 0.0, 0.0)
-    scale: float = Field(1.0, gt=0)
-    yaw: float = 0.0
+    scale: Real = Field(1.0, gt=0)
+    yaw: Real = 0.0
     kind: str = "structure"
 
     @field_validator("file")
@@ -179,8 +230,8 @@ ObstacleSpec = Annotated[
 class Region2D(_Strict):
     """A rectangle in the ground plane: ``low`` = (x, y), ``high`` = (x, y)."""
 
-    low: tuple[float, float]
-    high: tuple[float, float]
+    low: tuple[Real, Real]
+    high: tuple[Real, Real]
 
     @model_validator(mode="after")
     def _check(self) -> Region2D:
@@ -189,14 +240,19 @@ class Region2D(_Strict):
         return self
 
 
+ObstacleCount = tuple[Annotated[Int, Field(ge=0, le=MAX_RANDOM_OBSTACLES)],
+                      Annotated[Int, Field(ge=0, le=MAX_RANDOM_OBSTACLES)]]
+Sizes = tuple[Positive, Positive]
+
+
 class BuildingsGen(_Strict):
     """Random box buildings standing on the ground: ``count`` in [lo, hi], side lengths
     ``footprint`` [lo, hi], ``height`` [lo, hi], centres in ``region``, yaw in ``yaw`` [lo, hi]."""
 
     kind: Literal["buildings"]
-    count: IntRange
-    footprint: Range = (2.0, 20.0)
-    height: Range = (9.0, 13.0)
+    count: ObstacleCount
+    footprint: Sizes = (2.0, 20.0)
+    height: Sizes = (9.0, 13.0)
     region: Region2D = Region2D(low=(10.0, 10.0), high=(90.0, 90.0))
     yaw: Range = (0.0, 0.0)
 
@@ -207,9 +263,9 @@ class ChimneysGen(_Strict):
     """Random chimneys (upright cylinders on the ground)."""
 
     kind: Literal["chimneys"]
-    count: IntRange
-    radius: Range = (1.0, 2.5)
-    height: Range = (14.0, 20.0)
+    count: ObstacleCount
+    radius: Sizes = (1.0, 2.5)
+    height: Sizes = (14.0, 20.0)
     region: Region2D = Region2D(low=(10.0, 10.0), high=(90.0, 90.0))
 
     _r = field_validator("count", "radius", "height")(_ordered)
@@ -220,11 +276,11 @@ class PowerLinesGen(_Strict):
     ``line_height``; spans ``span`` [lo, hi] long, in ``region``."""
 
     kind: Literal["power_lines"]
-    count: IntRange
-    span: Range = (15.0, 35.0)
-    tower_radius: float = Field(0.6, gt=0)
-    line_height: Range = (8.0, 14.0)
-    line_radius: float = Field(0.15, gt=0)
+    count: ObstacleCount
+    span: tuple[NonNegative, NonNegative] = (15.0, 35.0)
+    tower_radius: Real = Field(0.6, gt=0)
+    line_height: Sizes = (8.0, 14.0)
+    line_radius: Real = Field(0.15, gt=0)
     region: Region2D = Region2D(low=(10.0, 10.0), high=(90.0, 90.0))
 
     _r = field_validator("count", "span", "line_height")(_ordered)
@@ -264,13 +320,13 @@ class Uavs(_Strict):
     starting in ``start`` (or at fixed ``positions``) at least ``separation`` apart.
     ``mutual_collisions: false`` lets UAVs pass through each other (the paper's code)."""
 
-    count: int = Field(1, ge=1)
-    radius: float = Field(0.4, gt=0)
-    step: float = Field(1.0, gt=0)
+    count: Int = Field(1, ge=1, le=MAX_UAVS)
+    radius: Real = Field(0.4, gt=0)
+    step: Real = Field(1.0, gt=0)
     start: Region = Region(low=(15.0, 10.0, 3.0), high=(30.0, 90.0, 7.0))
     positions: list[Vec3] | None = None
-    separation: float = Field(3.0, ge=0)
-    mutual_collisions: bool = True
+    separation: Real = Field(3.0, ge=0)
+    mutual_collisions: StrictBool = True
 
 
 class Targets(_Strict):
@@ -283,21 +339,21 @@ class Targets(_Strict):
 
     mode: Literal["common", "shared"] = "common"
     assignment: Literal["nearest", "matching"] = "matching"
-    count: int = Field(1, ge=1)
+    count: Int = Field(1, ge=1, le=MAX_TARGETS)
     region: Region = Region(low=(60.0, 10.0, 3.0), high=(90.0, 90.0, 15.0))
     points: list[Vec3] | None = None
-    radius: float = Field(1.5, gt=0)
-    clearance: float = Field(2.0, ge=0)
-    near_structures: float | None = Field(None, gt=0)
-    min_start_distance: float = Field(20.0, ge=0)
+    radius: Real = Field(1.5, gt=0)
+    clearance: Real = Field(2.0, ge=0)
+    near_structures: Real | None = Field(None, gt=0)
+    min_start_distance: Real = Field(20.0, ge=0)
 
 
 class Gusts(_Strict):
     """Gusts: an Ornstein–Uhlenbeck process on the wind vector, std ``sigma_kmh``,
     correlation time ``tau_steps``."""
 
-    sigma_kmh: float = Field(5.0, ge=0)
-    tau_steps: float = Field(20.0, gt=0)
+    sigma_kmh: Real = Field(5.0, ge=0, le=MAX_WIND_KMH)
+    tau_steps: Real = Field(20.0, gt=0)
 
 
 class Wind(_Strict):
@@ -313,14 +369,14 @@ class Wind(_Strict):
 
     model: str = Field("power_law", min_length=1)
     params: dict[str, Any] = {}
-    speed_kmh: float = Field(30.0, ge=0)
-    speed_jitter_kmh: float = Field(0.0, ge=0)
-    direction_deg: float | None = None
-    reference_height: float = Field(10.0, gt=0)
-    shear_exponent: float = Field(0.14, ge=0)
-    vertical_kmh: float = 0.0
+    speed_kmh: Real = Field(30.0, ge=0, le=MAX_WIND_KMH)
+    speed_jitter_kmh: Real = Field(0.0, ge=0, le=MAX_WIND_KMH)
+    direction_deg: Real | None = None
+    reference_height: Real = Field(10.0, ge=0.1)
+    shear_exponent: Real = Field(0.14, ge=0, le=1)
+    vertical_kmh: Real = Field(0.0, ge=-MAX_WIND_KMH, le=MAX_WIND_KMH)
     gusts: Gusts = Gusts()
-    drift_gain: float = Field(0.01, ge=0)
+    drift_gain: Real = Field(0.01, ge=0, le=1)
 
     @field_validator("params")
     @classmethod
@@ -334,13 +390,13 @@ class Battery(_Strict):
     ``headwind`` per (km/h of wind against the motion × cell flown) plus ``wind_hover`` per km/h
     of wind the UAV holds against."""
 
-    capacity: float = Field(300.0, gt=0)
-    hover: float = Field(0.5, ge=0)
-    horizontal: float = Field(0.6, ge=0)
-    climb: float = Field(1.2, ge=0)
-    descend: float = Field(0.2, ge=0)
-    headwind: float = Field(0.01, ge=0)
-    wind_hover: float = Field(0.01, ge=0)
+    capacity: Real = Field(300.0, gt=0)
+    hover: Real = Field(0.5, ge=0)
+    horizontal: Real = Field(0.6, ge=0)
+    climb: Real = Field(1.2, ge=0)
+    descend: Real = Field(0.2, ge=0)
+    headwind: Real = Field(0.01, ge=0)
+    wind_hover: Real = Field(0.01, ge=0)
 
 
 class Rewards(_Strict):
@@ -356,25 +412,25 @@ class Rewards(_Strict):
     straight line; ``geodesic`` counts the moves around the obstacles
     (:mod:`fleet.envs.navigation`)."""
 
-    climb_weight: float = -0.07
-    target_weight: float = 2.0
+    climb_weight: Reward = -0.07
+    target_weight: Reward = 2.0
     distance: Literal["euclidean", "geodesic"] = "euclidean"
-    proximity_scaling: bool = False
-    proximity_cap: float = Field(5.0, ge=1)
-    reach: float = 500.0
-    crash: float = -500.0
-    timeout: float = -30.0
-    battery_empty: float = -30.0
-    idle: float = -1.0
-    step: float = 0.0
-    energy: float = 0.0
-    separation: float = Field(0.0, le=0)
-    separation_radius: float = Field(3.0, gt=0)
-    team: bool = False
+    proximity_scaling: StrictBool = False
+    proximity_cap: Real = Field(5.0, ge=1, le=MAX_REWARD)
+    reach: Reward = 500.0
+    crash: Reward = -500.0
+    timeout: Reward = -30.0
+    battery_empty: Reward = -30.0
+    idle: Reward = -1.0
+    step: Reward = 0.0
+    energy: Reward = 0.0
+    separation: Real = Field(0.0, ge=-MAX_REWARD, le=0)
+    separation_radius: Real = Field(3.0, gt=0)
+    team: StrictBool = False
 
 
 class Episode(_Strict):
-    max_steps: int = Field(200, ge=1)
+    max_steps: Int = Field(200, ge=1, le=MAX_EPISODE_STEPS)
 
 
 class Sensing(_Strict):
@@ -385,11 +441,11 @@ class Sensing(_Strict):
     within ``uavs.radius + 0.5 + occupancy_margin`` of an obstacle. At 0 a free cell's centre
     keeps the UAV clear, but a UAV anywhere in it, drifted by the wind, may not be."""
 
-    neighbors: int = Field(3, ge=0)
-    ray_range: int = Field(8, ge=1, le=32)
-    clearance_range: float = Field(8.0, gt=0)
-    neighbor_range: float = Field(20.0, gt=0)
-    occupancy_margin: float = Field(0.0, ge=0, le=4)
+    neighbors: Int = Field(3, ge=0, le=MAX_UAVS)
+    ray_range: Int = Field(8, ge=1, le=32)
+    clearance_range: Real = Field(8.0, gt=0)
+    neighbor_range: Real = Field(20.0, gt=0)
+    occupancy_margin: Real = Field(0.0, ge=0, le=4)
 
 
 class Stage(_Strict):
@@ -399,12 +455,12 @@ class Stage(_Strict):
     success rate over the curriculum window reaches ``promote_at``."""
 
     name: str
-    promote_at: float = Field(0.8, gt=0, le=1)
+    promote_at: Real = Field(0.8, gt=0, le=1)
     overrides: dict[str, Any] = {}
 
 
 class Curriculum(_Strict):
-    window: int = Field(100, ge=1)
+    window: Int = Field(100, ge=1)
     stages: list[Stage] = []
 
 
@@ -494,9 +550,20 @@ def _format_error(err: dict[str, Any]) -> tuple[str, str]:
         return key, msg.replace("Input tag", "unknown value").split(" found using")[0] + \
             f" (expected one of {err.get('ctx', {}).get('expected_tags', '?')})"
     msg = msg.removeprefix("Value error, ")
-    if "input" in err and kind not in ("model_type",):
-        msg = f"{msg} (got {err['input']!r})"
+    if "input" in err and kind != "model_type" and "got " not in msg \
+            and not isinstance(err["input"], dict):  # a dict: a model's own check names it
+        msg = f"{msg} (got {_short_repr(err['input'])})"
     return key, msg
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxdict = 2, 6, 6, 4
+_REPR.maxstring = _REPR.maxother = 60
+
+
+def _short_repr(value: Any) -> str:
+    """``repr`` cut to a few dozen characters, in time bounded however large ``value`` is."""
+    return _REPR.repr(value)
 
 
 def _context(source: str) -> dict[str, Any]:
@@ -533,22 +600,35 @@ def scenario_errors(data: dict[str, Any], source: str = "<dict>") -> list[Scenar
     if errors or "curriculum" not in data:  # a stage (see below) is checked without its stages
         return errors
     for i, stage in enumerate(scn.curriculum.stages):
-        if not stage.overrides:
-            continue
-        merged = _deep_merge(scn.model_dump(exclude={"source", "curriculum"}), stage.overrides)
-        errors += [
-            ScenarioError(source, f"curriculum.stages[{i}].overrides.{e.key}", e.problem)
-            for e in scenario_errors(merged, source)
-        ]
+        if stage.overrides:
+            errors += _stage_errors(scn, i)
+    return errors
+
+
+def _stage_errors(scn: Scenario, i: int) -> list[ScenarioError]:
+    """The errors of curriculum stage ``i`` as merged, under ``curriculum.stages[i].overrides``;
+    a valid stage must fly as many UAVs as the scenario (one set of agents for the whole run)."""
+    stage, source = scn.curriculum.stages[i], scn.source
+    merged = _deep_merge(scn.model_dump(exclude={"source", "curriculum"}), stage.overrides)
+    key = f"curriculum.stages[{i}].overrides"
+    errors = [ScenarioError(source, f"{key}.{e.key}", e.problem)
+              for e in scenario_errors(merged, source)]
+    count = merged["uavs"]["count"]
+    if not errors and count != scn.uavs.count:
+        errors.append(ScenarioError(source, f"{key}.uavs.count", (
+            f"stage '{stage.name}' flies {count} UAVs, the scenario {scn.uavs.count}: a stage "
+            f"cannot change the number of UAVs")))
     return errors
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file; any problem is a one-line :class:`ScenarioError`."""
-    scn = scenario_from_dict(read_scenario_file(path), source=str(path))
-    for i in range(len(scn.curriculum.stages)):
-        scn.at_stage(i)  # every stage must be a valid scenario too
-    return scn
+    """Read and validate a scenario YAML file; any problem is a one-line :class:`ScenarioError`,
+    the first of :func:`scenario_errors` (``fleet scenarios validate`` prints all of them)."""
+    data = read_scenario_file(path)
+    errors = scenario_errors(data, source=str(path))
+    if errors:
+        raise errors[0]
+    return scenario_from_dict(data, source=str(path))
 
 
 def read_scenario_file(path: str | Path) -> Any:
@@ -557,20 +637,35 @@ def read_scenario_file(path: str | Path) -> Any:
     path = Path(path)
     source = str(path)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(source, "", f"cannot read file ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark else ""
-        raise ScenarioError(source, "", f"not valid YAML{where}") from None
+        data = read_yaml(path)
+    except YamlError as exc:
+        raise ScenarioError(source, exc.key, exc.problem) from None
     if data is None:
         raise ScenarioError(source, "", "the file is empty")
     if isinstance(data, dict) and "name" not in data:
         data = {**data, "name": path.stem}
     return data
+
+
+def read_yaml(path: Path) -> Any:
+    """The YAML document in ``path`` (UTF-8, see :func:`fleet.yaml_safe.load_yaml`); every
+    problem is a :class:`YamlError`."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise YamlError("", f"cannot read file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise YamlError("", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line})") \
+            from None
+    try:
+        return load_yaml(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise YamlError("", f"not valid YAML{where}") from None
 
 
 def as_scenario(scenario: Scenario | str | Path) -> Scenario:
@@ -615,10 +710,12 @@ def _cross_errors(scn: Scenario) -> Iterator[ScenarioError]:
         yield fail("uavs.step", f"step {u.step} is too large for the world {list(bounds)}")
     if u.radius * 2 >= u.step * 4:
         yield fail("uavs.radius", "radius must be below twice the step length")
+    yield from _start_distance_errors(scn)
     for i, st in enumerate(scn.curriculum.stages):
         bad = set(st.overrides) - set(Scenario.model_fields) - {"source"}
-        if bad or "curriculum" in st.overrides:
-            key = sorted(bad)[0] if bad else "curriculum"
+        fixed = sorted({"curriculum", "training"} & set(st.overrides))
+        if bad or fixed:
+            key = sorted(bad)[0] if bad else fixed[0]
             yield fail(f"curriculum.stages[{i}].overrides.{key}", "unknown or not overridable key")
     yield from _mesh_errors(scn)
     if scn.layout.plugin != "random" or scn.wind.model != "power_law" or scn.layout.params \
@@ -626,6 +723,27 @@ def _cross_errors(scn: Scenario) -> Iterator[ScenarioError]:
         from fleet.plugins import plugin_errors  # imports only what the file names
 
         yield from plugin_errors(scn)
+
+
+def _start_distance_errors(scn: Scenario) -> Iterator[ScenarioError]:
+    """``targets.min_start_distance`` beyond the farthest a point of ``targets.region`` can be
+    from ``uavs.start`` (or ``uavs.positions``): no layout could ever place a target."""
+    t, u = scn.targets, scn.uavs
+    if t.points is not None or scn.layout.plugin != "random" or t.min_start_distance == 0:
+        return  # fixed targets ignore the distance; a plugin may propose targets of its own
+    starts = [(p, p) for p in u.positions] if u.positions is not None else [(u.start.low,
+                                                                               u.start.high)]
+    farthest = max(_farthest(lo, hi, t.region.low, t.region.high) for lo, hi in starts)
+    if t.min_start_distance > farthest:
+        yield ScenarioError(scn.source, "targets.min_start_distance", (
+            f"{t.min_start_distance:g} is more than any point of targets.region can be from the "
+            f"UAVs' starts (at most {farthest:.1f})"))
+
+
+def _farthest(lo_a: Vec3, hi_a: Vec3, lo_b: Vec3, hi_b: Vec3) -> float:
+    """The largest distance between a point of box a and a point of box b."""
+    return math.dist((0.0, 0.0, 0.0), [max(hb - la, ha - lb) for la, ha, lb, hb in
+                                       zip(lo_a, hi_a, lo_b, hi_b, strict=True)])
 
 
 def _mesh_errors(scn: Scenario) -> Iterator[ScenarioError]:

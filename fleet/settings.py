@@ -6,56 +6,57 @@ Settings come from the scenario's ``training:`` section, then the command line (
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, model_validator
 
 from fleet.algorithms import DQNConfig
-from fleet.scenario import Scenario, ScenarioError, _format_error
+from fleet.scenario import MAX_SEED, Int, Real, Scenario, ScenarioError, _format_error
 
 DEFAULT_STEPS = 150_000
+MAX_ENVS = 1_024
+Learner = Literal["shared", "independent"]
 
 
 class TrainSettings(BaseModel):
     """How ``fleet train`` trains. A budget is ``steps`` or ``episodes`` (the first reached
     ends the run when both are set; neither = ``DEFAULT_STEPS`` steps)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    learner: Literal["shared", "independent"] = "shared"
+    learner: Learner = "shared"
     """One Q-network for all UAVs, or one per UAV. Carried into the run name and plots."""
-    seed: int = Field(0, ge=0)
+    seed: Int = Field(0, ge=0, le=MAX_SEED)
     """Seeds networks, exploration, replay sampling and every env copy's layouts."""
-    steps: int | None = Field(None, ge=1)
+    steps: Int | None = Field(None, ge=1)
     """Budget in env steps, summed over the parallel env copies (one call of env.step = 1)."""
-    episodes: int | None = Field(None, ge=1)
+    episodes: Int | None = Field(None, ge=1)
     """Budget in finished episodes."""
-    n_envs: int = Field(8, ge=1)
+    n_envs: Int = Field(8, ge=1, le=MAX_ENVS)
     """Env copies stepped together; their agents share one batched forward pass."""
     device: str = "cpu"
     """Torch device of the learner (``cpu``, ``cuda``, ``cuda:1``); envs run on the CPU."""
     epsilon_unit: Literal["steps", "episodes"] = "steps"
     """Whether ``dqn.eps_anneal_steps`` counts env steps or finished episodes (paper: 4000
     episodes)."""
-    curriculum: bool = True
+    curriculum: StrictBool = True
     """Play the scenario's curriculum stages (from the first); false = the scenario as written."""
-    window: int = Field(100, ge=1)
+    window: Int = Field(100, ge=1)
     """Episodes in the moving window of the progress bar and the logged rates."""
-    validate_every: int = Field(10_000, ge=0)
+    validate_every: Int = Field(10_000, ge=0)
     """Env steps between greedy validations once the last curriculum stage is played
     (0 = never). The Q-network that validates best is the run's model (model.pt) and the one
     evaluated at the end: DQN's greedy policy swings from one update to the next, and the
     validation seeds are a range used neither in training nor in the final evaluation."""
-    validate_episodes: int = Field(50, ge=1)
+    validate_episodes: Int = Field(50, ge=1)
     """Greedy episodes per validation."""
-    eval_episodes: int = Field(100, ge=0)
+    eval_episodes: Int = Field(100, ge=0)
     """Greedy episodes on unseen seeds at the end of the run (summary.json, paths.png)."""
-    checkpoint_seconds: float = Field(60.0, gt=0)
+    checkpoint_seconds: Real = Field(60.0, gt=0)
     """Wall-clock seconds between checkpoints (one is also written at the end)."""
-    checkpoint_buffer: bool = True
+    checkpoint_buffer: StrictBool = True
     """Save the replay buffer in checkpoints, so a resumed run continues from the same data."""
-    threads: int = Field(1, ge=1)
+    threads: Int = Field(1, ge=1, le=1_024)
     """torch CPU threads. 1 is fastest for these small networks: with 2 threads on a busy
     2-core machine one update was measured 25x slower (35 ms against 1.3 ms)."""
     dqn: dict[str, Any] = {}
@@ -67,16 +68,9 @@ class TrainSettings(BaseModel):
         return self
 
     def dqn_config(self) -> DQNConfig:
-        names = {f.name for f in dataclasses.fields(DQNConfig)}
-        unknown = sorted(set(self.dqn) - names)
-        if unknown:
-            raise ValueError(f"dqn.{unknown[0]}: unknown key")
-        if "learner" in self.dqn:
-            raise ValueError("dqn.learner: set 'learner' at the top of training:, not in dqn:")
-        try:
-            return DQNConfig(**{**self.dqn, "learner": self.learner})
-        except (TypeError, ValueError) as exc:
-            raise ValueError(str(exc).replace("DQNConfig.", "dqn.")) from None
+        for field, problem in dqn_problems(self.dqn, self.learner):
+            raise ValueError(f"dqn.{field}: {problem}")
+        return DQNConfig(**{**self.dqn, "learner": self.learner})
 
     @property
     def budget_steps(self) -> int | None:
@@ -85,9 +79,18 @@ class TrainSettings(BaseModel):
         return self.steps
 
 
-def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:
-    """The scenario's ``training:`` merged with ``overrides`` (command line, not None)."""
-    data = dict(scenario.training)
+def dqn_problems(dqn: dict[str, Any], learner: str) -> list[tuple[str, str]]:
+    """Every ``(field, problem)`` of the ``dqn:`` settings of a ``learner`` run."""
+    first = [("learner", "set 'learner' at the top of training:, not in dqn:")] \
+        if "learner" in dqn else []
+    values = {k: v for k, v in dqn.items() if k != "learner"}
+    return first + DQNConfig.problems({**values, "learner": learner})
+
+
+def _merged(training: dict[str, Any], overrides: dict[str, Any]) -> tuple[dict, dict]:
+    """``training`` with the command line's ``overrides`` (those not None) merged in, and the
+    overrides that replaced a key (to say where an error came from)."""
+    data = dict(training)
     cli = {k: v for k, v in overrides.items() if v is not None}
     if "dqn" in cli:
         data["dqn"] = {**data.get("dqn", {}), **cli.pop("dqn")}
@@ -95,16 +98,38 @@ def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSett
         data.pop("steps", None)
         data.pop("episodes", None)
     data.update(cli)
+    return data, cli
+
+
+def settings_errors(training: Any, source: str,
+                    overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
+    """Every error of the settings ``fleet train`` would train with: the scenario's
+    ``training:`` section (from the file ``source``) with the command line's ``overrides``.
+    ``fleet scenarios validate`` prints them all; :func:`resolve_settings` raises the first."""
+    if not isinstance(training, dict):
+        return []  # the scenario's own schema says that training: must be a mapping
+    data, cli = _merged(training, overrides or {})
+
+    def error(key: str, problem: str) -> ScenarioError:
+        origin = "command line" if key.split(".")[0] in cli else source
+        return ScenarioError(origin, f"training.{key}", problem)
+
     try:
-        return TrainSettings.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        if err["loc"] == ():  # raised by _check_dqn: "dqn.<field>: problem"
-            msg = err["msg"].removeprefix("Value error, ")
-            key, _, problem = msg.partition(": ")
-            if " " in key:  # "dqn.<field> must be ...": the field, then the problem
-                key, _, problem = msg.partition(" ")
-        else:
-            key, problem = _format_error(err)
-        origin = "command line" if key.split(".")[0] in cli else scenario.source
-        raise ScenarioError(origin, f"training.{key}" if key else "training", problem) from None
+        TrainSettings.model_validate(data)
+        return []
+    except ValidationError as exc:  # the model's own dqn check (loc ()) is redone below
+        errors = [error(*_format_error(e)) for e in exc.errors() if e["loc"] != ()]
+    learner = data.get("learner", "shared")
+    if isinstance(data.get("dqn"), dict):
+        learner = learner if learner in get_args(Learner) else "shared"
+        errors += [error(f"dqn.{f}", p) for f, p in dqn_problems(data["dqn"], learner)]
+    return errors
+
+
+def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:
+    """The scenario's ``training:`` merged with ``overrides`` (command line, not None); the
+    first of :func:`settings_errors` is raised."""
+    errors = settings_errors(scenario.training, scenario.source, overrides)
+    if errors:
+        raise errors[0]
+    return TrainSettings.model_validate(_merged(scenario.training, overrides)[0])
