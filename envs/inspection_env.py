@@ -93,7 +93,10 @@ class InspectionEnv(ParallelEnv):
 
     **Action space** ``Discrete(27)``: move ``(a // 9 - 1, a // 3 % 3 - 1, a % 3 - 1)`` times
     ``uavs.step`` cells; action 13 hovers. The wind then drifts the UAV by
-    ``wind.drift_gain × wind (km/h)`` cells.
+    ``wind.drift_gain × wind (km/h)`` cells. A flying agent left out of ``step``'s actions
+    hovers; the actions of agents whose flight has ended are ignored. A ValueError for an action
+    outside ``[0, 27)`` or a name that is no agent; a RuntimeError for ``step`` before
+    ``reset`` or after the episode's end.
 
     **Observation space** ``Box(-1, 1, (D,), float32)`` with named slices, see
     :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 75 + 8k, where k =
@@ -149,6 +152,7 @@ class InspectionEnv(ParallelEnv):
         self._apply(stage, self._resolve(stage))
         n = self.scenario.n_agents
         self.possible_agents = [f"uav_{i}" for i in range(n)]
+        self._names = frozenset(self.possible_agents)
         self.agents: list[str] = []
         self.obs_layout = ObsLayout(min(self.scenario.sensing.neighbors, n - 1))
         self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_layout.dim,), dtype=np.float32)
@@ -280,7 +284,13 @@ class InspectionEnv(ParallelEnv):
         return self._pack(live, reward)
 
     def _action_indices(self, actions: dict[str, int], live: list[int]) -> np.ndarray:
-        """(N,) action of each acting UAV (hover for missing ones; finished ones are ignored)."""
+        """(N,) action of each acting UAV (hover for missing ones). The actions of UAVs whose
+        flight has ended are ignored (TorchRL's PettingZooWrapper sends one for every agent at
+        every step); a name that is no agent of this env is a ValueError."""
+        if not actions.keys() <= self._names:
+            unknown = [a for a in actions if a not in self._names]
+            raise ValueError(f"actions for {unknown!r}, which are not agents of this env (its "
+                             f"agents: {self.possible_agents[0]} … {self.possible_agents[-1]})")
         names = self.possible_agents
         chosen = [kin.HOVER] * len(names)
         for i in live:

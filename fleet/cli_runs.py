@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from fleet.cli import CliError, _positive_int, int_at_least
+from fleet.cli import CliError, _positive_int, int_at_least, seed_int
 
 _non_negative_int = int_at_least(0)
 
@@ -77,7 +77,7 @@ def _add_eval(sub) -> None:
     )
     p.add_argument(
         "--seed",
-        type=_non_negative_int,
+        type=seed_int,
         help="seed of the evaluation plants (default: the run's seed, the same "
         "unseen plants as its own final evaluation)",
     )
@@ -119,6 +119,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from fleet.runs import evaluate_run, export_trajectories, load_run, write_eval
     from fleet.scenario import load_scenario
 
+    if args.export:
+        _check_writable(args.export, "--export", folder=False)
+    if args.out:
+        _check_writable(args.out, "--out", folder=True)
     run = load_run(args.run_dir)
     scenario, label = run.scenario, run.scenario.name
     if args.scenario is not None:
@@ -129,6 +133,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     out = args.out or (
         args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")
     )
+    _check_writable(out, "--out", folder=True)
     t0 = time.monotonic()
     keep = args.episodes if args.export else 4
     result = evaluate_run(
@@ -144,9 +149,16 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "uav_step": scenario.uavs.step,
     }
     title = f"{label} — {run.learner} policy of {args.run_dir.name} — {args.episodes} episodes"
-    table = write_eval(out, result, meta, title, shared=scenario.targets.mode == "shared")
+    try:
+        table = write_eval(out, result, meta, title, shared=scenario.targets.mode == "shared")
+    except OSError as exc:
+        raise CliError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if args.export:
-        export_trajectories(args.export, result, meta)
+        try:
+            export_trajectories(args.export, result, meta)
+        except OSError as exc:
+            raise CliError(f"--export {args.export}: cannot write there "
+                           f"({exc.strerror or exc})") from None
     if not args.quiet:
         print(f"fleet eval: {title} ({time.monotonic() - t0:.0f} s)")
         print(table)
@@ -155,6 +167,24 @@ def cmd_eval(args: argparse.Namespace) -> int:
             + (f"; trajectories: {args.export}" if args.export else "")
         )
     return 0
+
+
+def _check_writable(path: Path, option: str, folder: bool) -> None:
+    """Refuse, before any episode is flown, a ``path`` that cannot be written: a folder (or,
+    for ``folder``, a file) already there, or a nearest existing folder above it that is a
+    file or not writable (missing folders are made when the results are written)."""
+    if path.exists():
+        if path.is_dir() != folder:
+            raise CliError(f"{option} {path}: is a {'file' if folder else 'folder'}")
+        above = path if folder else path.parent
+    else:
+        above = path.parent
+        while not above.exists() and above != above.parent:
+            above = above.parent
+    if not above.is_dir():
+        raise CliError(f"{option} {path}: {above} is a file, not a folder")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise CliError(f"{option} {path}: cannot write in {above} (permission denied)")
 
 
 # ---------------------------------------------------------------------- compare
@@ -321,7 +351,7 @@ def _add_render(sub) -> None:
     )
     which.add_argument(
         "--seed",
-        type=_non_negative_int,
+        type=seed_int,
         help="reset the env with this seed instead (e.g. a seed from --export)",
     )
     p.add_argument(
