@@ -212,6 +212,32 @@ class NStepAccumulator:
         self._active[slot, env] = False
         return out
 
+    # ------------------------------------------------------------------ checkpointing
+    _STATE = ("_obs", "_next_obs", "_action", "_reward", "_steps", "_terminated", "_truncated",
+              "_mask", "_active", "_age", "_open")
+
+    def state_dict(self) -> dict[str, Tensor | int]:
+        """The open windows exactly (CPU tensors and the step counter), for a checkpoint."""
+        state: dict[str, Tensor | int] = {k[1:]: getattr(self, k).cpu().clone()
+                                          for k in self._STATE}
+        state["t"] = self._t
+        return state
+
+    def load_state_dict(self, state: dict[str, Tensor | int]) -> None:
+        """Restore ``state_dict()`` output of an accumulator of the same shape.
+
+        Raises:
+            ValueError: a tensor's shape or dtype differs (another n_step, E, N or D).
+        """
+        for key in self._STATE:
+            mine, saved = getattr(self, key), state[key[1:]]
+            if saved.shape != mine.shape or saved.dtype != mine.dtype:
+                raise ValueError(f"n-step state {key[1:]}: {tuple(saved.shape)} {saved.dtype}, "
+                                 f"this accumulator: {tuple(mine.shape)} {mine.dtype}")
+        for key in self._STATE:
+            setattr(self, key, state[key[1:]].to(self.device).clone())
+        self._t = int(state["t"])
+
     def _obs_tensor(self, value: ArrayLike, name: str) -> Tensor:
         out = torch.as_tensor(value, dtype=torch.float32, device=self.device)
         expected = (self.n_envs, self.n_agents, self.obs_dim)

@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from fleet.algorithms import ActionMask
+from fleet.algorithms import ActionMask, TeammateMask
 from fleet.envs import (
+    ACTION_OFFSETS,
     CRASH_KINDS,
     HOVER,
     N_ACTIONS,
@@ -25,16 +26,30 @@ from fleet.envs import (
     crash_name,
     outcome_name,
 )
+from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
 from fleet.scenario import Scenario
 
 
-def blocked_moves(layout: ObsLayout) -> ActionMask:
-    """The observation's ``occupancy`` slice as an action mask: column j is the neighbouring
-    cell of move j (the 26 moves in action order, hover left out), see
-    :mod:`fleet.envs.sensing`."""
+def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:
+    """What a UAV's observation can rule out, as an action mask (a learner keeps the parts its
+    ``mask_blocked`` / ``mask_teammates`` ask for):
+
+    - the ``occupancy`` slice: column j is the neighbouring cell of move j (the 26 moves in
+      action order, hover left out), see :mod:`fleet.envs.sensing`;
+    - the ``neighbors`` slice (when it lists any): the k teammates' offsets and last moves.
+    """
     occupancy = layout.slices["occupancy"]
     moves = tuple(a for a in range(N_ACTIONS) if a != HOVER)
-    return ActionMask(occupancy.start, occupancy.stop, moves)
+    teammates = None
+    if layout.k:
+        ends = ACTION_OFFSETS[list(moves)] * scenario.uavs.step
+        teammates = TeammateMask(
+            start=layout.slices["neighbors"].start, k=layout.k, size=NEIGHBOR_SIZE,
+            offset=NEIGHBOR_FIELDS["offset"].start, move=NEIGHBOR_FIELDS["move"].start,
+            present=NEIGHBOR_FIELDS["present"], scale=scenario.sensing.neighbor_range,
+            step=scenario.uavs.step, actions=moves,
+            ends=tuple(tuple(float(c) for c in e) for e in ends))
+    return ActionMask(occupancy.start, occupancy.stop, moves, teammates)
 
 
 @dataclass
@@ -143,6 +158,10 @@ class Collector:
         self.mask = np.zeros((self.n_envs, self.n_agents), dtype=bool)
         self._running = [_Running(np.zeros(self.n_agents)) for _ in self.envs]
         self._rng_at_reset: list[dict] = [{} for _ in self.envs]
+        self._stage_at_reset: list[int | None] = [self.stage] * self.n_envs
+        # each copy's actions since its last reset: with its RNG state and stage at that reset,
+        # they replay its episode in progress exactly (see state() / load_state())
+        self._actions: list[list[list[int]]] = [[] for _ in self.envs]
         self._seeded = [False] * self.n_envs
 
     # ------------------------------------------------------------------ reset
@@ -157,6 +176,8 @@ class Collector:
             self._seeded[e] = True
         self._rng_at_reset[e] = env.rng_state  # to replay this episode on resume
         obs, _ = env.reset()
+        self._stage_at_reset[e] = env.stage
+        self._actions[e] = []
         self.obs[e] = 0.0
         for i, a in enumerate(self.agents):
             self.obs[e, i] = obs[a]
@@ -185,18 +206,7 @@ class Collector:
         finished: list[EpisodeRecord] = []
         acts = actions.tolist()
         for e, env in enumerate(self.envs):
-            live = env.agents
-            index = {a: self._row[a] for a in live}
-            o, r, te, tr, info = env.step({a: acts[e][i] for a, i in index.items()})
-            for a, i in index.items():
-                self.obs[e, i] = o[a]
-                reward[e, i], term[e, i], trunc[e, i] = r[a], te[a], tr[a]
-            run = self._running[e]
-            run.returns += reward[e]
-            run.steps += 1
-            self.mask[e] = False
-            for a in env.agents:
-                self.mask[e, self._row[a]] = True
+            info = self._step_copy(e, acts[e], reward[e], term[e], trunc[e])
             if not env.agents:
                 finished.append(self._record(e, info))
         next_obs = self.obs.copy()
@@ -204,6 +214,27 @@ class Collector:
             if not env.agents:
                 self._reset(e)
         return obs, reward, next_obs, term, trunc, mask, finished
+
+    def _step_copy(self, e: int, act: list[int], reward: np.ndarray, term: np.ndarray,
+                   trunc: np.ndarray) -> dict[str, dict]:
+        """Step copy ``e`` with its row of actions ``act``; fill its rows of ``reward``,
+        ``term``, ``trunc``, ``self.obs``, ``self.mask`` and its running totals; return the
+        env's infos. :meth:`step` and the replay of :meth:`load_state` both step through here,
+        so a replayed episode is bitwise the one played."""
+        env = self.envs[e]
+        self._actions[e].append(act)
+        index = {a: self._row[a] for a in env.agents}
+        o, r, te, tr, info = env.step({a: act[i] for a, i in index.items()})
+        for a, i in index.items():
+            self.obs[e, i] = o[a]
+            reward[i], term[i], trunc[i] = r[a], te[a], tr[a]
+        run = self._running[e]
+        run.returns += reward
+        run.steps += 1
+        self.mask[e] = False
+        for a in env.agents:
+            self.mask[e, self._row[a]] = True
+        return info
 
     def _record(self, e: int, last_info: dict[str, dict]) -> EpisodeRecord:
         env, run = self.envs[e], self._running[e]
@@ -222,12 +253,53 @@ class Collector:
         return {a: last_info.get(a) or env.agent_info(a) for a in self.agents}
 
     # ------------------------------------------------------------------ resume
+    def state(self) -> dict[str, Any]:
+        """Everything that fixes the copies' future, as plain JSON-able data: per copy, its RNG
+        state and curriculum stage at the start of its episode in progress and the actions it
+        took since (an env is a function of these), the stage it plays next, and whether it
+        was seeded yet."""
+        return {"rng": [dict(s) for s in self._rng_at_reset],
+                "stage": list(self._stage_at_reset),
+                "actions": [list(a) for a in self._actions],
+                "next_stage": self.stage, "seeded": list(self._seeded)}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state` output into fresh copies: each copy's episode in progress is
+        reset from its saved RNG state and stage and replayed action by action, so the envs,
+        ``obs``, ``mask`` and the running returns are bitwise what they were."""
+        if len(state["rng"]) != self.n_envs:
+            raise ValueError(f"collector state of {len(state['rng'])} env copies, this run has "
+                             f"{self.n_envs}")
+        self.stage = state["next_stage"]
+        shape = (self.n_agents,)
+        for e, env in enumerate(self.envs):
+            if not state["seeded"][e]:  # never reset: nothing to replay
+                self._seeded[e] = False
+                env.set_stage(self.stage)
+                continue
+            env.set_stage(state["stage"][e])
+            env.rng_state = state["rng"][e]
+            self._seeded[e] = True
+            self._reset(e)
+            for act in state["actions"][e]:
+                if not env.agents:
+                    raise ValueError(f"env copy {e}: its saved episode ends before its actions "
+                                     "do (another scenario or env version?)")
+                self._step_copy(e, act, np.zeros(shape), np.zeros(shape, bool),
+                                np.zeros(shape, bool))
+            if not env.agents:
+                raise ValueError(f"env copy {e}: its saved episode in progress has ended "
+                                 "(another scenario or env version?)")
+            if self.stage != env.stage:
+                env.set_stage(self.stage)  # from its next episode on, as when it was saved
+
     def rng_states(self) -> list[dict]:
         """Each copy's RNG state at the start of its current episode."""
         return [dict(s) for s in self._rng_at_reset]
 
     def restore(self, states: list[dict]) -> None:
-        """Replay each copy's current episode from its start (same layout) after a resume."""
+        """Restart each copy's current episode from its start (same layout), for checkpoints
+        without :meth:`state` (fleet before resume format 2): not the run's exact future."""
         for e, state in enumerate(states):
             self._seeded[e] = True
             self.envs[e].rng_state = state

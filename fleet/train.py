@@ -6,9 +6,11 @@ every UAV of every env copy per step.
 
 The run folder::
 
-    config.json         resolved scenario + settings + versions (resume reads this, not YAML)
+    config.json         run id, resolved scenario + settings + versions (resume reads this,
+                        not YAML)
     metrics.jsonl       one line per finished episode
-    checkpoint.pt       latest checkpoint (atomic: temp file + rename; torch.load weights_only)
+    checkpoint.pt       latest checkpoint (atomic: temp file + rename; torch.load weights_only):
+                        the run's whole state, so --resume continues it bitwise; the run id
     model.pt            final Q-network weights and dims
     summary.json        budget, time, greedy evaluation on unseen seeds
     learning_curve.png  score per episode, moving average, success rate
@@ -18,11 +20,14 @@ The run folder::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
+import random
 import sys
 import time
+import uuid
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,7 +39,7 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNLearner
-from fleet.collect import Collector, EpisodeRecord, blocked_moves, describe_rates, flight_rates
+from fleet.collect import Collector, EpisodeRecord, action_mask, describe_rates, flight_rates
 from fleet.envs import N_ACTIONS
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
@@ -42,7 +47,12 @@ from fleet.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.settings import TrainSettings
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)
+#: the ``format`` of checkpoint.pt and model.pt (files fleet wrote, loaded weights_only)
 CHECKPOINT_FORMAT = 1
+#: what a checkpoint holds: 2 = everything the run's future depends on (exact resume, with the
+#: run's id); 1 (no ``resume`` key) = without the envs' episodes in progress, the n-step windows
+#: or the run id: such a run resumes, but its episodes in progress restart
+RESUME_FORMAT = 2
 #: what each rate of summary.json is a rate of (written into it)
 RATE_DEFINITIONS = {
     "<outcome>_rate (reached, crashed, battery, timeout)": "fraction of the UAV flights that "
@@ -131,6 +141,12 @@ class MetricsLog:
 
     def open(self) -> None:
         self._fh = open(self.path, "a", buffering=1)  # noqa: SIM115 - kept open for the run
+
+    def sync(self) -> None:
+        """Put the rows written so far on disk (before a checkpoint that counts them)."""
+        if getattr(self, "_fh", None):
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
 
     def write(self, row: dict[str, Any]) -> None:
         self._fh.write(json.dumps(row) + "\n")
@@ -266,7 +282,11 @@ class Trainer:
 
     def _seed(self) -> None:
         torch.set_num_threads(self.settings.threads)
-        torch.manual_seed(self.settings.seed)  # anything torch draws outside the learner
+        # anything drawn outside the learner's and the envs' own generators (a plugin, a
+        # library): seeded, and kept in the checkpoints
+        torch.manual_seed(self.settings.seed)
+        random.seed(self.settings.seed)
+        np.random.seed(self.settings.seed % 2**32)
 
     def _make_envs(self) -> None:
         s = self.settings
@@ -278,7 +298,7 @@ class Trainer:
         c = self.collector
         self.learner = DQNLearner(c.obs_dim, N_ACTIONS, c.n_agents, self.settings.dqn_config(),
                                   device=self.settings.device, seed=self.settings.seed,
-                                  action_mask=blocked_moves(c.envs[0].obs_layout))
+                                  action_mask=action_mask(self.scenario.final, c.envs[0].obs_layout))
         self.accumulator = self.learner.make_accumulator(c.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:
@@ -293,15 +313,17 @@ class Trainer:
         self.best: dict[str, Any] = {"score": None, "env_steps": None, "rates": None,
                                      "qnet": None}
         self._next_validation = self.settings.validate_every
-        self._validated_at: int | None = None  # env steps of the last validation (this process)
+        self._validated_at: int | None = None  # env steps of the last validation
+        self._last_update: dict[str, float] = {}  # metrics of the last gradient step
         self.stats = WindowStats(self.settings.window)
         if resume and not (self.out / "checkpoint.pt").exists():
             resume = False  # killed before its first checkpoint: nothing to lose, start afresh
         if resume:
             self._resume()
         else:
+            self.run_id = uuid.uuid4().hex  # os.urandom: draws from none of the run's RNGs
+            self._write_config()  # first: a folder without it is no run, a fresh start is fine
             self.metrics.path.write_text("")
-            self._write_config()
             self.collector.reset_all()
             self._t0 = time.monotonic()
             self._checkpoint()  # from now on the run can always be resumed
@@ -319,6 +341,7 @@ class Trainer:
         import fleet
 
         config = {
+            "run_id": self.run_id,  # each checkpoint carries it: one of another run is refused
             "scenario": self.scenario.model_dump(mode="json", exclude={"source"}),
             "scenario_file": self.scenario.source,
             "settings": self.settings.model_dump(mode="json"),
@@ -331,29 +354,65 @@ class Trainer:
 
     # ------------------------------------------------------------------ checkpoints
     def _checkpoint(self) -> None:
+        """Save everything the run's future depends on, so a resume from here is the run that
+        was not stopped. Taken between two iterations of the loop (any of them: its content
+        does not depend on when, and taking it changes nothing), so no transition, episode or
+        update is half done; ``elapsed`` is the only wall-clock value in it."""
+        self.metrics.sync()  # the rows it counts are on disk before it is
         state = {
             "format": CHECKPOINT_FORMAT,
+            "resume": RESUME_FORMAT,
+            "run_id": self.run_id,
             "learner": self.learner.state_dict(include_buffer=self.settings.checkpoint_buffer),
+            "accumulator": self.accumulator.state_dict(),
             "episodes": self.episodes,
             "elapsed": self.elapsed,
             "curriculum": self.curriculum.state(),
-            "stats": [r.to_json() for r in self.stats.records],
-            # big ints do not pass weights_only loading: keep the env RNG states as JSON text
-            "env_rng": json.dumps(self.collector.rng_states()),
+            "stats": [_record_state(r) for r in self.stats.records],
+            # big ints do not pass weights_only loading: the env copies' state as JSON text
+            "collector": json.dumps(self.collector.state()),
             "best": {"score": self.best["score"], "env_steps": self.best["env_steps"],
                      "rates": json.dumps(self.best["rates"]), "qnet": self.best["qnet"]},
             "next_validation": self._next_validation,
+            "validated_at": -1 if self._validated_at is None else self._validated_at,
+            "last_update": dict(self._last_update),
             "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
+            "numpy_rng": json.dumps(_numpy_global_state()),
+            "python_rng": json.dumps(random.getstate()),
         }
         atomic_torch_save(state, self.out / "checkpoint.pt")
         self._last_checkpoint = time.monotonic()
 
     def _resume(self) -> None:
-        state = load_checkpoint(self.out / "checkpoint.pt")
+        """Restore the last checkpoint: the run then goes on exactly as the run that was not
+        stopped (resume format 2). Its identity is checked before anything is changed."""
+        path = self.out / "checkpoint.pt"
+        state = load_checkpoint(path)
+        version = state.get("resume", 1)
+        if version not in (1, RESUME_FORMAT):
+            raise RunError(f"{path}: written by a newer fleet (resume format {version}, this "
+                           f"one reads {RESUME_FORMAT})")
+        self.run_id = self._config_run_id()
+        if state.get("run_id") != self.run_id:
+            raise RunError(f"{path}: belongs to another run (run id {state.get('run_id')}, "
+                           f"this folder's config.json: {self.run_id}); resume the folder it "
+                           "came from, or move it away")
         try:
-            self.learner.load_state_dict(state["learner"])
-        except (KeyError, ValueError, RuntimeError) as exc:
-            raise RunError(f"{self.out / 'checkpoint.pt'}: does not fit this run ({exc})") from None
+            self._restore(state, exact=version == RESUME_FORMAT)
+        except (KeyError, ValueError, TypeError, RuntimeError) as exc:
+            raise RunError(f"{path}: does not fit this run ({type(exc).__name__}: {exc})") \
+                from None
+        # the rows after the checkpoint go: the resumed run writes them again, the same
+        self.metrics.truncate(self.episodes)
+        if version != RESUME_FORMAT and not self.quiet:
+            print(f"{path}: written by an older fleet; the episodes in progress restart (the "
+                  "run goes on, not exactly as it would have)", flush=True)
+
+    def _restore(self, state: dict[str, Any], exact: bool) -> None:
+        self.learner.load_state_dict(state["learner"])
+        if exact:
+            self.accumulator.load_state_dict(state["accumulator"])
         self.episodes = int(state["episodes"])
         self.elapsed_before = float(state["elapsed"])
         cur = state["curriculum"]
@@ -361,13 +420,29 @@ class Trainer:
         self.curriculum.history.extend(cur["history"])
         self.collector.set_stage(self.curriculum.stage)
         for row in state["stats"]:
-            self.stats.add(_record_from_json(row))
-        torch.set_rng_state(state["torch_rng"])
+            self.stats.add(EpisodeRecord(**row) if exact else _record_from_json(row))
         best = state["best"]
         self.best = {**best, "rates": json.loads(best["rates"])}
         self._next_validation = int(state["next_validation"])
-        self.metrics.truncate(self.episodes)
-        self.collector.restore(json.loads(state["env_rng"]))
+        if not exact:  # a checkpoint of fleet before resume format 2
+            self.collector.restore(json.loads(state["env_rng"]))
+            torch.set_rng_state(state["torch_rng"])
+            return
+        self.collector.load_state(json.loads(state["collector"]))
+        self._validated_at = None if state["validated_at"] < 0 else int(state["validated_at"])
+        self._last_update = dict(state["last_update"])
+        _set_numpy_global_state(json.loads(state["numpy_rng"]))
+        random.setstate(_tuples(json.loads(state["python_rng"])))
+        if state["cuda_rng"]:
+            torch.cuda.set_rng_state_all(state["cuda_rng"])
+        torch.set_rng_state(state["torch_rng"])  # last: nothing above may draw after it
+
+    def _config_run_id(self) -> str | None:
+        """The run id in this folder's config.json (None for runs of fleet before ids)."""
+        try:
+            return json.loads((self.out / "config.json").read_text()).get("run_id")
+        except (OSError, json.JSONDecodeError, AttributeError):
+            raise RunError(f"{self.out / 'config.json'}: unreadable") from None
 
     # ------------------------------------------------------------------ loop
     @property
@@ -394,11 +469,10 @@ class Trainer:
         _, total, unit = self._progress_done()
         bar = Progress(total, unit, quiet=self.quiet)
         agent_steps, t_rate, rate = 0, time.monotonic(), 0.0
-        last_update: dict[str, float] = {}
         try:
             while self._budget_left():
                 agent_steps += int(self.collector.mask.sum())
-                last_update = self._iteration() or last_update
+                self._last_update = self._iteration() or self._last_update
                 for rec in self._finished:
                     self._on_episode(rec)
                     if on_episode:
@@ -414,7 +488,7 @@ class Trainer:
         finally:
             bar.close()
         self._checkpoint()
-        return self._finish(last_update)
+        return self._finish(self._last_update)
 
     def _iteration(self) -> dict[str, float] | None:
         learner, col = self.learner, self.collector
@@ -552,6 +626,32 @@ class Trainer:
         flights = [(ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
                    for ep in result.episodes if ep.paths]
         flight_grid(flights, self.out / "paths.png", f"greedy flights — {title}")
+
+
+def _record_state(rec: EpisodeRecord) -> dict[str, Any]:
+    """An episode record exactly (unrounded; plain Python types, for weights_only loading)."""
+    row = dataclasses.asdict(rec)
+    for key in ("returns", "energy"):
+        row[key] = [float(x) for x in row[key]]
+    for key in ("inspected", "targets", "steps", "stage"):
+        row[key] = int(row[key])
+    return row
+
+
+def _numpy_global_state() -> dict[str, Any]:
+    """numpy's global generator (``np.random.*``) as JSON-able data."""
+    state = np.random.get_state(legacy=False)
+    return {**state, "state": {**state["state"], "key": state["state"]["key"].tolist()}}
+
+
+def _set_numpy_global_state(state: dict[str, Any]) -> None:
+    key = np.asarray(state["state"]["key"], dtype=np.uint32)
+    np.random.set_state({**state, "state": {**state["state"], "key": key}})
+
+
+def _tuples(value: Any) -> Any:
+    """JSON lists back into the nested tuples of ``random.getstate()``."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def _record_from_json(row: dict[str, Any]) -> EpisodeRecord:
