@@ -19,7 +19,7 @@ from .config import DQNConfig
 from .dqn import DQNLearner
 from .exploration import SeededEGreedy
 from .nstep import NStepAccumulator, Transitions
-from .qnet import ActionMask, QNet, make_qnet
+from .qnet import ActionMask, QNet, TeammateMask, make_qnet
 
 __all__ = [
     "ActionMask",
@@ -28,6 +28,7 @@ __all__ = [
     "NStepAccumulator",
     "QNet",
     "SeededEGreedy",
+    "TeammateMask",
     "Transitions",
     "make_qnet",
 ]

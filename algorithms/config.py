@@ -91,6 +91,11 @@ class DQNConfig:
     in the greedy choice, in the bootstrap action of the TD target and in ε's random actions.
     A safety layer, not learned; hovering is never masked."""
 
+    mask_teammates: float = 0.0
+    """Radius in cells (0 = off): never choose a move that ends within it of a teammate the
+    observation lists (``sensing.neighbors``), at the teammate's position or where its last
+    move takes it next. Masked where ``mask_blocked`` masks; hovering is never masked."""
+
     eps_start: float = 1.0
     """Exploration rate at env step 0, in [0, 1]."""
 
@@ -143,6 +148,7 @@ def _problems(c: Any) -> Iterator[tuple[str, str]]:
     yield from _range("lr", c.lr, low=0.0, low_open=True)
     yield from _range("tau", c.tau, low=0.0, high=1.0, low_open=True)
     yield from _range("reward_scale", c.reward_scale, low=0.0, low_open=True)
+    yield from _range("mask_teammates", c.mask_teammates, low=0.0, high=10.0)
     yield from _range("eps_start", c.eps_start, low=0.0, high=1.0)
     eps_high = c.eps_start if _is_real(c.eps_start) else 1.0
     yield from _range("eps_end", c.eps_end, low=0.0, high=eps_high)

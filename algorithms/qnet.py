@@ -10,6 +10,7 @@ tiny batches of action selection, ``MultiAgentMLP``'s ``to_module``/``vmap`` mac
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -26,19 +27,97 @@ MASKED_Q = -1.0e6
 
 
 @dataclass(frozen=True)
+class TeammateMask:
+    """Moves that end near a teammate the observation lists.
+
+    ``obs[..., start : start + size * k]`` holds k neighbours of ``size`` values each: at
+    ``offset`` their offset divided by ``scale`` (3 values), at ``move`` their last commanded
+    move in {-1, 0, 1} (3), at ``present`` 1 for a listed one. Action ``actions[j]`` moves
+    ``ends[j]`` cells. It is ruled out when its end lies within ``radius`` of a present
+    neighbour's position, or of that position plus the neighbour's last move times ``step``
+    (where it goes if it keeps its course). ``radius`` 0 rules out nothing.
+    """
+
+    start: int
+    k: int
+    size: int
+    offset: int
+    move: int
+    present: int
+    scale: float
+    step: float
+    actions: tuple[int, ...]
+    ends: tuple[tuple[float, float, float], ...]
+    radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.ends) != len(self.actions) or self.k < 1 or self.start < 0:
+            raise ValueError(f"TeammateMask: {len(self.ends)} ends for {len(self.actions)} "
+                             f"actions, k={self.k}, start={self.start}")
+
+    @cached_property
+    def _index(self) -> Tensor:
+        return torch.tensor(self.actions)
+
+    @cached_property
+    def _ends(self) -> Tensor:
+        return torch.tensor(self.ends, dtype=torch.float32)  # (M, 3)
+
+    def blocked(self, obs: Tensor, n_actions: int) -> Tensor:
+        """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out."""
+        nb = obs[..., self.start : self.start + self.size * self.k].unflatten(
+            -1, (self.k, self.size))  # (..., k, size)
+        here = nb[..., self.offset : self.offset + 3] * self.scale  # (..., k, 3) cells
+        ahead = here + nb[..., self.move : self.move + 3] * self.step
+        ends = self._ends.to(obs.device)[:, None, :]  # (M, 1, 3)
+        r2 = self.radius * self.radius
+
+        def near(points: Tensor) -> Tensor:  # (..., M, k)
+            return (ends - points.unsqueeze(-3)).square().sum(-1) < r2
+
+        present = (nb[..., self.present] > 0.5).unsqueeze(-2)  # (..., 1, k)
+        hit = ((near(here) | near(ahead)) & present).any(-1)  # (..., M)
+        out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
+        out[..., self._index.to(obs.device)] = hit
+        return out
+
+
+@dataclass(frozen=True)
 class ActionMask:
     """Which actions an observation rules out: ``obs[..., start:stop] > 0.5`` marks
     ``actions[j]`` as blocked for column ``start + j`` (the env's occupancy slice and the moves it
-    describes). Actions not listed (hover) are never blocked."""
+    describes), when ``occupancy``; and what ``teammates`` rules out, when given. Actions not
+    listed (hover) are never blocked.
+
+    The env side builds it with every part it can describe (``fleet.collect.action_mask``);
+    :meth:`configured` keeps the parts a learner's settings ask for.
+    """
 
     start: int
     stop: int
     actions: tuple[int, ...]
+    teammates: TeammateMask | None = None
+    occupancy: bool = True
 
     def __post_init__(self) -> None:
         if self.stop - self.start != len(self.actions) or self.start < 0:
             raise ValueError(f"ActionMask: columns {self.start}..{self.stop} for "
                              f"{len(self.actions)} actions")
+
+    def configured(self, blocked: bool, teammates: float) -> ActionMask | None:
+        """This mask with the occupancy part on when ``blocked`` and the teammate part at radius
+        ``teammates`` (0: off); None when neither is on.
+
+        Raises:
+            ValueError: ``teammates > 0`` but the observation lists no teammates.
+        """
+        if teammates > 0 and self.teammates is None:
+            raise ValueError("mask_teammates: the observation lists no teammates "
+                             "(a single UAV, or sensing.neighbors 0)")
+        if not blocked and teammates <= 0:
+            return None
+        mates = dataclasses.replace(self.teammates, radius=teammates) if teammates > 0 else None
+        return dataclasses.replace(self, teammates=mates, occupancy=blocked)
 
     @cached_property
     def _index(self) -> Tensor:
@@ -46,8 +125,13 @@ class ActionMask:
 
     def blocked(self, obs: Tensor, n_actions: int) -> Tensor:
         """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out."""
-        out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
-        out[..., self._index.to(obs.device)] = obs[..., self.start : self.stop] > 0.5
+        if self.teammates is not None:
+            out = self.teammates.blocked(obs, n_actions)
+        else:
+            out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
+        if self.occupancy:
+            index = self._index.to(obs.device)
+            out[..., index] |= obs[..., self.start : self.stop] > 0.5
         return out
 
 
@@ -173,10 +257,13 @@ def make_qnet(
     ``cfg.learner == "shared"`` gives one parameter set (plus a one-hot UAV id when
     ``cfg.agent_id``); ``"independent"`` gives N parameter sets. Initialisation draws from
     torch's global RNG: seed it (or fork it) around this call for reproducible weights.
-    ``cfg.mask_blocked`` needs ``action_mask`` (what the observation says is blocked).
+    ``cfg.mask_blocked`` and ``cfg.mask_teammates`` need ``action_mask`` (what the observation
+    can rule out); the parts they ask for are kept (:meth:`ActionMask.configured`).
     """
-    if cfg.mask_blocked and action_mask is None:
-        raise ValueError("make_qnet: mask_blocked needs an action_mask (obs columns -> actions)")
+    masked = cfg.mask_blocked or cfg.mask_teammates > 0
+    if masked and action_mask is None:
+        raise ValueError("make_qnet: mask_blocked / mask_teammates need an action_mask "
+                         "(obs columns -> actions)")
     for name, value in (("obs_dim", obs_dim), ("n_actions", n_actions), ("n_agents", n_agents)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"make_qnet: {name} must be a positive integer, got {value!r}")
@@ -188,7 +275,8 @@ def make_qnet(
         shared=cfg.learner == "shared",
         agent_id=cfg.agent_id,
         dueling=cfg.dueling,
-        action_mask=action_mask if cfg.mask_blocked else None,
+        action_mask=(action_mask.configured(cfg.mask_blocked, cfg.mask_teammates)
+                     if masked and action_mask is not None else None),
         device=device,
     )
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
-from fleet.collect import blocked_moves
+from fleet.collect import action_mask
 from fleet.envs import InspectionEnv
 from fleet.evaluate import EvalResult, Metric, evaluate
 from fleet.scenario import Scenario
@@ -90,7 +90,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
         dims = {k: int(v) for k, v in state["dims"].items()}
         cfg = DQNConfig(**state["dqn"])
         with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
-            mask = blocked_moves(InspectionEnv(scenario).obs_layout) if cfg.mask_blocked else None
+            mask = action_mask(scenario, InspectionEnv(scenario).obs_layout)
             qnet = make_qnet(dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg,
                              action_mask=mask)
         qnet.load_state_dict(state["qnet"])

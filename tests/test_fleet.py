@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from conftest import NO_SHAPING, SCENARIO_FILES, SCENARIO_IDS, make_env, random_actions
 
-from fleet.envs import HOVER, InspectionEnv, action_of
+from fleet.collect import action_mask
+from fleet.envs import ACTION_OFFSETS, HOVER, N_ACTIONS, InspectionEnv, action_of, crash_name
 from fleet.envs.allocation import SPARE, matching, nearest
 from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
 
@@ -265,3 +267,71 @@ def test_geodesic_progress_of_a_spare_is_measured_to_its_hold_point():
     assert rew["uav_2"] == pytest.approx(-1.0)  # one cell away from where it holds
     _, rew, *_ = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": WEST})
     assert rew["uav_2"] == pytest.approx(1.0)  # and back
+
+
+# ---------------------------------------------------------------- the teammate mask
+def _teammate_mask(env: InspectionEnv, radius: float):
+    mask = action_mask(env.scenario, env.obs_layout).configured(False, radius)
+    assert mask is not None and mask.teammates is not None
+    return mask
+
+
+def test_teammate_mask_equals_its_definition():
+    """A move is ruled out exactly when its end lies within the radius of a listed teammate's
+    position or of that position plus its last move (checked move by move, teammate by
+    teammate, on random fleets)."""
+    rng = np.random.default_rng(3)
+    for trial in range(6):
+        starts = [[20.5 + rng.integers(-3, 4), 20.5 + rng.integers(-3, 4), 5.5 + i]
+                  for i in range(4)]
+        env, obs, _ = _fleet(uavs={"count": 4, "positions": starts})
+        for _ in range(int(rng.integers(0, 3))):  # give them last moves
+            obs, *_ = env.step(random_actions(env, rng))
+        radius = float(rng.uniform(0.8, 2.5))
+        mask = _teammate_mask(env, radius)
+        batch = torch.from_numpy(np.stack([obs[a] for a in env.agents]))
+        got = mask.blocked(batch, N_ACTIONS).numpy()
+        pos = env.positions
+        for row, agent in enumerate(env.agents):
+            i = env.possible_agents.index(agent)
+            others = [j for j in range(4) if j != i and env.possible_agents[j] in env.agents]
+            for a in range(N_ACTIONS):
+                end = ACTION_OFFSETS[a] * env.scenario.uavs.step
+                want = a != HOVER and any(
+                    min(np.linalg.norm(end - (pos[j] - pos[i])),
+                        np.linalg.norm(end - (pos[j] - pos[i] + env._st.last_offsets[j])))
+                    < radius for j in others[: env.obs_layout.k])
+                assert got[row, a] == want, (trial, agent, a)
+
+
+def test_teammate_mask_keeps_two_uavs_flown_head_on_apart():
+    """Flown straight at each other, two UAVs collide; with the teammate mask (each takes its
+    straight move only when the mask allows it, else hovers) neither crashes."""
+    def fly(radius: float | None) -> set:
+        env, obs, _ = make_env(
+            uavs={"count": 2, "positions": [[10.5, 20.5, 5.5], [20.5, 20.5, 5.5]]},
+            sensing={"neighbors": 1})
+        want = {"uav_0": EAST, "uav_1": WEST}
+        crashes = set()
+        for _ in range(12):
+            actions = dict(want)
+            if radius is not None:
+                mask = _teammate_mask(env, radius)
+                for agent in env.agents:
+                    blocked = mask.blocked(torch.from_numpy(obs[agent])[None], N_ACTIONS)[0]
+                    actions[agent] = HOVER if blocked[want[agent]] else want[agent]
+            obs, _, _, _, infos = env.step({a: actions[a] for a in env.agents})
+            crashes |= {crash_name(infos[a]["crash"]) for a in infos if infos[a]["crash"]}
+            if not env.agents:
+                break
+        return crashes
+
+    assert fly(None) == {"uav"}
+    assert fly(1.5) == set()
+
+
+def test_teammate_mask_needs_listed_teammates():
+    env, _, _ = make_env(uavs={"count": 2, "positions": [[10.5, 20.5, 5.5], [20.5, 20.5, 5.5]]},
+                         sensing={"neighbors": 0})
+    with pytest.raises(ValueError, match="lists no teammates"):
+        action_mask(env.scenario, env.obs_layout).configured(False, 1.5)
