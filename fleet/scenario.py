@@ -33,6 +33,7 @@ from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -60,6 +61,9 @@ MAX_EPISODE_STEPS = 1_000_000
 MAX_WIND_KMH = 500.0
 #: the largest magnitude of a reward term (the paper's largest is 500)
 MAX_REWARD = 1e6
+#: the largest magnitude of any number of a scenario (a length in cells, a speed, an energy):
+#: far beyond any plant, and small enough for every grid index computed from it
+MAX_MAGNITUDE = 1e9
 #: the largest seed (training.seed, every --seed): 32 bits, so that every seed derived from it
 #: (torch's, each env copy's, the validation and evaluation ranges) stays far inside the 64
 #: bits torch takes
@@ -76,8 +80,15 @@ def _integer(value: Any) -> Any:
     return int(value)
 
 
+def _bounded(value: float) -> float:
+    if abs(value) > MAX_MAGNITUDE:
+        raise ValueError(f"must be within ±{MAX_MAGNITUDE:g}")
+    return value
+
+
 Int = Annotated[int, BeforeValidator(_integer)]
-Real = StrictFloat  # an int or a float (never a bool or a string); finite, see _Strict
+#: an int or a float, never a bool or a string; finite (see _Strict) and within ±MAX_MAGNITUDE
+Real = Annotated[StrictFloat, AfterValidator(_bounded)]
 Positive = Annotated[Real, Field(gt=0)]
 NonNegative = Annotated[Real, Field(ge=0)]
 Vec3 = tuple[Real, Real, Real]
