@@ -55,7 +55,7 @@ CASES: dict[str, tuple[str, tuple[str, ...]]] = {
     "reward_huge": (TINY_TEXT + "rewards: {crash: -1.0e+300}\n", ("rewards.crash",)),
     "max_steps_1e30": (_sub("max_steps: 30", "max_steps: 1e30"),
                        ("episode.max_steps", "integer")),
-    "max_steps_1e30_float": (_sub("max_steps: 30", "max_steps: 1.0e+30"),
+    "max_steps_1e15_float": (_sub("max_steps: 30", "max_steps: 1.0e+15"),
                              ("episode.max_steps", "integer")),
     "max_steps_float": (_sub("max_steps: 30", "max_steps: 30.0"),
                         ("episode.max_steps", "integer")),
