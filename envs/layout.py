@@ -205,6 +205,9 @@ def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndar
     if t.min_start_distance > 0 and len(pts):
         d = np.linalg.norm(pts[:, None, :] - starts[None, :, :], axis=2).min(axis=1)
         pts = pts[d >= t.min_start_distance]
+        if not len(pts):
+            return None, ("no reachable target cell with the required clearance is "
+                          "targets.min_start_distance from the starts")
     targets = _pick_separated(pts, t.count, 2.0 * t.radius, rng)
     if targets is None:
         where = "among the layout's candidates" if candidates is not None else "in targets.region"

@@ -132,7 +132,7 @@ def file_errors(path: Path, seed: int = 0) -> list[ScenarioError]:
     """Every error of the scenario file ``path`` (see the module docstring); empty if none."""
     from fleet.plugins import dry_run
     from fleet.scenario import scenario_from_dict
-    from fleet.settings import settings_errors
+    from fleet.settings import fit_errors, settings_errors
 
     try:
         data = read_scenario_file(path)
@@ -143,7 +143,8 @@ def file_errors(path: Path, seed: int = 0) -> list[ScenarioError]:
         errors += settings_errors(data.get("training", {}), str(path))
     if errors:
         return errors
-    return dry_run(scenario_from_dict(data, source=str(path)), seed=seed)
+    scenario = scenario_from_dict(data, source=str(path))
+    return fit_errors(scenario) or dry_run(scenario, seed=seed)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

@@ -126,10 +126,26 @@ def settings_errors(training: Any, source: str,
     return errors
 
 
+def fit_errors(scenario: Scenario,
+               overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
+    """The errors of valid settings that do not fit ``scenario`` (its ``training:`` with the
+    command line's ``overrides``): a teammate mask where the observation lists no teammates."""
+    data, cli = _merged(scenario.training or {}, overrides or {})
+    radius = (data.get("dqn") or {}).get("mask_teammates", 0.0)
+    listed = min(scenario.sensing.neighbors, scenario.n_agents - 1)
+    if radius and listed == 0:
+        origin = "command line" if "dqn" in cli else scenario.source
+        return [ScenarioError(origin, "training.dqn.mask_teammates",
+                              "the observation lists no teammates (a single UAV, or "
+                              "sensing.neighbors 0): set it to 0")]
+    return []
+
+
 def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:
     """The scenario's ``training:`` merged with ``overrides`` (command line, not None); the
     first of :func:`settings_errors` is raised."""
     errors = settings_errors(scenario.training, scenario.source, overrides)
+    errors = errors or fit_errors(scenario, overrides)
     if errors:
         raise errors[0]
     return TrainSettings.model_validate(_merged(scenario.training, overrides)[0])

@@ -296,9 +296,10 @@ class Trainer:
 
     def _make_learner(self) -> None:
         c = self.collector
+        mask = action_mask(self.scenario, c.envs[0].obs_layout)
         self.learner = DQNLearner(c.obs_dim, N_ACTIONS, c.n_agents, self.settings.dqn_config(),
                                   device=self.settings.device, seed=self.settings.seed,
-                                  action_mask=action_mask(self.scenario.final, c.envs[0].obs_layout))
+                                  action_mask=mask)
         self.accumulator = self.learner.make_accumulator(c.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:

@@ -6,7 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import NO_SHAPING, SCENARIO_FILES, SCENARIO_IDS, make_env, random_actions
+import yaml
+from conftest import (
+    NO_SHAPING,
+    SCENARIO_DIR,
+    SCENARIO_FILES,
+    SCENARIO_IDS,
+    fails_with_one_line,
+    make_env,
+    random_actions,
+)
 
 from fleet.collect import action_mask
 from fleet.envs import ACTION_OFFSETS, HOVER, N_ACTIONS, InspectionEnv, action_of, crash_name
@@ -335,3 +344,18 @@ def test_teammate_mask_needs_listed_teammates():
                          sensing={"neighbors": 0})
     with pytest.raises(ValueError, match="lists no teammates"):
         action_mask(env.scenario, env.obs_layout).configured(False, 1.5)
+
+
+def test_a_teammate_mask_without_teammates_is_one_line_in_validate_and_train(tmp_path, capsys):
+    from fleet.cli import main
+
+    raw = yaml.safe_load((SCENARIO_DIR / "single_uav.yaml").read_text())
+    raw["training"]["dqn"]["mask_teammates"] = 1.5
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    assert main(["scenarios", "validate", str(path)]) == 2
+    out = capsys.readouterr().out
+    assert "training.dqn.mask_teammates" in out and "lists no teammates" in out
+    fails_with_one_line(["train", str(path), "--out", str(tmp_path / "run")], capsys,
+                        str(path), "training.dqn.mask_teammates", "lists no teammates")
+    assert not (tmp_path / "run").exists()  # refused before anything is written
