@@ -118,11 +118,13 @@ def _assert_same(a: Any, b: Any, where: str = "") -> None:
         assert isinstance(b, torch.Tensor) and a.dtype == b.dtype, where
         assert torch.equal(a, b), f"{where}: tensors differ"
     elif isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys(), f"{where}: keys differ"
+        assert isinstance(b, dict), f"{where}: a dict against {type(b).__name__}"
+        assert a.keys() == b.keys(), f"{where}: keys {sorted(a)} against {sorted(b)}"
         for key in a:
             _assert_same(a[key], b[key], f"{where}.{key}")
     elif isinstance(a, list | tuple):
-        assert isinstance(b, list | tuple) and len(a) == len(b), f"{where}: lengths differ"
+        assert isinstance(b, list | tuple), f"{where}: a list against {type(b).__name__}"
+        assert len(a) == len(b), f"{where}: lengths {len(a)} against {len(b)}"
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _assert_same(x, y, f"{where}[{i}]")
     else:
