@@ -409,6 +409,9 @@ class Trainer:
         if version != RESUME_FORMAT and not self.quiet:
             print(f"{path}: written by an older fleet; the episodes in progress restart (the "
                   "run goes on, not exactly as it would have)", flush=True)
+        elif "buffer" not in state["learner"] and not self.quiet:
+            print(f"{path}: holds no replay buffer (checkpoint_buffer: false); it fills again "
+                  "(the run goes on, not exactly as it would have)", flush=True)
 
     def _restore(self, state: dict[str, Any], exact: bool) -> None:
         self.learner.load_state_dict(state["learner"])
