@@ -15,11 +15,17 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any, Literal, get_args
 
-LearnerKind = Literal["shared", "independent"]
+#: the learners, named once: ``fleet train --learner``, ``fleet compare --learners`` and the
+#: settings' ``learner`` all take their choices from here
+LearnerKind = Literal["shared", "independent", "vdn", "qmix"]
+#: the value-decomposition learners (``fleet.algorithms.mixing.MixerLearner``)
+MIXER_LEARNERS: tuple[str, ...] = ("vdn", "qmix")
 TargetUpdateKind = Literal["soft", "hard"]
 LossKind = Literal["huber", "l2"]
 #: the most hidden layers and the widest one (a 16384-wide square layer alone is 1 GiB)
 MAX_LAYERS, MAX_WIDTH = 16, 16_384
+#: QMIX's widest mixing layer: its first hyper-network has ``state x (N * width)`` weights
+MAX_MIXING_EMBED = 1_024
 
 
 @dataclass(frozen=True)
@@ -27,11 +33,23 @@ class DQNConfig:
     """Settings of one DQN learner; units are given per field."""
 
     learner: LearnerKind = "shared"
-    """``shared``: one Q-network for all UAVs; ``independent``: one network per UAV (vmapped)."""
+    """``shared``: one Q-network for all UAVs; ``independent``: one network per UAV (vmapped);
+    ``vdn`` / ``qmix``: value decomposition, each UAV's Q-network (shared, see
+    ``mixer_shared``) trained through a mix of the team's values on the team reward, the sum of
+    the UAVs' rewards (VDN: their sum; QMIX: a monotonic mix conditioned on the env's global
+    state). Acting is the same for all four: each UAV greedy on its own Q-values."""
 
     agent_id: bool = True
     """Append a one-hot UAV id to each observation of the shared network (ignored for
     ``independent`` and when there is a single UAV)."""
+
+    mixer_shared: bool = True
+    """``vdn`` / ``qmix``: one agent network for all UAVs (true) or one per UAV (false, as
+    ``independent``). Ignored by ``shared`` and ``independent``."""
+
+    mixing_embed_dim: int = 32
+    """``qmix``: width of the mixing network (its hyper-networks' outputs), in
+    [1, ``MAX_MIXING_EMBED``]. Only QMIX reads it."""
 
     hidden: tuple[int, ...] = (256, 256)
     """Widths of the hidden layers of each Q-network (ReLU between layers); ``()`` = linear.
@@ -140,7 +158,7 @@ def _problems(c: Any) -> Iterator[tuple[str, str]]:
     yield from _choice("learner", c.learner, LearnerKind)
     yield from _choice("target_update", c.target_update, TargetUpdateKind)
     yield from _choice("loss", c.loss, LossKind)
-    for name in ("agent_id", "double_dqn", "dueling", "mask_blocked"):
+    for name in ("agent_id", "mixer_shared", "double_dqn", "dueling", "mask_blocked"):
         if not isinstance(getattr(c, name), bool):
             yield name, "must be true or false"
     yield from _hidden(c.hidden)
@@ -157,6 +175,8 @@ def _problems(c: Any) -> Iterator[tuple[str, str]]:
         yield from _integer(name, getattr(c, name), minimum=1)
     for name in ("learning_starts", "eps_anneal_steps"):
         yield from _integer(name, getattr(c, name), minimum=0)
+    yield from _integer("mixing_embed_dim", c.mixing_embed_dim, minimum=1,
+                        maximum=MAX_MIXING_EMBED)
     if _is_int(c.buffer_size) and _is_int(c.batch_size) and c.buffer_size < c.batch_size:
         yield "buffer_size", f"must be >= batch_size ({c.batch_size}), got {c.buffer_size}"
     if c.grad_clip is not None:
@@ -190,9 +210,13 @@ def _range(
     return [] if ok else [(field, f"must be a number in {bracket}{low}, {upper}, got {value!r}")]
 
 
-def _integer(field: str, value: object, *, minimum: int) -> list[tuple[str, str]]:
-    ok = _is_int(value) and value >= minimum
-    return [] if ok else [(field, f"must be an integer >= {minimum}, got {value!r}")]
+def _integer(field: str, value: object, *, minimum: int,
+             maximum: int | None = None) -> list[tuple[str, str]]:
+    if not (_is_int(value) and value >= minimum):
+        return [(field, f"must be an integer >= {minimum}, got {value!r}")]
+    if maximum is not None and value > maximum:
+        return [(field, f"must be an integer <= {maximum}, got {value!r}")]
+    return []
 
 
 def _hidden(hidden: object) -> list[tuple[str, str]]:

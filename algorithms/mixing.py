@@ -25,10 +25,15 @@ Which parts are TorchRL, and why:
 
 **Team transitions.** One replay entry is one joint n-step window (batch ``[K]``, agent entries
 ``(K, N, ...)``), built by ``to_tensordict`` from per-UAV ``Transitions`` plus the global state
-at both ends of the window (``TeamTransitions``; ``TeamNStepAccumulator`` makes them):
+at both ends of the window (``TeamTransitions``; ``TeamNStepAccumulator`` makes them; QMIX's
+only: VDN's windows carry no state):
 
 - team reward ``R = Σ_i R_i`` (each ``R_i`` is already the UAV's discounted n-step sum, 0 after
-  its flight ended, so ``R = Σ_j γ^j Σ_i r_{i, t+j}``), times ``cfg.reward_scale``;
+  its flight ended, so ``R = Σ_j γ^j Σ_i r_{i, t+j}``), times ``cfg.reward_scale``. The sum,
+  not the mean, so that Q_tot is the sum of the UAVs' returns (VDN: Q_tot = Σ_i Q_i, each Q_i
+  on the scale of one UAV's return). A scenario's ``rewards.team: true`` changes nothing
+  here: it pays each flying UAV the mean of the flying UAVs' rewards, whose sum over them is
+  the same team sum (to float rounding);
 - ``k = max_i steps_i``, the window's length;
 - team ``terminated``: every UAV alive at the window's start ended its flight by termination
   inside it (crash, battery, reached; every point inspected ends every flight as *reached*):
@@ -69,6 +74,12 @@ from .qnet import ActionMask, QNet, make_qnet
 
 MixerKind = Literal["vdn", "qmix"]
 MIXER_KINDS: tuple[str, ...] = ("vdn", "qmix")
+
+
+def mixer_needs_state(mixer: str) -> bool:
+    """Whether the ``mixer`` reads the env's global state (QMIX does, VDN does not): a
+    collector computes ``state()`` for it only then (``MixerLearner.needs_state``)."""
+    return mixer == "qmix"
 
 STATE_FORMAT = "fleet.mixer/1"
 # Config fields that fix the agent network's parameter shapes.
@@ -174,7 +185,9 @@ class TeamNStepAccumulator:
 
     Args:
         n_envs, n_agents, obs_dim, n_step, gamma, device: as ``NStepAccumulator``.
-        state_dim: S, length of the global state.
+        state_dim: S, length of the global state; 0 carries none (VDN's: ``step`` does not
+            read ``state`` / ``next_state``, which may be None, and the windows' states are
+            ``(K, 0)``).
     """
 
     def __init__(
@@ -187,7 +200,9 @@ class TeamNStepAccumulator:
         gamma: float,
         device: torch.device | str = "cpu",
     ) -> None:
-        _check_positive_int("TeamNStepAccumulator", "state_dim", state_dim)
+        if not isinstance(state_dim, int) or isinstance(state_dim, bool) or state_dim < 0:
+            raise ValueError("TeamNStepAccumulator: state_dim must be a non-negative integer, "
+                             f"got {state_dim!r}")
         self.obs_dim, self.state_dim = obs_dim, state_dim
         self.inner = NStepAccumulator(n_envs, n_agents, obs_dim + state_dim, n_step, gamma,
                                       device)
@@ -208,12 +223,13 @@ class TeamNStepAccumulator:
         terminated: ArrayLike,
         truncated: ArrayLike,
         mask: ArrayLike,
-        state: ArrayLike,
-        next_state: ArrayLike,
+        state: ArrayLike | None = None,
+        next_state: ArrayLike | None = None,
     ) -> TeamTransitions:
         """``NStepAccumulator.step`` plus ``state`` ``(E, S)`` (the env's ``state()`` when the
         actions were chosen) and ``next_state`` ``(E, S)`` (after the step; for a copy whose
-        episode ended, its final state before any reset)."""
+        episode ended, its final state before any reset). With ``state_dim`` 0 the two are
+        not read."""
         out = self.inner.step(
             self._with_state(obs, state, "state"), action, reward,
             self._with_state(next_obs, next_state, "next_state"), terminated, truncated, mask,
@@ -232,9 +248,14 @@ class TeamNStepAccumulator:
         """Restore ``state_dict()`` output (``NStepAccumulator.load_state_dict``)."""
         self.inner.load_state_dict(state)
 
-    def _with_state(self, obs: ArrayLike, state: ArrayLike, name: str) -> Tensor:
+    def _with_state(self, obs: ArrayLike, state: ArrayLike | None, name: str) -> Tensor:
         """``obs (E, N, D)`` with ``state (E, S)`` appended to every UAV's row."""
         obs = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        if self.state_dim == 0:
+            return obs  # NStepAccumulator checks its shape
+        if state is None:
+            raise ValueError(f"TeamNStepAccumulator.step: {name} must have shape "
+                             f"{(self.n_envs, self.state_dim)}, got None")
         state = torch.as_tensor(state, dtype=torch.float32, device=self.device)
         for what, value, shape in (
             ("obs" if name == "state" else "next_obs", obs,
@@ -248,6 +269,9 @@ class TeamNStepAccumulator:
 
     def _split(self, out: Transitions) -> TeamTransitions:
         d = self.obs_dim
+        if self.state_dim == 0:
+            none = out.obs.new_zeros(len(out), 0)
+            return TeamTransitions(out, none, none)
         last = out.steps.argmax(dim=-1)  # (K,): a UAV that stayed to the window's end
         rows = torch.arange(len(out), device=self.device)
         agents = dataclasses.replace(out, obs=out.obs[..., :d], next_obs=out.next_obs[..., :d])
@@ -263,7 +287,7 @@ class MixerLearner(DQNLearner):
         n_actions: A.
         n_agents: N.
         state_dim: S, length of the env's global state (``InspectionEnv.state_space``); VDN
-            carries it through the accumulator but neither stores nor reads it.
+            neither carries it (its accumulator has ``state_dim`` 0), stores nor reads it.
         cfg: the settings (``cfg.learner`` is not read: ``shared`` picks the agent network).
         mixer: ``"vdn"`` (sum of the live UAVs' values) or ``"qmix"`` (monotonic mix on the
             global state).
@@ -272,8 +296,9 @@ class MixerLearner(DQNLearner):
         device, seed, action_mask: as ``DQNLearner`` (the mixer is seeded from ``seed + 3``).
 
     The training loop is ``DQNLearner``'s, with ``make_accumulator``'s ``TeamNStepAccumulator``
-    (it needs the env's ``state()`` before and after each step): ``act`` -> env step ->
-    accumulator ``step`` -> ``add`` -> ``record_env_steps(E)`` -> that many ``update()``.
+    (QMIX's needs the env's ``state()`` before and after each step, VDN's does not:
+    ``needs_state``): ``act`` -> env step -> accumulator ``step`` -> ``add`` ->
+    ``record_env_steps(E)`` -> that many ``update()``.
     """
 
     def __init__(
@@ -306,7 +331,7 @@ class MixerLearner(DQNLearner):
     @property
     def needs_state(self) -> bool:
         """The mixer reads the global state (QMIX), so the replay stores it."""
-        return self.mixer_kind == "qmix"
+        return mixer_needs_state(self.mixer_kind)
 
     # ----------------------------------------------------------------- setup
     def _make_qnet(self) -> QNet:
@@ -338,8 +363,10 @@ class MixerLearner(DQNLearner):
         return loss
 
     def make_accumulator(self, n_envs: int) -> TeamNStepAccumulator:
-        """A team n-step accumulator for ``n_envs`` env copies, with this learner's n and γ."""
-        return TeamNStepAccumulator(n_envs, self.n_agents, self.obs_dim, self.state_dim,
+        """A team n-step accumulator for ``n_envs`` env copies, with this learner's n and γ;
+        it carries the global state only where the mixer reads it (``needs_state``)."""
+        return TeamNStepAccumulator(n_envs, self.n_agents, self.obs_dim,
+                                    self.state_dim if self.needs_state else 0,
                                     self.cfg.n_step, self.cfg.gamma)
 
     # ---------------------------------------------------------------- replay

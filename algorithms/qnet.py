@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torchrl.modules import MultiAgentMLP
 
-from .config import DQNConfig
+from .config import MIXER_LEARNERS, DQNConfig
 
 #: what a masked action's Q-value becomes: below any real value, finite (no inf - inf NaN)
 MASKED_Q = -1.0e6
@@ -255,7 +255,10 @@ def make_qnet(
     """Build the Q-network ``cfg`` asks for: ``(B, N, obs_dim) -> (B, N, n_actions)``.
 
     ``cfg.learner == "shared"`` gives one parameter set (plus a one-hot UAV id when
-    ``cfg.agent_id``); ``"independent"`` gives N parameter sets. Initialisation draws from
+    ``cfg.agent_id``); ``"independent"`` gives N parameter sets; ``"vdn"`` / ``"qmix"`` give
+    their agent network, one set when ``cfg.mixer_shared`` (the default), else N (the mixer is
+    not part of it: acting needs only the agent network, so a run's ``model.pt`` rebuilds
+    here whatever its learner). Initialisation draws from
     torch's global RNG: seed it (or fork it) around this call for reproducible weights.
     ``cfg.mask_blocked`` and ``cfg.mask_teammates`` need ``action_mask`` (what the observation
     can rule out); the parts they ask for are kept (:meth:`ActionMask.configured`).
@@ -272,13 +275,20 @@ def make_qnet(
         n_actions,
         n_agents,
         cfg.hidden,
-        shared=cfg.learner == "shared",
+        shared=_shared(cfg),
         agent_id=cfg.agent_id,
         dueling=cfg.dueling,
         action_mask=(action_mask.configured(cfg.mask_blocked, cfg.mask_teammates)
                      if masked and action_mask is not None else None),
         device=device,
     )
+
+
+def _shared(cfg: DQNConfig) -> bool:
+    """Whether ``cfg`` asks for one parameter set for all UAVs."""
+    if cfg.learner in MIXER_LEARNERS:
+        return cfg.mixer_shared
+    return cfg.learner != "independent"
 
 
 def _layer_plan(mlp: MultiAgentMLP) -> list[str | None]:

@@ -7,7 +7,9 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import get_args
 
+from fleet.algorithms.config import LearnerKind  # no torch: the names only
 from fleet.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario
 
 EXIT_USAGE = 2
@@ -42,17 +44,21 @@ def int_at_least(minimum: int, maximum: int | None = None):
 
 _positive_int = int_at_least(1)
 seed_int = int_at_least(0, MAX_SEED)
+#: every learner, in the order of ``LearnerKind``
+LEARNERS: tuple[str, ...] = get_args(LearnerKind)
 
 
 def _add_train(sub) -> None:
     p = sub.add_parser(
         "train", help="train DQN UAVs on a scenario",
-        description="Train a fleet with DQN on SCENARIO. Settings come from the scenario's "
-                    "training: section; options given here win.")
+        description="Train a fleet with DQN (shared or independent Q-networks) or VDN / QMIX "
+                    "on SCENARIO. Settings come from the scenario's training: section; "
+                    "options given here win.")
     p.add_argument("scenario", nargs="?", help="scenario YAML file (not needed with --resume)")
-    p.add_argument("--learner", choices=["shared", "independent"],
-                   help="one Q-network for all UAVs (shared) or one per UAV (independent); "
-                        "default: shared")
+    p.add_argument("--learner", choices=LEARNERS,
+                   help="one Q-network for all UAVs (shared), one per UAV (independent), or "
+                        "value decomposition of the team reward through a VDN sum (vdn) or a "
+                        "QMIX mix on the global state (qmix); default: shared")
     p.add_argument("--seed", type=seed_int, help="seed of networks, exploration, replay and "
                                                  "layouts (default 0)")
     p.add_argument("--steps", type=_positive_int, help="budget: env steps summed over the env "

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from fleet.cli import CliError, _positive_int, int_at_least, seed_int
+from fleet.cli import LEARNERS, CliError, _positive_int, int_at_least, seed_int
 
 _non_negative_int = int_at_least(0)
 
@@ -38,10 +38,10 @@ def _seeds(text: str) -> list[int]:
 
 def _learners(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
-    bad = [n for n in names if n not in ("shared", "independent")]
+    bad = [n for n in names if n not in LEARNERS]
     if bad or not names or len(set(names)) != len(names):
         raise argparse.ArgumentTypeError(
-            f"expected shared and/or independent, comma-separated, got {text!r}"
+            f"expected some of {', '.join(LEARNERS)}, comma-separated, each once, got {text!r}"
         )
     return names
 
@@ -203,7 +203,7 @@ def _add_compare(sub) -> None:
         "--learners",
         type=_learners,
         default=["shared", "independent"],
-        help="comma-separated (default shared,independent)",
+        help=f"comma-separated, from {','.join(LEARNERS)} (default shared,independent)",
     )
     p.add_argument(
         "--seeds",

@@ -140,11 +140,17 @@ class _Running:
 @dataclass
 class Collector:
     """E env copies of one scenario; env ``e`` is seeded ``seeds[e]`` at its first reset and
-    keeps its own RNG afterwards."""
+    keeps its own RNG afterwards.
+
+    With ``with_state`` (a learner whose mixer reads the env's global state: QMIX) it also
+    keeps ``global_state`` ``(E, S)``, each copy's ``env.state()`` after its last reset or
+    step, and each :meth:`step` leaves the states it went from and to in ``step_states``.
+    Without it no ``state()`` is computed."""
 
     scenario: Scenario
     seeds: list[int]
     stage: int | None = None
+    with_state: bool = False
     envs: list[InspectionEnv] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -156,6 +162,12 @@ class Collector:
         self.obs_dim = env.obs_layout.dim
         self.obs = np.zeros((self.n_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         self.mask = np.zeros((self.n_envs, self.n_agents), dtype=bool)
+        self.state_dim = int(env.state_space.shape[0])
+        self.global_state: np.ndarray | None = None
+        #: ``(state, next_state)`` of the last :meth:`step` (``with_state`` only)
+        self.step_states: tuple[np.ndarray, np.ndarray] | None = None
+        if self.with_state:
+            self.global_state = np.zeros((self.n_envs, self.state_dim), dtype=np.float32)
         self._running = [_Running(np.zeros(self.n_agents)) for _ in self.envs]
         self._rng_at_reset: list[dict] = [{} for _ in self.envs]
         self._stage_at_reset: list[int | None] = [self.stage] * self.n_envs
@@ -182,6 +194,8 @@ class Collector:
         for i, a in enumerate(self.agents):
             self.obs[e, i] = obs[a]
         self.mask[e] = True
+        if self.global_state is not None:
+            self.global_state[e] = env.state()
         self._running[e] = _Running(np.zeros(self.n_agents))
 
     def set_stage(self, stage: int | None) -> None:
@@ -198,9 +212,12 @@ class Collector:
         ``obs``/``mask`` are those the actions were chosen from, ``next_obs`` the observations
         after the step (final ones for copies whose episode ended), and ``finished`` a list of
         :class:`EpisodeRecord` for the episodes that ended. Ended copies are reset, so
-        ``self.obs``/``self.mask`` already hold the next episode's first observations.
+        ``self.obs``/``self.mask`` already hold the next episode's first observations. With
+        ``with_state``, ``step_states`` is ``(state, next_state)`` alike: the global states the
+        actions were chosen in and those after the step (final ones, before any reset).
         """
         obs, mask = self.obs.copy(), self.mask.copy()
+        state = None if self.global_state is None else self.global_state.copy()
         shape = (self.n_envs, self.n_agents)
         reward, term, trunc = np.zeros(shape), np.zeros(shape, bool), np.zeros(shape, bool)
         finished: list[EpisodeRecord] = []
@@ -210,6 +227,8 @@ class Collector:
             if not env.agents:
                 finished.append(self._record(e, info))
         next_obs = self.obs.copy()
+        if state is not None:
+            self.step_states = (state, self.global_state.copy())
         for e, env in enumerate(self.envs):
             if not env.agents:
                 self._reset(e)
@@ -218,9 +237,10 @@ class Collector:
     def _step_copy(self, e: int, act: list[int], reward: np.ndarray, term: np.ndarray,
                    trunc: np.ndarray) -> dict[str, dict]:
         """Step copy ``e`` with its row of actions ``act``; fill its rows of ``reward``,
-        ``term``, ``trunc``, ``self.obs``, ``self.mask`` and its running totals; return the
-        env's infos. :meth:`step` and the replay of :meth:`load_state` both step through here,
-        so a replayed episode is bitwise the one played."""
+        ``term``, ``trunc``, ``self.obs``, ``self.mask``, ``self.global_state`` (``with_state``)
+        and its running totals; return the env's infos. :meth:`step` and the replay of
+        :meth:`load_state` both step through here, so a replayed episode is bitwise the one
+        played, its global state included."""
         env = self.envs[e]
         self._actions[e].append(act)
         index = {a: self._row[a] for a in env.agents}
@@ -234,6 +254,8 @@ class Collector:
         self.mask[e] = False
         for a in env.agents:
             self.mask[e, self._row[a]] = True
+        if self.global_state is not None:
+            self.global_state[e] = env.state()
         return info
 
     def _record(self, e: int, last_info: dict[str, dict]) -> EpisodeRecord:
@@ -266,7 +288,8 @@ class Collector:
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state` output into fresh copies: each copy's episode in progress is
         reset from its saved RNG state and stage and replayed action by action, so the envs,
-        ``obs``, ``mask`` and the running returns are bitwise what they were."""
+        ``obs``, ``mask``, ``global_state`` and the running returns are bitwise what they were
+        (``step_states`` is not restored: :meth:`step` sets it before anything reads it)."""
         if len(state["rng"]) != self.n_envs:
             raise ValueError(f"collector state of {len(state['rng'])} env copies, this run has "
                              f"{self.n_envs}")

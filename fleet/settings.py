@@ -11,11 +11,14 @@ from typing import Any, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, model_validator
 
 from fleet.algorithms import DQNConfig
+from fleet.algorithms.config import LearnerKind
 from fleet.scenario import MAX_SEED, Int, Real, Scenario, ScenarioError, _format_error
 
 DEFAULT_STEPS = 150_000
 MAX_ENVS = 1_024
-Learner = Literal["shared", "independent"]
+#: the learners ``fleet train --learner`` and ``fleet compare --learners`` offer (named once, in
+#: ``fleet.algorithms.config``)
+Learner = LearnerKind
 
 
 class TrainSettings(BaseModel):
@@ -25,7 +28,14 @@ class TrainSettings(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     learner: Learner = "shared"
-    """One Q-network for all UAVs, or one per UAV. Carried into the run name and plots."""
+    """``shared``: one Q-network for all UAVs; ``independent``: one per UAV; ``vdn`` / ``qmix``:
+    value decomposition (TorchRL's ``VDNMixer`` / ``QMixer`` and ``QMixerLoss``): the UAVs'
+    Q-network (shared, unless ``dqn.mixer_shared: false``) learns through a team value, VDN's
+    the sum of the live UAVs' values, QMIX's a monotonic mix of them conditioned on the env's
+    global state (width ``dqn.mixing_embed_dim``), from the team reward: the sum of the UAVs'
+    rewards (the same whether ``rewards.team`` is on or off, as that pays each flying UAV the
+    mean). Acting is each UAV's own greedy choice for all four. Carried into the run name and
+    plots."""
     seed: Int = Field(0, ge=0, le=MAX_SEED)
     """Seeds networks, exploration, replay sampling and every env copy's layouts."""
     steps: Int | None = Field(None, ge=1)

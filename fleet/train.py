@@ -4,6 +4,12 @@ Setup reads in order: settings → seed → env copies → learner → run folde
 :meth:`Trainer.run` loops act → step → n-step → replay → updates, one batched forward pass for
 every UAV of every env copy per step.
 
+The learner is a :class:`~fleet.algorithms.DQNLearner` (``shared``, ``independent``) or a
+:class:`~fleet.algorithms.MixerLearner` (``vdn``, ``qmix``: the same acting, one replay entry
+per team window, the team reward the sum of the UAVs' rewards). For QMIX the env copies also
+give their global state (``state()``) before and after each step; for the others it is never
+computed.
+
 The run folder::
 
     config.json         run id, resolved scenario + settings + versions (resume reads this,
@@ -11,7 +17,8 @@ The run folder::
     metrics.jsonl       one line per finished episode
     checkpoint.pt       latest checkpoint (atomic: temp file + rename; torch.load weights_only):
                         the run's whole state, so --resume continues it bitwise; the run id
-    model.pt            final Q-network weights and dims
+    model.pt            the greedy Q-network's weights, dims and settings (vdn / qmix: the
+                        agent network; the mixer only learns, it does not act)
     summary.json        budget, time, greedy evaluation on unseen seeds
     learning_curve.png  score per episode, moving average, success rate
     paths.png           greedy flights through the plant
@@ -38,7 +45,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from fleet.algorithms import DQNLearner
+from fleet.algorithms import DQNLearner, MixerLearner
+from fleet.algorithms.config import MIXER_LEARNERS
+from fleet.algorithms.mixing import mixer_needs_state
 from fleet.collect import Collector, EpisodeRecord, action_mask, describe_rates, flight_rates
 from fleet.envs import N_ACTIONS
 from fleet.errors import RunError
@@ -292,14 +301,24 @@ class Trainer:
         s = self.settings
         self.curriculum = Curriculum(self.scenario, s.curriculum)
         seeds = [train_seed(s.seed, e) for e in range(s.n_envs)]
-        self.collector = Collector(self.scenario, seeds, stage=self.curriculum.stage)
+        with_state = s.learner in MIXER_LEARNERS and mixer_needs_state(s.learner)
+        self.collector = Collector(self.scenario, seeds, stage=self.curriculum.stage,
+                                   with_state=with_state)
 
     def _make_learner(self) -> None:
-        c = self.collector
+        c, cfg = self.collector, self.settings.dqn_config()
         mask = action_mask(self.scenario, c.envs[0].obs_layout)
-        self.learner = DQNLearner(c.obs_dim, N_ACTIONS, c.n_agents, self.settings.dqn_config(),
-                                  device=self.settings.device, seed=self.settings.seed,
-                                  action_mask=mask)
+        common = {"device": self.settings.device, "seed": self.settings.seed,
+                  "action_mask": mask}
+        if cfg.learner in MIXER_LEARNERS:
+            self.learner = MixerLearner(c.obs_dim, N_ACTIONS, c.n_agents, c.state_dim, cfg,
+                                        mixer=cfg.learner, mixing_embed_dim=cfg.mixing_embed_dim,
+                                        shared=cfg.mixer_shared, **common)
+        else:
+            self.learner = DQNLearner(c.obs_dim, N_ACTIONS, c.n_agents, cfg, **common)
+        if getattr(self.learner, "needs_state", False) != c.with_state:
+            raise RuntimeError(f"learner {cfg.learner}: the env copies keep the global state "
+                               f"({c.with_state}) where the learner reads it")
         self.accumulator = self.learner.make_accumulator(c.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:
@@ -498,7 +517,9 @@ class Trainer:
         learner, col = self.learner, self.collector
         actions = learner.act(torch.from_numpy(col.obs), explore=True).cpu().numpy()
         obs, rew, next_obs, term, trunc, mask, self._finished = col.step(actions)
-        learner.add(self.accumulator.step(obs, actions, rew, next_obs, term, trunc, mask))
+        states = col.step_states or ()  # (state, next_state) where the learner reads them
+        learner.add(self.accumulator.step(obs, actions, rew, next_obs, term, trunc, mask,
+                                          *states))
         due = learner.record_env_steps(col.n_envs)
         if self.settings.epsilon_unit == "episodes":
             learner.exploration.set_frames(self.episodes + len(self._finished))

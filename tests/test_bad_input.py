@@ -90,6 +90,12 @@ CASES: dict[str, tuple[str, tuple[str, ...]]] = {
                         ("training.dqn.learning_startz", "unknown key")),
     "dqn_hidden_too_wide": (_sub("hidden: [32, 32]", "hidden: [1000000000]"),
                             ("training.dqn.hidden",)),
+    "dqn_mixing_embed_dim_zero": (
+        _sub("learning_starts: 64", "learning_starts: 64, mixing_embed_dim: 0"),
+        ("training.dqn.mixing_embed_dim", "must be an integer >= 1, got 0")),
+    "dqn_mixing_embed_dim_huge": (
+        _sub("learning_starts: 64", "learning_starts: 64, mixing_embed_dim: 1000000000"),
+        ("training.dqn.mixing_embed_dim", "<= 1024")),
     "training_seed_beyond_32_bits": (_sub("n_envs: 2", "n_envs: 2\n  seed: 18446744073709551616"),
                                      ("training.seed", "4294967295")),
     "training_bool_as_int": (_sub("n_envs: 2", "n_envs: true"), ("training.n_envs",)),

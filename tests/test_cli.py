@@ -192,8 +192,28 @@ def test_top_level_help_in_process(capsys):
 
 # ---------------------------------------------------------------------- bad input
 def test_unknown_learner(tmp_path, capsys):
-    fails_with_one_line(_argv(TINY, "--learner foo", tmp_path / "r"), capsys, "--learner", "foo")
+    line = fails_with_one_line(_argv(TINY, "--learner foo", tmp_path / "r"), capsys,
+                               "--learner", "foo")
+    assert all(name in line for name in ("shared", "independent", "vdn", "qmix"))
     assert not (tmp_path / "r").exists()
+
+
+def test_learner_names_come_from_one_place():
+    """``--learner``, ``fleet compare --learners`` and the settings take the names of
+    ``LearnerKind``; the command line imports no torch to offer them."""
+    from typing import get_args
+
+    from fleet.algorithms.config import LearnerKind
+    from fleet.cli import LEARNERS
+    from fleet.settings import Learner, TrainSettings
+
+    assert LEARNERS == get_args(LearnerKind) == get_args(Learner)
+    assert LEARNERS == ("shared", "independent", "vdn", "qmix")
+    assert {TrainSettings(learner=name).learner for name in LEARNERS} == set(LEARNERS)
+    code = "import sys, fleet.cli; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=_env(), check=True).stdout
+    assert out.strip() == "False"
 
 
 @pytest.mark.parametrize("budget", ["--steps 0", "--episodes 0", "--steps -5", "--steps many"])
@@ -226,9 +246,19 @@ def test_scenario_with_bad_value(tmp_path, capsys):
         ({"n_envz": 2}, "training.n_envz"),
         ({"n_envs": 0}, "training.n_envs"),
         ({"dqn": {"mask_blocked": "yes"}}, "training.dqn.mask_blocked: must be true or false"),
+        ({"learner": "qmix", "dqn": {"mixing_embed_dim": 0}},
+         "training.dqn.mixing_embed_dim: must be an integer >= 1, got 0"),
+        ({"dqn": {"mixing_embed_dim": 4096}},
+         "training.dqn.mixing_embed_dim: must be an integer <= 1024, got 4096"),
+        ({"dqn": {"mixing_embed_dim": 8.5}},
+         "training.dqn.mixing_embed_dim: must be an integer >= 1, got 8.5"),
+        ({"learner": "vdn", "dqn": {"mixer_shared": "no"}},
+         "training.dqn.mixer_shared: must be true or false"),
+        ({"learner": "qmx"}, "training.learner"),
     ],
     ids=["unknown-dqn-key", "dqn-out-of-range", "dqn-learner", "unknown-key", "bad-value",
-         "dqn-not-a-bool"],
+         "dqn-not-a-bool", "mixing-embed-dim-zero", "mixing-embed-dim-too-wide",
+         "mixing-embed-dim-float", "mixer-shared-not-a-bool", "unknown-learner-in-file"],
 )
 def test_scenario_with_bad_training_key(tmp_path, capsys, training, key):
     path = _write_scenario(tmp_path / "bad.yaml", training=training)

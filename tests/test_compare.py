@@ -85,6 +85,23 @@ def test_compare_writes_the_report(report):
         assert over["low"] <= over["value"] <= over["high"]
 
 
+def test_compare_takes_the_value_decomposition_learners(tmp_path):
+    """``--learners vdn,qmix``: each trains, is evaluated and has its column."""
+    out = tmp_path / "report"
+    argv = ["compare", str(TINY), "--learners", "vdn,qmix", "--steps", "300", "--eval-episodes",
+            "4", "--jobs", "1", "--seeds", "1", "--quiet", "--out", str(out)]  # in this process
+    assert main(argv) == 0
+    table = (out / "table.md").read_text()
+    assert "| metric | vdn | qmix |" in table
+    results = json.loads((out / "results.json").read_text())
+    assert sorted(results["runs"]) == ["qmix__0", "vdn__0"]
+    for name, run in results["runs"].items():
+        assert run["summary"]["learner"] == name.split("__")[0]
+        assert run["summary"]["env_steps"] == 300
+    report = (out / "report.md").read_text()
+    assert "vdn" in report and "qmix" in report
+
+
 def test_rerun_skips_finished_runs(report, capsys):
     before, metrics = _stamps(report), _metrics(report)
     assert main([*BASE[:-1], "--seeds", "2", "--out", str(report)]) == 0

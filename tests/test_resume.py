@@ -2,7 +2,9 @@
 time is bitwise the run that was never stopped; checkpoints carry the run's identity.
 
 The runs are tiny (``tests/data/train_tiny.yaml`` with validation, evaluation, 3-step returns
-and hard target updates switched on, so each piece of state a resume must restore is used).
+and hard target updates switched on, so each piece of state a resume must restore is used). The
+QMIX runs play ``tests/data/runs_tiny.yaml`` (two UAVs, three shared points): team windows with
+the env copies' global state, the mixer and its target.
 """
 
 from __future__ import annotations
@@ -23,13 +25,19 @@ import torch
 import yaml
 from conftest import fails_with_one_line
 
-from fleet.algorithms import NStepAccumulator
+from fleet.algorithms import NStepAccumulator, TeamNStepAccumulator
 from fleet.cli import main
 from fleet.collect import Collector
+from fleet.envs import InspectionEnv
 from fleet.scenario import load_scenario, scenario_from_dict
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"
+TWO_UAVS = DATA / "runs_tiny.yaml"
+#: (scenario, learner) of the kill-and-resume tests: the shared DQN, and QMIX (the mixer reads
+#: the global state: the most state a resume must restore)
+RUNS = pytest.mark.parametrize(("base", "learner"), [(TINY, "shared"), (TWO_UAVS, "qmix")],
+                               ids=["shared", "qmix"])
 CURRICULUM = DATA / "train_curriculum.yaml"
 STEPS = 1800
 
@@ -60,9 +68,11 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def _scenario(tmp_path: Path, name: str = "scenario", **training: Any) -> Path:
-    """train_tiny with every piece of training state in use (and ``training`` merged in)."""
-    data = yaml.safe_load(TINY.read_text())
+def _scenario(tmp_path: Path, name: str = "scenario", base: Path = TINY,
+              **training: Any) -> Path:
+    """``base`` (train_tiny) with every piece of training state in use (and ``training``
+    merged in)."""
+    data = yaml.safe_load(base.read_text())
     train = data["training"]
     train.update(validate_every=700, validate_episodes=3, eval_episodes=3, **training)
     train["dqn"] = {**train["dqn"], "n_step": 3, "target_update": "hard", "target_every": 7,
@@ -175,18 +185,20 @@ class _Child:
         assert self.proc.returncode == 0, err.decode()[-2000:]
 
 
-def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path):
+@RUNS
+def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path, base, learner):
     """Four SIGKILLs of a real run (between checkpoints with rows written after the last one,
     inside a checkpoint write, right after a resume's first checkpoint, and late), a resume
     after each: metrics.jsonl, summary.json, model.pt and the final checkpoint equal those of
     a run that was never stopped, bit for bit."""
-    scenario = _scenario(tmp_path, checkpoint_seconds=0.3)
+    scenario = _scenario(tmp_path, base=base, learner=learner, checkpoint_seconds=0.3)
     whole, out = tmp_path / "whole", tmp_path / "killed"
     budget = ["--steps", str(STEPS), "--quiet"]
     # the run that is never stopped checkpoints only at its start and end: when checkpoints
     # are taken does not matter either
-    rare = _scenario(tmp_path, "rare", checkpoint_seconds=1e6)
+    rare = _scenario(tmp_path, "rare", base=base, learner=learner, checkpoint_seconds=1e6)
     assert main(["train", str(rare), *budget, "--out", str(whole)]) == 0
+    assert json.loads((whole / "summary.json").read_text())["learner"] == learner
 
     checkpoint, metrics = out / "checkpoint.pt", out / "metrics.jsonl"
     fresh = ["train", str(scenario), *budget, "--out", str(out)]
@@ -233,12 +245,14 @@ def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path):
     _assert_same_run(whole, out)
 
 
-def test_checkpoints_at_every_iteration_change_nothing(tmp_path):
+@RUNS
+def test_checkpoints_at_every_iteration_change_nothing(tmp_path, base, learner):
     """A checkpoint's content does not depend on when it is taken, and taking one does not
     change the run: one per loop iteration gives the run of one at the start and the end."""
     runs = {}
     for name, seconds in (("rare", 1e6), ("every", 1e-9)):
-        scenario = _scenario(tmp_path, name, checkpoint_seconds=seconds)
+        scenario = _scenario(tmp_path, name, base=base, learner=learner,
+                             checkpoint_seconds=seconds)
         runs[name] = tmp_path / name
         assert main(["train", str(scenario), "--steps", "300", "--quiet", "--out",
                      str(runs[name])]) == 0
@@ -383,3 +397,86 @@ def test_nstep_state_round_trip():
             assert torch.equal(getattr(a, field), getattr(b, field))
     with pytest.raises(ValueError, match="n-step state"):
         NStepAccumulator(2, 3, 4, 2, 0.9).load_state_dict(acc.state_dict())
+
+
+def test_collector_global_state_is_each_copys_state_and_is_replayed_on_resume():
+    """``with_state``: ``step_states`` is ``(state, next_state)`` of every copy, ``next_state``
+    the final state of a copy whose episode ended (before its reset), ``global_state`` the
+    state after the step (a reset copy: its new episode's); ``load_state`` rebuilds it
+    bitwise. Without ``with_state`` none is kept."""
+    scn = load_scenario(TWO_UAVS)
+    n = scn.n_agents
+    flying = slice(10 * n, 11 * n)  # the state's flying flags (InspectionEnv.state)
+    plain = Collector(scn, [1])
+    plain.reset_all()
+    plain.step(np.zeros((1, n), dtype=int))
+    assert plain.global_state is None and plain.step_states is None
+    rng = np.random.default_rng(5)
+    a = Collector(scn, [21, 22, 23], with_state=True)
+    a.reset_all()
+    moves = lambda: rng.integers(0, 27, size=(3, n))  # noqa: E731
+    assert a.global_state.shape == (3, InspectionEnv(scn).state_space.shape[0])
+    ended = 0
+    for _ in range(40):
+        before = np.stack([env.state() for env in a.envs])
+        *_, finished = a.step(moves())
+        state, next_state = a.step_states
+        assert np.array_equal(state, before)
+        after = np.stack([env.state() for env in a.envs])
+        assert np.array_equal(a.global_state, after)
+        reset = [not actions for actions in a._actions]  # no action since its reset
+        assert sum(reset) == len(finished)
+        ended += len(finished)
+        for e in range(3):
+            if reset[e]:  # the final state: no UAV flies; the new episode: all do
+                assert not next_state[e, flying].any() and after[e, flying].all()
+            else:
+                assert np.array_equal(next_state[e], after[e])
+    assert ended > 0
+    b = Collector(scn, [21, 22, 23], with_state=True)
+    b.load_state(json.loads(json.dumps(a.state())))
+    assert np.array_equal(a.global_state, b.global_state)
+    for _ in range(40):
+        actions = moves()
+        a.step(actions), b.step(actions)
+        for x, y in zip(a.step_states, b.step_states, strict=True):
+            assert np.array_equal(x, y)
+
+
+@pytest.mark.parametrize("state_dim", [4, 0], ids=["qmix", "vdn"])
+def test_team_nstep_state_round_trip(state_dim):
+    """The team windows (with the global state at both ends, or none for VDN) continue
+    exactly after ``state_dict`` / ``load_state_dict``."""
+    acc, copy = (TeamNStepAccumulator(2, 3, 4, state_dim, 3, 0.9) for _ in range(2))
+
+    def step(target, t):
+        r = np.random.default_rng(t)
+        done = r.random((2, 3)) < 0.2
+        states = (r.normal(size=(2, state_dim)), r.normal(size=(2, state_dim)))
+        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, 27, (2, 3)),
+                           r.normal(size=(2, 3)), r.normal(size=(2, 3, 4)), done,
+                           np.zeros((2, 3), bool), np.ones((2, 3), bool),
+                           *(states if state_dim else ()))
+
+    for t in range(5):
+        step(acc, t)
+    saved = torch.load(_saved(acc.state_dict()), weights_only=True)  # as a checkpoint does
+    copy.load_state_dict(saved)
+    emitted = 0
+    for t in range(5, 12):
+        a, b = step(acc, t), step(copy, t)
+        emitted += len(a)
+        assert torch.equal(a.state, b.state) and torch.equal(a.next_state, b.next_state)
+        assert a.state.shape == (len(a), state_dim)
+        for field in ("obs", "action", "reward", "next_obs", "discount", "steps", "mask"):
+            assert torch.equal(getattr(a.agents, field), getattr(b.agents, field))
+    assert emitted > 0
+
+
+def _saved(obj: Any):
+    import io
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    buf.seek(0)
+    return buf

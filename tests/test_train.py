@@ -386,3 +386,44 @@ def test_a_tiny_fleet_learns_to_share_its_points(tmp_path):
     assert all(r["targets"] == 2 for r in rows)
     first, last = rows[:50], rows[-50:]
     assert np.mean([r["success"] for r in last]) > np.mean([r["success"] for r in first])
+
+
+# ---------------------------------------------------------------------- VDN and QMIX
+@pytest.mark.parametrize(
+    ("learner", "dqn"),
+    [("vdn", {}), ("qmix", {}), ("qmix", {"mixer_shared": False, "n_step": 2})],
+    ids=["vdn", "qmix", "qmix-one-net-per-uav"],
+)
+def test_value_decomposition_learners_train_checkpoint_and_evaluate(tmp_path, learner, dqn):
+    """``fleet train --learner vdn|qmix`` on the tiny two-UAV fleet: a mixer checkpoint (the
+    global state in QMIX's replay only), a model.pt that ``fleet eval`` rebuilds as the agent
+    network it was (shared, or one per UAV), and the same greedy flights there as in the
+    run's own final evaluation."""
+    import yaml
+
+    from fleet.runs import load_run
+
+    data = yaml.safe_load((DATA / "train_fleet.yaml").read_text())
+    data["training"]["dqn"].update(dqn)
+    scenario = tmp_path / "fleet.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run"
+    _train(scenario, f"--learner {learner} --steps 400 --eval-episodes 4", out)
+    summary = _summary(out)
+    assert summary["learner"] == learner and summary["env_steps"] == 400
+    assert summary["gradient_steps"] > 0 and "q_tot" in summary["last_update"]
+    assert (out / "learning_curve.png").is_file() and (out / "paths.png").is_file()
+    saved = _load_checkpoint(out)["learner"]
+    assert saved["format"] == "fleet.mixer/1" and saved["mixer_spec"]["mixer"] == learner
+    assert any(k.startswith("state") for k in saved["buffer"]["data"]) == (learner == "qmix")
+    model = torch.load(out / "model.pt", weights_only=True)
+    assert "mixer" not in model and model["dqn"]["learner"] == learner
+    run = load_run(out)
+    assert run.qnet.shared == dqn.get("mixer_shared", True)
+    for key, value in model["qnet"].items():
+        assert torch.equal(run.qnet.state_dict()[key], value)
+    assert main(["eval", str(out), "--episodes", "4", "--n-envs", "4", "--quiet"]) == 0
+    evaluated = json.loads((out / "eval" / "metrics.json").read_text())
+    assert evaluated["episodes"] == 4
+    for key in ("success_rate", "crashed_rate", "mean_return_sum"):
+        assert evaluated["rates"][key] == pytest.approx(summary["eval"][key]), key
