@@ -294,16 +294,20 @@ def test_no_curriculum_plays_the_scenario_as_written(tmp_path, capsys):
 
 # ---------------------------------------------------------------------- devices
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_train_on_cuda(tmp_path):
+@pytest.mark.parametrize(("scenario", "learner"),
+                         [(TINY, "shared"), (DATA / "train_fleet.yaml", "qmix")],
+                         ids=["shared", "qmix"])
+def test_train_on_cuda(tmp_path, scenario, learner):
     out = tmp_path / "run"
-    _train(TINY, "--steps 200 --device cuda --eval-episodes 2", out)
+    _train(scenario, f"--learner {learner} --steps 300 --device cuda --eval-episodes 2", out)
     summary = _summary(out)
-    assert summary["env_steps"] == 200
+    assert summary["env_steps"] == 300 and summary["learner"] == learner
     assert summary["gradient_steps"] > 0
     assert summary["eval"]["episodes"] == 2
     assert json.loads((out / "config.json").read_text())["settings"]["device"] == "cuda"
-    assert _load_checkpoint(out)["learner"]["counters"]["env_steps"] == 200
+    assert _load_checkpoint(out)["learner"]["counters"]["env_steps"] == 300
     _assert_numbered(_rows(out))
+    assert main(["eval", str(out), "--episodes", "2", "--quiet"]) == 0  # model.pt: on the CPU
 
 
 # ---------------------------------------------------------------------- learning
