@@ -368,9 +368,15 @@ def test_validation_picks_the_model(tmp_path: Path):
 
 
 @pytest.mark.slow
-def test_a_tiny_fleet_learns_to_share_its_points(tmp_path):
+@pytest.mark.parametrize("learner", ["shared", "vdn"])
+def test_a_tiny_fleet_learns_to_share_its_points(tmp_path, learner):
     """Two UAVs, two shared points (matched one each): a short run's greedy fleet inspects
-    most points and crashes less than a random fleet, which inspects few."""
+    most points and crashes less than a random fleet, which inspects few. The fleet's task:
+    the episode is won (every flight 'reached') only once both points are inspected, so it
+    needs both UAVs (each point's bonus is paid to the UAV that inspects it; the game in
+    test_mixing.py is the one where a UAV is paid only through the team). VDN learns it from
+    the team reward in the same budget (measured, seeds 0-2: 100%, 100%, 92% of the points
+    inspected; QMIX needs more here: 6% at 3,000 steps, 81% at 8,000 on seed 0)."""
     fleet = DATA / "train_fleet.yaml"
     scn = load_scenario(fleet)
     rng = np.random.default_rng(0)
@@ -378,7 +384,7 @@ def test_a_tiny_fleet_learns_to_share_its_points(tmp_path):
     baseline = evaluate(random_policy, scn, 40, seed=0).rates()
 
     out = tmp_path / "run"
-    _train(fleet, "--steps 3000", out)
+    _train(fleet, f"--steps 3000 --learner {learner}", out)
     trained = _summary(out)["eval"]
     assert trained["episodes"] == 40
     assert baseline["inspected_rate"] <= 0.3, baseline
