@@ -63,6 +63,21 @@ def flat_params(learner: MixerLearner) -> torch.Tensor:
     return torch.cat([p.detach().flatten() for p in learner.loss_module.parameters()])
 
 
+def test_the_package_exports_the_mixer_learner_and_its_windows():
+    """``fleet.algorithms`` names them (loaded on first use, each the module's own object)."""
+    import fleet.algorithms as package
+    from fleet.algorithms import mixing
+
+    assert sorted(package.__all__) == sorted(package._WHERE)
+    for name in package.__all__:
+        assert getattr(package, name) is not None, name
+    assert package.MixerLearner is mixing.MixerLearner is MixerLearner
+    assert package.TeamNStepAccumulator is TeamNStepAccumulator
+    assert package.TeamTransitions is TeamTransitions
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        package.Nope  # noqa: B018
+
+
 # --------------------------------------------------------------------------- mixing
 def test_vdn_q_tot_is_the_sum_of_the_live_uavs_chosen_q():
     agent = make("vdn", n=4)
