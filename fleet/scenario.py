@@ -401,7 +401,7 @@ class Battery(_Strict):
     ``headwind`` per (km/h of wind against the motion × cell flown) plus ``wind_hover`` per km/h
     of wind the UAV holds against."""
 
-    capacity: Real = Field(300.0, gt=0)
+    capacity: Real = Field(300.0, ge=1e-3)
     hover: Real = Field(0.5, ge=0)
     horizontal: Real = Field(0.6, ge=0)
     climb: Real = Field(1.2, ge=0)
@@ -471,7 +471,7 @@ class Stage(_Strict):
 
 
 class Curriculum(_Strict):
-    window: Int = Field(100, ge=1)
+    window: Int = Field(100, ge=1, le=1_000_000)
     stages: list[Stage] = []
 
 
@@ -545,9 +545,17 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
             parts.append(f"[{item}]")
         elif item in _TAGS:
             continue  # discriminator tags pydantic inserts into the path
+        elif item == "[key]":  # pydantic's place for a mapping's key (not its value)
+            parts.append(" (a key)")
         else:
-            parts.append(("." if parts else "") + str(item))
+            parts.append(("." if parts else "") + _key_text(str(item)))
     return "".join(parts)
+
+
+def _key_text(key: str) -> str:
+    """A key as it reads in a one-line message: quoted when it holds a line break or is
+    not printable (``repr``), as written otherwise."""
+    return key if key.isprintable() else repr(key)
 
 
 def _format_error(err: dict[str, Any]) -> tuple[str, str]:
@@ -624,8 +632,10 @@ def _stage_errors(scn: Scenario, i: int) -> list[ScenarioError]:
     key = f"curriculum.stages[{i}].overrides"
     errors = [ScenarioError(source, f"{key}.{e.key}", e.problem)
               for e in scenario_errors(merged, source)]
-    count = merged["uavs"]["count"]
-    if not errors and count != scn.uavs.count:
+    if errors:
+        return errors
+    count = merged["uavs"]["count"]  # valid as merged: a mapping with a count
+    if count != scn.uavs.count:
         errors.append(ScenarioError(source, f"{key}.uavs.count", (
             f"stage '{stage.name}' flies {count} UAVs, the scenario {scn.uavs.count}: a stage "
             f"cannot change the number of UAVs")))

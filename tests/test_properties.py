@@ -22,10 +22,9 @@ test's code, no example database), ``deadline=None`` (a loaded machine is no fai
 local search with fresh random examples: ``FLEET_FUZZ=20 pytest tests/test_properties.py``
 (20 times the examples, not derandomized).
 
-Bugs these properties found in code outside this file are pinned at its end by
-``xfail(strict=True)`` tests with their minimal inputs; the properties skip those inputs (an
-``event`` says so in ``--hypothesis-show-statistics``) until the fix, when the xfail test passes
-and fails the run as a reminder to delete it and its skip.
+The bugs these properties found (a stage overriding ``uavs`` with no mapping, an unbounded
+``curriculum.window``, a line break in a key, a key that is no string, a subnormal battery
+capacity) are fixed; their minimal inputs stay at the end of this file as regression tests.
 """
 
 from __future__ import annotations
@@ -140,15 +139,6 @@ def _data_names(value: Any) -> set[str]:
     return out
 
 
-def known_bug(err: ScenarioError) -> str | None:
-    """A message of a known bug (each pinned by an xfail test at the end of this file)."""
-    if "[key]" in err.key:
-        return "a key that is no string in a free-form mapping"
-    if err.key and err.key.splitlines() != [err.key]:
-        return "a line break in a key"
-    return None
-
-
 def assert_one_line(err: ScenarioError, data: Any = None, source: str | None = None,
                     text: str | None = None) -> None:
     """``err`` is one line ``source: key: problem`` whose key names a field: every dotted part
@@ -156,10 +146,6 @@ def assert_one_line(err: ScenarioError, data: Any = None, source: str | None = N
     a word of its ``text`` (``[i]`` indices aside)."""
     line = str(err)
     assert isinstance(err, ScenarioError), f"{type(err).__name__}: {line}"
-    known = known_bug(err)
-    if known:
-        event(f"known bug: {known}")
-        return
     assert line.splitlines() == [line] and "\r" not in line, f"not one line: {line!r}"
     assert err.problem.strip(), line
     assert len(line) < 1000, f"{len(line)} characters: {line[:200]!r}…"
@@ -170,10 +156,11 @@ def assert_one_line(err: ScenarioError, data: Any = None, source: str | None = N
             or "" in _all_keys(data), f"no key: {line!r}"  # the key '' is unknown
         return
     names = FIELD_NAMES | _data_names(data) | {"training", "dqn"}
+    names |= {repr(n) for n in names}  # a key that is not printable is quoted
     non_str_key = isinstance(data, dict) and any(not isinstance(k, str) for k in
                                                  _all_keys(data))
     for part in err.key.split("."):
-        name = re.sub(r"\[-?\d+\]", "", part)
+        name = re.sub(r"\[-?\d+\]", "", part.removesuffix(" (a key)"))
         if name == "" and (non_str_key or part):
             continue  # a bare index: an item of a list, or a key that is no string
         if text is not None and name in text:
@@ -399,8 +386,6 @@ def _outcome(fn, *args) -> tuple[str, Any]:
 @ci(max_examples=600)
 @given(data=scenario_dicts())
 def test_drawn_scenario_dict_loads_or_fails_with_one_line(data):
-    if skip_known_input_bug(data):
-        return
     before = repr(data)
     kind, result = _outcome(scenario_from_dict, data)
     assert repr(data) == before, "the caller's dict was changed"
@@ -448,8 +433,6 @@ def _roundtrips(data: dict) -> bool:
 @ci(max_examples=300)
 @given(data=scenario_dicts())
 def test_drawn_scenario_as_yaml_text_loads_or_fails_with_one_line(tmp_path_factory, data):
-    if skip_known_input_bug(data):
-        return
     path = tmp_path_factory.getbasetemp() / "drawn.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     kind, result = _outcome(load_scenario, path)
@@ -504,8 +487,6 @@ def test_edited_corpus_files_fail_with_one_line_in_bounded_time(tmp_path_factory
     path.write_bytes(text)
     t0 = time.monotonic()
     raw = load_yaml_or_none(text)
-    if raw is not None and skip_known_input_bug(raw):
-        return
     kind, result = _outcome(load_scenario, path)
     event("refused" if kind == "error" else "loaded")
     words = text.decode("utf-8", errors="replace")
@@ -832,36 +813,10 @@ def test_the_bases_are_valid(name):
     assert scenario_errors(copy.deepcopy(BASES[name])) == []
 
 
-# ================================================================ known bugs
-# Found by the properties above (issue 14), in code this file does not own. Each is pinned by
-# an xfail(strict=True) test below: once it is fixed, that test passes, which fails the run:
-# then delete the test and its case in known_bug or skip_known_input_bug.
-def skip_known_input_bug(data: Any) -> bool:
-    """Whether ``data`` (a scenario dict) hits a known bug: the example is skipped."""
-    reason = None
-    stages = _get(data, ("curriculum", "stages"))
-    if isinstance(stages, list) and any(
-            isinstance(s, dict) and isinstance(s.get("overrides"), dict)
-            and "uavs" in s["overrides"] and not isinstance(s["overrides"]["uavs"], dict)
-            for s in stages):
-        reason = "a stage's uavs override that is no mapping: TypeError"
-    window = _get(data, ("curriculum", "window"))
-    if isinstance(window, int) and not isinstance(window, bool) and window > MAX_MAGNITUDE:
-        reason = "curriculum.window unbounded"
-    capacity = _get(data, ("battery", "capacity"))
-    if isinstance(capacity, float) and capacity > 0 and math.isinf(1.0 / capacity):
-        reason = "a subnormal battery.capacity: NaN observation"
-    if reason:
-        event(f"known bug: {reason}")
-    return reason is not None
-
-
-@pytest.mark.xfail(strict=True, raises=TypeError, reason=(
-    "fleet/scenario.py _stage_errors reads merged['uavs']['count'] before it knows the merged "
-    "stage is valid: a stage overriding uavs with a non-mapping is a TypeError from "
-    "scenario_errors, load_scenario and `fleet scenarios validate`"))
+# ================================================================ found by the properties
+# Minimal inputs of the bugs the properties above found (issue 14), fixed since.
 @pytest.mark.parametrize("uavs", [[], 0, None, "x"])
-def test_known_bug_stage_overriding_uavs_with_no_mapping(uavs):
+def test_a_stage_overriding_uavs_with_no_mapping_is_one_line(uavs):
     data = {**base_dict(), "curriculum": {"stages": [{"name": "easy",
                                                        "overrides": {"uavs": uavs}}]}}
     errors = scenario_errors(data)
@@ -869,20 +824,13 @@ def test_known_bug_stage_overriding_uavs_with_no_mapping(uavs):
     assert_one_line(errors[0], data, "<dict>")
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "fleet/scenario.py Curriculum.window has no upper bound: `validate` says ok to "
-    "window: 9223372036854775808, `fleet train` fails with OverflowError in "
-    "fleet/train.py Curriculum (deque maxlen)"))
-def test_known_bug_curriculum_window_is_unbounded():
+def test_curriculum_window_is_bounded():
     data = {**base_dict(), "curriculum": {"window": 2**63}}
     assert scenario_errors(data), "curriculum.window 2**63 is accepted"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "fleet/scenario.py _format_loc prints a key as it is: a line break in an unknown key "
-    "(YAML: \"a\\nb\": 1) makes the message two lines"))
 @pytest.mark.parametrize("key", ["bad\nkey", "\r"])
-def test_known_bug_line_break_in_an_unknown_key(tmp_path, key):
+def test_a_line_break_in_an_unknown_key_stays_one_line(tmp_path, key):
     path = tmp_path / "key.yaml"
     path.write_text(yaml.safe_dump({**base_dict(), "battery": {key: 1}}), encoding="utf-8")
     with pytest.raises(ScenarioError) as exc:
@@ -891,19 +839,13 @@ def test_known_bug_line_break_in_an_unknown_key(tmp_path, key):
     assert line.splitlines() == [line], line
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "fleet/scenario.py _format_error keeps pydantic's '[key]' location of a key that is no "
-    "string in a free-form mapping: 'layout.params[0].[key]: Input should be a valid string'"))
-def test_known_bug_a_key_that_is_no_string_in_params():
+def test_a_key_that_is_no_string_in_params_names_no_internal_location():
     with pytest.raises(ScenarioError) as exc:
         scenario_from_dict({**base_dict(), "layout": {"params": {0: 1}}})
     assert "[key]" not in exc.value.key, str(exc.value)
 
 
-@pytest.mark.xfail(strict=True, raises=(AssertionError, RuntimeWarning), reason=(
-    "battery.capacity takes any number > 0, a subnormal one too: envs/sensing.py head_affine's "
-    "1 / capacity is inf, and the battery slot of the observation is NaN once it is empty"))
-def test_known_bug_subnormal_battery_capacity_gives_a_nan_observation():
+def test_a_subnormal_battery_capacity_is_refused():
     try:
         scn = scenario_from_dict({**base_dict(), "battery": {"capacity": 1e-310}})
     except ScenarioError:
