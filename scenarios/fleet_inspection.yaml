@@ -80,6 +80,7 @@ training:
     double_dqn: true
     dueling: true
     mask_blocked: true              # never a move into a blocked cell (README "Fleets")
+    mask_teammates: 1.5             # nor one that ends within 1.5 cells of a teammate
     target_update: soft
     tau: 0.005
     eps_anneal_steps: 30000
