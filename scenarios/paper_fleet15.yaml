@@ -41,7 +41,7 @@ rewards:
   battery_empty: -30.0
   idle: -1.0
 episode: {max_steps: 200}
-sensing: {neighbors: 0}           # UAVs pass through each other: teammates are no obstacle
+sensing: {neighbors: 0, occupancy_margin: 0.5}  # teammates are no obstacle; a wider berth (README)
 
 curriculum:                       # as single_uav: open plant, then sparse, then the plant
   window: 50
