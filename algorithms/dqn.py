@@ -307,12 +307,11 @@ class DQNLearner:
         ``torch.load(..., weights_only=True)``. ``include_buffer`` adds ``buffer_state()``.
         """
         state: dict[str, Any] = {
-            "format": STATE_FORMAT,
+            "format": self._state_format,
             "dims": self._dims(),
             "config": self.cfg.to_dict(),
             "seed": self.seed,
-            "qnet": self.qnet.state_dict(),
-            "target_qnet": _flat_tensors(self.loss_module.target_value_network_params),
+            **self._network_state(),
             "optimizer": self.optimizer.state_dict(),
             "target_updater": self.target_updater.state_dict(),
             "counters": {"env_steps": self.env_steps, "grad_steps": self.grad_steps},
@@ -326,6 +325,13 @@ class DQNLearner:
         if include_buffer:
             state["buffer"] = self.buffer_state()
         return state
+
+    _state_format = STATE_FORMAT
+
+    def _network_state(self) -> dict[str, Any]:
+        """The weights in ``state_dict()``: the Q-network and its target."""
+        return {"qnet": self.qnet.state_dict(),
+                "target_qnet": _flat_tensors(self.loss_module.target_value_network_params)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output (and the buffer, if it holds one).

@@ -499,33 +499,18 @@ class MixerLearner(DQNLearner):
             return self.mixer(chosen, mask, state).squeeze(-1)
 
     # --------------------------------------------------------- checkpointing
-    def state_dict(self, include_buffer: bool = False) -> dict[str, Any]:
-        """Everything needed to continue exactly: weights (agent net, mixer, their targets),
-        optimiser, counters, RNG states; loads with ``torch.load(..., weights_only=True)``.
-        ``include_buffer`` adds ``buffer_state()``."""
-        state: dict[str, Any] = {
-            "format": STATE_FORMAT,
-            "dims": self._dims(),
+    _state_format = STATE_FORMAT
+
+    def _network_state(self) -> dict[str, Any]:
+        """The weights in ``state_dict()`` (which loads with ``torch.load(...,
+        weights_only=True)``): agent net, mixer, their targets, and the mixer's shape."""
+        return {
             "mixer_spec": self._mixer_spec(),
-            "config": self.cfg.to_dict(),
-            "seed": self.seed,
             "qnet": self.qnet.state_dict(),
             "mixer": self.mixer.state_dict(),
             "target_qnet": _flat_tensors(self.loss_module.target_local_value_network_params),
             "target_mixer": _flat_tensors(self.loss_module.target_mixer_network_params),
-            "optimizer": self.optimizer.state_dict(),
-            "target_updater": self.target_updater.state_dict(),
-            "counters": {"env_steps": self.env_steps, "grad_steps": self.grad_steps},
-            "exploration": {"frames": self.exploration.frames, "epsilon": self.epsilon},
-            "rng": {
-                "exploration": self.exploration.generator.get_state(),
-                "sampler": self._sample_gen.get_state(),
-                "sampler_device": self.device.type,
-            },
         }
-        if include_buffer:
-            state["buffer"] = self.buffer_state()
-        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output (and the buffer, if it holds one).
