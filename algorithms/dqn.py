@@ -333,6 +333,11 @@ class DQNLearner:
         return {"qnet": self.qnet.state_dict(),
                 "target_qnet": _flat_tensors(self.loss_module.target_value_network_params)}
 
+    def _load_network_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`_network_state` saved."""
+        self.qnet.load_state_dict(state["qnet"])
+        _copy_into(self.loss_module.target_value_network_params, state["target_qnet"])
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output (and the buffer, if it holds one).
 
@@ -340,10 +345,7 @@ class DQNLearner:
             ValueError: the checkpoint's dims or network-shaping config fields differ.
         """
         self._check_compatible(state)
-        self.qnet.load_state_dict(state["qnet"])
-        target = self.loss_module.target_value_network_params
-        for key, value in state["target_qnet"].items():
-            target.get(tuple(key.split("."))).data.copy_(value)
+        self._load_network_state(state)
         self.optimizer.load_state_dict(state["optimizer"])
         self.target_updater.load_state_dict(state["target_updater"])
         self.env_steps = state["counters"]["env_steps"]
@@ -424,3 +426,9 @@ def _flat_tensors(td: TensorDict) -> dict[str, Tensor]:
         ".".join(key) if isinstance(key, tuple) else key: value.data
         for key, value in td.items(include_nested=True, leaves_only=True)
     }
+
+
+def _copy_into(params: TensorDict, flat: dict[str, Tensor]) -> None:
+    """Copy ``_flat_tensors`` output back into the (nested) parameters ``params``."""
+    for key, value in flat.items():
+        params.get(tuple(key.split("."))).data.copy_(value)

@@ -68,7 +68,7 @@ from torchrl.objectives import ValueEstimators
 from torchrl.objectives.multiagent import QMixerLoss
 
 from .config import DQNConfig
-from .dqn import DQNLearner, _flat_tensors
+from .dqn import DQNLearner, _copy_into, _flat_tensors
 from .nstep import ArrayLike, NStepAccumulator, Transitions
 from .qnet import ActionMask, QNet, make_qnet
 
@@ -512,28 +512,13 @@ class MixerLearner(DQNLearner):
             "target_mixer": _flat_tensors(self.loss_module.target_mixer_network_params),
         }
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore ``state_dict()`` output (and the buffer, if it holds one).
-
-        Raises:
-            ValueError: the checkpoint's dims, mixer or network-shaping config fields differ.
-        """
-        self._check_compatible(state)
+    def _load_network_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`_network_state` saved (the rest: ``DQNLearner.load_state_dict``;
+        :meth:`_check_compatible` also refuses another mixer)."""
         self.qnet.load_state_dict(state["qnet"])
         self.mixer.load_state_dict(state["mixer"])
-        for name in ("target_qnet", "target_mixer"):
-            target = self._target_params(name)
-            for key, value in state[name].items():
-                target.get(tuple(key.split("."))).data.copy_(value)
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.target_updater.load_state_dict(state["target_updater"])
-        self.env_steps = state["counters"]["env_steps"]
-        self.grad_steps = state["counters"]["grad_steps"]
-        self.exploration.set_frames(state["exploration"]["frames"])
-        self.exploration.generator.set_state(state["rng"]["exploration"].cpu())
-        self._load_sampler_rng(state["rng"])
-        if "buffer" in state:
-            self.load_buffer_state(state["buffer"])
+        _copy_into(self.loss_module.target_local_value_network_params, state["target_qnet"])
+        _copy_into(self.loss_module.target_mixer_network_params, state["target_mixer"])
 
     def load_buffer_state(self, state: dict[str, Any]) -> None:
         """Replace the replay contents with ``buffer_state()`` output."""
@@ -543,11 +528,6 @@ class MixerLearner(DQNLearner):
             td = TensorDict(state["data"], batch_size=[n]).unflatten_keys(".")
             self.buffer.extend(td.to(self.device))
         self.buffer.writer.load_state_dict(state["writer"])
-
-    def _target_params(self, name: str) -> TensorDictBase:
-        if name == "target_qnet":
-            return self.loss_module.target_local_value_network_params
-        return self.loss_module.target_mixer_network_params
 
     def _mixer_spec(self) -> dict[str, Any]:
         return {"mixer": self.mixer_kind, "mixing_embed_dim": self.mixing_embed_dim,
