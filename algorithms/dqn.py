@@ -331,12 +331,12 @@ class DQNLearner:
     def _network_state(self) -> dict[str, Any]:
         """The weights in ``state_dict()``: the Q-network and its target."""
         return {"qnet": self.qnet.state_dict(),
-                "target_qnet": _flat_tensors(self.loss_module.target_value_network_params)}
+                "target_qnet": flat_tensors(self.loss_module.target_value_network_params)}
 
     def _load_network_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`_network_state` saved."""
         self.qnet.load_state_dict(state["qnet"])
-        _copy_into(self.loss_module.target_value_network_params, state["target_qnet"])
+        copy_into(self.loss_module.target_value_network_params, state["target_qnet"])
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output (and the buffer, if it holds one).
@@ -363,7 +363,7 @@ class DQNLearner:
         data: dict[str, Tensor] = {}
         if n:
             stored = self.buffer.storage.get(torch.arange(n, device=self.device))
-            data = _flat_tensors(stored.exclude("index"))
+            data = flat_tensors(stored.exclude("index"))
         return {"len": n, "data": data, "writer": self.buffer.writer.state_dict()}
 
     def load_buffer_state(self, state: dict[str, Any]) -> None:
@@ -420,7 +420,7 @@ class DQNLearner:
         self._sample_gen.manual_seed(self.seed + 1 + 1_000_003 * self.grad_steps)
 
 
-def _flat_tensors(td: TensorDict) -> dict[str, Tensor]:
+def flat_tensors(td: TensorDict) -> dict[str, Tensor]:
     """``{"a.b.c": tensor}`` view of a (nested) TensorDict's leaves."""
     return {
         ".".join(key) if isinstance(key, tuple) else key: value.data
@@ -428,7 +428,7 @@ def _flat_tensors(td: TensorDict) -> dict[str, Tensor]:
     }
 
 
-def _copy_into(params: TensorDict, flat: dict[str, Tensor]) -> None:
-    """Copy ``_flat_tensors`` output back into the (nested) parameters ``params``."""
+def copy_into(params: TensorDict, flat: dict[str, Tensor]) -> None:
+    """Copy ``flat_tensors`` output back into the (nested) parameters ``params``."""
     for key, value in flat.items():
         params.get(tuple(key.split("."))).data.copy_(value)

@@ -68,7 +68,7 @@ from torchrl.objectives import ValueEstimators
 from torchrl.objectives.multiagent import QMixerLoss
 
 from .config import DQNConfig
-from .dqn import DQNLearner, _copy_into, _flat_tensors
+from .dqn import DQNLearner, copy_into, flat_tensors
 from .nstep import ArrayLike, NStepAccumulator, Transitions
 from .qnet import ActionMask, QNet, make_qnet
 
@@ -508,8 +508,8 @@ class MixerLearner(DQNLearner):
             "mixer_spec": self._mixer_spec(),
             "qnet": self.qnet.state_dict(),
             "mixer": self.mixer.state_dict(),
-            "target_qnet": _flat_tensors(self.loss_module.target_local_value_network_params),
-            "target_mixer": _flat_tensors(self.loss_module.target_mixer_network_params),
+            "target_qnet": flat_tensors(self.loss_module.target_local_value_network_params),
+            "target_mixer": flat_tensors(self.loss_module.target_mixer_network_params),
         }
 
     def _load_network_state(self, state: dict[str, Any]) -> None:
@@ -517,8 +517,8 @@ class MixerLearner(DQNLearner):
         :meth:`_check_compatible` also refuses another mixer)."""
         self.qnet.load_state_dict(state["qnet"])
         self.mixer.load_state_dict(state["mixer"])
-        _copy_into(self.loss_module.target_local_value_network_params, state["target_qnet"])
-        _copy_into(self.loss_module.target_mixer_network_params, state["target_mixer"])
+        copy_into(self.loss_module.target_local_value_network_params, state["target_qnet"])
+        copy_into(self.loss_module.target_mixer_network_params, state["target_mixer"])
 
     def load_buffer_state(self, state: dict[str, Any]) -> None:
         """Replace the replay contents with ``buffer_state()`` output."""

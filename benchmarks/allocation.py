@@ -31,8 +31,8 @@ import numpy as np
 
 from fleet.envs import ACTION_OFFSETS, CRASH_CODE, HOVER, InspectionEnv
 from fleet.envs.allocation import SPARE
+from fleet.envs.scenario import Targets, load_scenario
 from fleet.envs.sensing import NEIGHBOR_OFFSETS
-from fleet.scenario import Targets, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "fleet_inspection.yaml"

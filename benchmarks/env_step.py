@@ -71,7 +71,7 @@ class Timing:
 
 def fleet_env(n: int):
     from fleet.envs import InspectionEnv
-    from fleet.scenario import load_scenario, scenario_from_dict
+    from fleet.envs.scenario import load_scenario, scenario_from_dict
 
     base = load_scenario(SCENARIO)
     data = base.model_dump(exclude={"source"})

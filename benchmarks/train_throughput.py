@@ -83,7 +83,7 @@ class EnvTiming:
 
 
 def plant(n: int):
-    from fleet.scenario import load_scenario, scenario_from_dict
+    from fleet.envs.scenario import load_scenario, scenario_from_dict
 
     data = load_scenario(SCENARIO).model_dump(exclude={"source"})
     data["uavs"].update(count=n, start=START_REGION, separation=SEPARATION, positions=None)
@@ -93,7 +93,7 @@ def plant(n: int):
 
 def file_training() -> dict:
     """The shipped scenario's own training settings: what `fleet train` runs by default."""
-    from fleet.scenario import load_scenario
+    from fleet.envs.scenario import load_scenario
 
     return dict(load_scenario(SCENARIO).training)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fleet.scenario import Battery
+from .scenario import Battery
 
 _ZERO = np.array(0.0)  # a 0-d constant: faster than a Python float in ufuncs on small arrays
 

@@ -11,9 +11,6 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from fleet.plugins import resolve_plant
-from fleet.scenario import Scenario, as_scenario
-
 from . import allocation
 from . import battery as bat
 from . import kinematics as kin
@@ -21,6 +18,8 @@ from . import wind as wnd
 from .collision import CollisionWorld
 from .layout import Layout, generate_layout
 from .navigation import GeodesicField
+from .plugins import resolve_plant
+from .scenario import Scenario, as_scenario
 from .sensing import WIND_SCALE_KMH, ObsLayout, OccupancySensor, Sensed, head_affine, observe
 
 OUTCOMES = ("reached", "crashed", "battery", "timeout")
@@ -132,7 +131,7 @@ class InspectionEnv(ParallelEnv):
     ``timeout`` are flags.
 
     **Arguments** ``scenario``: a path to a YAML file or a loaded
-    :class:`fleet.scenario.Scenario`; ``render_mode``: None, ``"rgb_array"`` or ``"human"``;
+    :class:`fleet.envs.scenario.Scenario`; ``render_mode``: None, ``"rgb_array"`` or ``"human"``;
     ``stage``: a curriculum stage to play (default: the scenario as written).
     """
 

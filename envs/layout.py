@@ -2,8 +2,8 @@
 
 :func:`generate_layout` draws the obstacles of an episode (the fixed ones plus those of the
 scenario's layout generator: the built-in ``random`` draws the ``obstacles.random`` generators,
-plugins are described in :mod:`fleet.plugins`), rasterises their clearance on the unit grid, and
-places starts and targets:
+plugins are described in :mod:`fleet.envs.plugins`), rasterises their clearance on the unit grid,
+and places starts and targets:
 
 - starts and targets sit at cell centres with at least the required clearance;
 - every start and every target lies in one connected component of the *certified free*
@@ -26,11 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from fleet.plugins import LayoutResult
-from fleet.scenario import Scenario, ScenarioError
-
 from . import geometry as geo
 from .geometry import ClearanceGrid, Obstacle
+from .plugins import LayoutResult
+from .scenario import Scenario, ScenarioError
 
 HALF_CELL = 0.5
 _CANDIDATES = 4096  # random candidate cells drawn per placement
@@ -230,7 +229,7 @@ def generate_layout(scn: Scenario, rng: np.random.Generator, generator: LayoutFn
                     max_tries: int = 100) -> Layout:
     """A solvable layout for one episode (see module docstring). ``generator(rng)`` draws the
     episode's own obstacles (and candidate targets); default: the built-in ``random`` layout
-    (the env passes the scenario's resolved one, :func:`fleet.plugins.resolve_layout`)."""
+    (the env passes the scenario's resolved one, :func:`fleet.envs.plugins.resolve_layout`)."""
     if generator is None:
         generator = lambda r: random_layout(scn, r)  # noqa: E731
     fixed = fixed_obstacles(scn)

@@ -10,7 +10,7 @@ import numpy as np
 
 _COLORS = {"building": "#8c8c8c", "chimney": "#a0522d", "tower": "#5a5a5a", "line": "#1f1f1f",
            "sphere": "#6a8caf", "structure": "#9a9a8a"}
-_UAV_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#e377c2",
+UAV_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#e377c2",
                "#bcbd22"]
 
 
@@ -75,7 +75,7 @@ def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
                    edgecolors="k", depthshade=False, zorder=5)
     starts = np.asarray(scene["uavs"]["starts"])
     for i, path in enumerate(paths):
-        color = _UAV_COLORS[i % len(_UAV_COLORS)]
+        color = UAV_COLORS[i % len(UAV_COLORS)]
         path = np.asarray(path)
         ax.plot(*path.T, color=color, linewidth=1.6)
         ax.scatter(*path[-1], color=color, s=18, depthshade=False)

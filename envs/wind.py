@@ -6,7 +6,7 @@ process (one 3-vector for the whole plant, horizontal, std ``sigma_kmh``, correl
 ``tau_steps``), and is what the env calls. The drift of a UAV in one step is
 ``drift_gain * wind`` cells: the wind really moves the aircraft.
 
-Built-in models (``wind.model``; plugins follow the same protocol, see :mod:`fleet.plugins`):
+Built-in models (``wind.model``; plugins follow the same protocol, see :mod:`fleet.envs.plugins`):
 
 - ``power_law`` (:class:`PowerLawWind`): a base vector per episode and a power-law profile with
   height, ``base * (max(z, z_min) / z_ref) ** alpha`` plus a vertical component;
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from fleet.scenario import Scenario, Wind
+from .scenario import Scenario, Wind
 
 _Z_MIN = 0.5  # the profile is held constant below half a cell
 _Z_MIN_0D = np.array(_Z_MIN)

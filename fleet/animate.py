@@ -20,9 +20,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from fleet.envs import InspectionEnv, outcome_name
-from fleet.envs.render import _UAV_COLORS, draw_scene
+from fleet.envs.render import UAV_COLORS, draw_scene
+from fleet.envs.scenario import Scenario
 from fleet.envs.sensing import WIND_SCALE_KMH
-from fleet.scenario import Scenario
 from fleet.train import RunError
 
 
@@ -128,7 +128,7 @@ def animate(
     draw_scene(ax, scene, (), title)
     ax.view_init(elev=35, azim=-60)
     n = len(flight.positions[0])
-    colors = [_UAV_COLORS[i % len(_UAV_COLORS)] for i in range(n)]
+    colors = [UAV_COLORS[i % len(UAV_COLORS)] for i in range(n)]
     trails = [ax.plot([], [], [], color=c, linewidth=1.6)[0] for c in colors]
     heads = [
         ax.plot([], [], [], marker="o", markersize=5, color=c, linestyle="")[0] for c in colors

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import get_args
 
 from fleet.algorithms.config import LearnerKind  # no torch: the names only
-from fleet.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario
+from fleet.envs.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario
 
 EXIT_USAGE = 2
 
@@ -42,7 +42,7 @@ def int_at_least(minimum: int, maximum: int | None = None):
     return parse
 
 
-_positive_int = int_at_least(1)
+positive_int = int_at_least(1)
 seed_int = int_at_least(0, MAX_SEED)
 #: every learner, in the order of ``LearnerKind``
 LEARNERS: tuple[str, ...] = get_args(LearnerKind)
@@ -61,10 +61,10 @@ def _add_train(sub) -> None:
                         "QMIX mix on the global state (qmix); default: shared")
     p.add_argument("--seed", type=seed_int, help="seed of networks, exploration, replay and "
                                                  "layouts (default 0)")
-    p.add_argument("--steps", type=_positive_int, help="budget: env steps summed over the env "
+    p.add_argument("--steps", type=positive_int, help="budget: env steps summed over the env "
                                                        "copies")
-    p.add_argument("--episodes", type=_positive_int, help="budget: finished episodes")
-    p.add_argument("--n-envs", type=_positive_int, dest="n_envs",
+    p.add_argument("--episodes", type=positive_int, help="budget: finished episodes")
+    p.add_argument("--n-envs", type=positive_int, dest="n_envs",
                    help="env copies stepped together (default 8)")
     p.add_argument("--out", type=Path, help="run folder (default runs/<scenario>__<learner>__"
                                             "<seed>__<time>)")
@@ -123,11 +123,11 @@ def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
     print(f"done: {summary['episodes']} episodes, {summary['env_steps']} env steps in "
           f"{summary['wall_seconds']:.0f} s")
     if ev.get("episodes"):
-        print(f"greedy evaluation on {ev['episodes']} unseen plants: {_eval_line(ev, scenario)}")
+        print(f"greedy evaluation on {ev['episodes']} unseen plants: {eval_line(ev, scenario)}")
     print(f"run folder: {out}  (summary.json, metrics.jsonl, learning_curve.png, paths.png)")
 
 
-def _eval_line(ev: dict, scenario: Scenario) -> str:
+def eval_line(ev: dict, scenario: Scenario) -> str:
     """The final evaluation in words, each rate saying what it is a rate of."""
     from fleet.collect import describe_rates  # torch: only once a run has finished
 

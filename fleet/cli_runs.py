@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from fleet.cli import LEARNERS, CliError, _positive_int, int_at_least, seed_int
+from fleet.cli import LEARNERS, CliError, int_at_least, positive_int, seed_int
 
 _non_negative_int = int_at_least(0)
 
@@ -73,7 +73,7 @@ def _add_eval(sub) -> None:
     )
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
     p.add_argument(
-        "--episodes", type=_positive_int, default=200, help="greedy episodes (default 200)"
+        "--episodes", type=positive_int, default=200, help="greedy episodes (default 200)"
     )
     p.add_argument(
         "--seed",
@@ -100,7 +100,7 @@ def _add_eval(sub) -> None:
     )
     p.add_argument(
         "--n-envs",
-        type=_positive_int,
+        type=positive_int,
         default=8,
         dest="n_envs",
         help="env copies stepped together (default 8)",
@@ -116,8 +116,8 @@ def _add_eval(sub) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from fleet.envs.scenario import load_scenario
     from fleet.runs import evaluate_run, export_trajectories, load_run, write_eval
-    from fleet.scenario import load_scenario
 
     if args.export:
         _check_writable(args.export, "--export", folder=False)
@@ -211,17 +211,17 @@ def _add_compare(sub) -> None:
         default=list(range(3)),
         help="a count (5 = seeds 0..4) or a list (0,3,7); default 3",
     )
-    p.add_argument("--steps", type=_positive_int, help="budget per run: env steps")
-    p.add_argument("--episodes", type=_positive_int, help="budget per run: finished episodes")
+    p.add_argument("--steps", type=positive_int, help="budget per run: env steps")
+    p.add_argument("--episodes", type=positive_int, help="budget per run: finished episodes")
     p.add_argument(
         "--n-envs",
-        type=_positive_int,
+        type=positive_int,
         dest="n_envs",
         help="env copies per run (default: the scenario's training.n_envs)",
     )
     p.add_argument(
         "--eval-episodes",
-        type=_positive_int,
+        type=positive_int,
         default=200,
         dest="eval_episodes",
         help="greedy evaluation episodes per run (default 200)",
@@ -231,7 +231,7 @@ def _add_compare(sub) -> None:
     )
     p.add_argument(
         "--jobs",
-        type=_positive_int,
+        type=positive_int,
         default=default_jobs(),
         help=f"runs at once (default: the cores, here {default_jobs()})",
     )
@@ -253,7 +253,7 @@ def _add_compare(sub) -> None:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from fleet.compare import CompareSpec, default_report_dir, import_ray, run_compare, write_report
-    from fleet.scenario import load_scenario
+    from fleet.envs.scenario import load_scenario
     from fleet.settings import resolve_settings
 
     if args.address and args.backend != "ray":
@@ -362,22 +362,22 @@ def _add_render(sub) -> None:
     )
     p.add_argument(
         "--max-frames",
-        type=_positive_int,
+        type=positive_int,
         default=200,
         dest="max_frames",
         help="at most this many frames (default 200; longer flights are sampled)",
     )
-    p.add_argument("--fps", type=_positive_int, default=10, help="frames per second (10)")
-    p.add_argument("--dpi", type=_positive_int, default=80, help="resolution (default 80)")
+    p.add_argument("--fps", type=positive_int, default=10, help="frames per second (10)")
+    p.add_argument("--dpi", type=positive_int, default=80, help="resolution (default 80)")
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=cmd_render)
 
 
 def cmd_render(args: argparse.Namespace) -> int:
     from fleet.animate import animate, fly
+    from fleet.envs.scenario import load_scenario
     from fleet.evaluate import eval_seed
     from fleet.runs import load_run
-    from fleet.scenario import load_scenario
 
     run = load_run(args.run_dir)
     scenario, name = run.scenario.final, str(args.run_dir)

@@ -5,7 +5,7 @@
 - ``fleet scenarios validate FILE``: every error in FILE, one per line as ``file: key:
   problem`` (exit 2 if any): the schema, the cross checks, each curriculum stage, the plugins
   (found, importable, params accepted) and the ``training:`` section, through the same checks
-  as ``fleet train`` (:func:`fleet.scenario.scenario_errors`,
+  as ``fleet train`` (:func:`fleet.envs.scenario.scenario_errors`,
   :func:`fleet.settings.settings_errors`), then a trial episode (the layout is certified
   solvable, the plugins' results have the right shapes);
 - ``fleet scenarios show FILE --out plant.png [--seed S]``: a picture of one episode's layout
@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from fleet.cli import seed_int
-from fleet.scenario import ScenarioError, read_scenario_file, read_yaml, scenario_errors
-from fleet.yaml_safe import YamlError
+from fleet.envs.scenario import ScenarioError, read_scenario_file, read_yaml, scenario_errors
+from fleet.envs.yaml_safe import YamlError
 
 EXIT_USAGE = 2
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -106,7 +106,7 @@ def _table(rows: list[tuple[str, ...]]) -> list[str]:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from fleet.plugins import LAYOUT_GROUP, WIND_GROUP, registry
+    from fleet.envs.plugins import LAYOUT_GROUP, WIND_GROUP, registry
 
     lines = []
     files = sorted(SCENARIO_DIR.glob("*.yaml")) if SCENARIO_DIR.is_dir() else []
@@ -130,8 +130,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- validate
 def file_errors(path: Path, seed: int = 0) -> list[ScenarioError]:
     """Every error of the scenario file ``path`` (see the module docstring); empty if none."""
-    from fleet.plugins import dry_run
-    from fleet.scenario import scenario_from_dict
+    from fleet.envs.plugins import dry_run
+    from fleet.envs.scenario import scenario_from_dict
     from fleet.settings import fit_errors, settings_errors
 
     try:
@@ -153,7 +153,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         print(err)
     if errors:
         return EXIT_USAGE
-    from fleet.scenario import load_scenario
+    from fleet.envs.scenario import load_scenario
 
     scn = load_scenario(args.file)
     stages = len(scn.curriculum.stages)
@@ -171,7 +171,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     from fleet.cli import CliError
     from fleet.envs import InspectionEnv
     from fleet.envs.render import figure_of_scene
-    from fleet.scenario import load_scenario
+    from fleet.envs.scenario import load_scenario
 
     scn = load_scenario(args.file)
     if args.stage is not None and not 0 <= args.stage < len(scn.curriculum.stages):

@@ -26,8 +26,8 @@ from fleet.envs import (
     crash_name,
     outcome_name,
 )
+from fleet.envs.scenario import Scenario
 from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
-from fleet.scenario import Scenario
 
 
 def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:

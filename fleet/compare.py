@@ -25,7 +25,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from fleet.scenario import Scenario
+from fleet.envs.scenario import Scenario
 from fleet.train import RunError, atomic_write_bytes
 
 COMPARE_FILE = "compare.json"
@@ -69,8 +69,8 @@ def run_job(job: RunJob) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
+    from fleet.envs.scenario import scenario_from_dict
     from fleet.runs import evaluate_run, load_run, write_eval
-    from fleet.scenario import scenario_from_dict
     from fleet.settings import resolve_settings
     from fleet.train import Trainer
 

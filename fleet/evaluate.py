@@ -24,8 +24,8 @@ import numpy as np
 
 from fleet.collect import EpisodeRecord, flight_rates
 from fleet.envs import InspectionEnv, crash_name, outcome_name
+from fleet.envs.scenario import Scenario
 from fleet.oracle import count_turns
-from fleet.scenario import Scenario
 
 EVAL_SEED_BASE = 1_000_000_007
 VALID_SEED_BASE = 2_000_000_011

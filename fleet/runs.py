@@ -20,8 +20,8 @@ import torch
 from fleet.algorithms import DQNConfig, QNet, make_qnet
 from fleet.collect import action_mask
 from fleet.envs import InspectionEnv
+from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
-from fleet.scenario import Scenario
 from fleet.train import CHECKPOINT_FORMAT, RunError, atomic_write_bytes, load_run_config
 
 EXPORT_FORMAT = "fleet-trajectories"

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, 
 
 from fleet.algorithms import DQNConfig
 from fleet.algorithms.config import LearnerKind
-from fleet.scenario import MAX_SEED, Int, Real, Scenario, ScenarioError, _format_error
+from fleet.envs.scenario import MAX_SEED, Int, Real, Scenario, ScenarioError, format_error
 
 DEFAULT_STEPS = 150_000
 MAX_ENVS = 1_024
@@ -128,7 +128,7 @@ def settings_errors(training: Any, source: str,
         TrainSettings.model_validate(data)
         return []
     except ValidationError as exc:  # the model's own dqn check (loc ()) is redone below
-        errors = [error(*_format_error(e)) for e in exc.errors() if e["loc"] != ()]
+        errors = [error(*format_error(e)) for e in exc.errors() if e["loc"] != ()]
     learner = data.get("learner", "shared")
     if isinstance(data.get("dqn"), dict):
         learner = learner if learner in get_args(Learner) else "shared"

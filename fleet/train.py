@@ -50,9 +50,9 @@ from fleet.algorithms.config import MIXER_LEARNERS
 from fleet.algorithms.mixing import mixer_needs_state
 from fleet.collect import Collector, EpisodeRecord, action_mask, describe_rates, flight_rates
 from fleet.envs import N_ACTIONS
+from fleet.envs.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
-from fleet.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.settings import TrainSettings
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)

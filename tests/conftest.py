@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from fleet.envs import InspectionEnv
-from fleet.scenario import Scenario, scenario_from_dict
+from fleet.envs.scenario import Scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = ROOT / "scenarios"

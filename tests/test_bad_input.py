@@ -16,8 +16,8 @@ from conftest import fails_with_one_line
 
 from fleet.cli import main
 from fleet.envs import InspectionEnv
-from fleet.scenario import MAX_GRID_CELLS, load_scenario
-from fleet.yaml_safe import MAX_DEPTH, YamlError, load_yaml
+from fleet.envs.scenario import MAX_GRID_CELLS, load_scenario
+from fleet.envs.yaml_safe import MAX_DEPTH, YamlError, load_yaml
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY_TEXT = (DATA / "train_tiny.yaml").read_text()

@@ -21,7 +21,7 @@ import yaml
 from conftest import SCENARIO_DIR, fails_with_one_line
 
 from fleet.cli import main
-from fleet.scenario import load_scenario
+from fleet.envs.scenario import load_scenario
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"
@@ -352,18 +352,18 @@ def test_bad_input_in_a_subprocess_has_no_traceback(tmp_path):
 
 
 def test_final_line_says_what_each_rate_is_a_rate_of():
-    from fleet.cli import _eval_line
+    from fleet.cli import eval_line
 
     ev = {"reached_rate": 0.9, "crashed_rate": 0.08, "crash_obstacle_rate": 0.05,
           "crash_uav_rate": 0.02, "crash_ground_rate": 0.005, "crash_out_of_bounds_rate": 0.005,
           "battery_rate": 0.02, "timeout_rate": 0.0, "mean_return": 1900.0,
           "mean_return_sum": 7600.0, "targets_inspected": 11.0, "inspected_rate": 11 / 12}
     fleet = load_scenario(SCENARIO_DIR / "fleet_inspection.yaml")
-    line = _eval_line(ev, fleet)
+    line = eval_line(ev, fleet)
     assert line.startswith("points inspected 11.0/12 (91.7%); UAV flights: reached 90.0%")
     assert "crashed 8.0% (obstacle 5.0%, UAV–UAV 2.0%, ground/out 1.0%)" in line
     assert "score (fleet sum) 7600.0" in line
-    single = _eval_line(ev, load_scenario(SCENARIO_DIR / "single_uav.yaml"))
+    single = eval_line(ev, load_scenario(SCENARIO_DIR / "single_uav.yaml"))
     assert single.startswith("flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, "
                              "ground/out 1.0%)")
     assert "points" not in single and "UAV–UAV" not in single

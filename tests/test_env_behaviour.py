@@ -17,8 +17,8 @@ from scipy import ndimage
 from fleet.envs import CRASH_CODE, HOVER, OUTCOME_CODE, InspectionEnv, action_of
 from fleet.envs import geometry as geo
 from fleet.envs.layout import LayoutError
+from fleet.envs.scenario import ScenarioError
 from fleet.envs.sensing import NEIGHBOR_OFFSETS, WIND_SCALE_KMH
-from fleet.scenario import ScenarioError
 
 EAST, WEST = action_of((1, 0, 0)), action_of((-1, 0, 0))
 NORTH, SOUTH = action_of((0, 1, 0)), action_of((0, -1, 0))

@@ -21,10 +21,10 @@ from fleet.cli import main
 from fleet.envs import InspectionEnv, outcome_name
 from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
+from fleet.envs.scenario import load_scenario
 from fleet.evaluate import METRICS, bootstrap_ratio, eval_seed
 from fleet.oracle import Lattice, Oracle, count_turns, octile
 from fleet.runs import load_run
-from fleet.scenario import load_scenario
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "runs_tiny.yaml"

@@ -211,7 +211,7 @@ def test_separation_penalises_flying_close_to_a_teammate():
 
 
 def test_separation_must_be_a_penalty():
-    from fleet.scenario import ScenarioError
+    from fleet.envs.scenario import ScenarioError
 
     with pytest.raises(ScenarioError, match=r"rewards\.separation"):
         make_env(rewards={"separation": 1.0})

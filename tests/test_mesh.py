@@ -19,7 +19,7 @@ from conftest import NO_SHAPING, ROOT, SCENARIO_DIR, box_spec, make_env, make_sc
 
 from fleet.envs import CRASH_CODE, OUTCOME_CODE, InspectionEnv, action_of
 from fleet.envs import geometry as geo
-from fleet.scenario import ScenarioError, load_scenario
+from fleet.envs.scenario import ScenarioError, load_scenario
 
 MESHES = ROOT / "examples" / "meshes"
 COOLING = MESHES / "cooling_tower.stl"

@@ -22,7 +22,7 @@ from pettingzoo.test import parallel_api_test
 
 from fleet.cli import main
 from fleet.envs import InspectionEnv
-from fleet.plugins import (
+from fleet.envs.plugins import (
     BUILTIN_LAYOUTS,
     BUILTIN_WIND,
     LayoutResult,
@@ -30,7 +30,7 @@ from fleet.plugins import (
     registry,
     resolve_layout,
 )
-from fleet.scenario import ScenarioError, load_scenario
+from fleet.envs.scenario import ScenarioError, load_scenario
 
 PLUGIN_DIR = ROOT / "examples" / "plugin_package"
 PLUGIN_SCENARIO = PLUGIN_DIR / "scenario.yaml"
@@ -39,7 +39,7 @@ MODULE = "fleet_test_plugins_mod"
 PLUGIN_SOURCE = """
 import numpy as np
 from fleet.envs import geometry as geo
-from fleet.plugins import LayoutResult
+from fleet.envs.plugins import LayoutResult
 
 CANDIDATES = np.array([[30.2, 30.7, 6.1], [30.2, 10.7, 12.9], [20.0, 35.0, 4.0]])
 

@@ -4,9 +4,9 @@
   ``tests/data/train_tiny.yaml``) with a few drawn perturbations (valid values, wrong types,
   bools for numbers, inf/nan, negative and huge numbers, unknown keys, deleted keys, nested
   garbage, extra obstacles, generators and curriculum stages) either loads or fails with a
-  :class:`~fleet.scenario.ScenarioError` whose message is one line naming the key; never another
-  exception. The same through the YAML text path (``yaml.safe_dump``, then the real reader), and
-  an env on a small loaded scenario resets (or says in one line why no layout fits).
+  :class:`~fleet.envs.scenario.ScenarioError` whose message is one line naming the key; never
+  another exception. The same through the YAML text path (``yaml.safe_dump``, then the real
+  reader), and an env on a small loaded scenario resets (or says in one line why no layout fits).
 - **Scenario files**: the corpus of nasty files of ``tests/test_bad_input.py`` (``CASES``, the
   regression corpus of issue 14; not repeated here) with drawn byte edits: one line, bounded time.
 - **Episodes** on drawn small, valid scenarios (20-40 cells a side, a few obstacles) under drawn
@@ -50,7 +50,7 @@ from test_bad_input import CASES
 
 from fleet.envs import InspectionEnv
 from fleet.envs.inspection_env import OUTCOME_CODE
-from fleet.scenario import (
+from fleet.envs.scenario import (
     MAX_MAGNITUDE,
     Scenario,
     ScenarioError,
@@ -59,7 +59,7 @@ from fleet.scenario import (
     scenario_errors,
     scenario_from_dict,
 )
-from fleet.yaml_safe import load_yaml
+from fleet.envs.yaml_safe import load_yaml
 
 DATA = Path(__file__).resolve().parent / "data"
 _FUZZ = int(os.environ.get("FLEET_FUZZ", "0") or 0)
@@ -117,7 +117,7 @@ FIELD_NAMES, LITERALS, SCHEMA_PATHS = _schema()
 DEFAULTS = json.loads(json.dumps(Scenario.model_construct(name="defaults").model_dump()))
 #: plugin and wind-model names that are safe to resolve (nothing unknown is imported)
 PLUGIN_NAMES = ["random", "power_law", "field", "pipe_rack", "valley", "no_such_plugin",
-                "fleet.no_such_module:f", "fleet.scenario:MAX_UAVS", ":", ""]
+                "fleet.no_such_module:f", "fleet.envs.scenario:MAX_UAVS", ":", ""]
 #: the start of the problem of a file-level error (no key to name)
 FILE_LEVEL = ("a scenario must be a mapping", "not valid YAML", "not UTF-8", "the file is empty",
               "cannot read file", "nested deeper than", "more than ")

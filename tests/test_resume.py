@@ -29,7 +29,7 @@ from fleet.algorithms import NStepAccumulator, TeamNStepAccumulator
 from fleet.cli import main
 from fleet.collect import Collector
 from fleet.envs import InspectionEnv
-from fleet.scenario import load_scenario, scenario_from_dict
+from fleet.envs.scenario import load_scenario, scenario_from_dict
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"

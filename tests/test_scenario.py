@@ -10,7 +10,7 @@ import yaml
 from conftest import SCENARIO_DIR, SCENARIO_FILES, make_scenario
 
 from fleet.envs import InspectionEnv
-from fleet.scenario import Scenario, ScenarioError, load_scenario, scenario_errors
+from fleet.envs.scenario import Scenario, ScenarioError, load_scenario, scenario_errors
 
 
 # ---------------------------------------------------------------- shipped files

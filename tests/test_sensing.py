@@ -15,8 +15,8 @@ import yaml
 from conftest import SCENARIO_DIR, make_env, merged
 
 from fleet.envs import InspectionEnv, action_of
+from fleet.envs.scenario import scenario_from_dict
 from fleet.envs.sensing import NEIGHBOR_OFFSETS, OccupancySensor, neighbor_features
-from fleet.scenario import scenario_from_dict
 
 WEST, EAST = action_of((-1, 0, 0)), action_of((1, 0, 0))
 

@@ -20,8 +20,8 @@ import pytest
 import torch
 
 from fleet.cli import main
+from fleet.envs.scenario import load_scenario
 from fleet.evaluate import evaluate
-from fleet.scenario import load_scenario
 from fleet.train import Curriculum, MetricsLog, RunError, atomic_torch_save
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -334,7 +334,7 @@ def test_learns_a_trivially_easy_plant(tmp_path):
 def test_validation_picks_the_model(tmp_path: Path):
     """With validations during training, model.pt holds the Q-network that validated best
     (not simply the last weights), and summary.json says which one it is."""
-    from fleet.scenario import scenario_from_dict
+    from fleet.envs.scenario import scenario_from_dict
     from fleet.settings import resolve_settings
     from fleet.train import Trainer
 

@@ -13,9 +13,9 @@ from scipy.interpolate import RegularGridInterpolator
 
 from fleet.envs import HOVER, InspectionEnv
 from fleet.envs import wind as wnd
+from fleet.envs.plugins import resolve_wind
+from fleet.envs.scenario import ScenarioError, load_scenario
 from fleet.envs.sensing import WIND_SCALE_KMH
-from fleet.plugins import resolve_wind
-from fleet.scenario import ScenarioError, load_scenario
 
 FIELD = ROOT / "examples" / "wind" / "plant_field.npz"
 

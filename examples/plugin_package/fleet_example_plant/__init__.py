@@ -7,7 +7,7 @@
   its centre line and weaker towards its sides, growing with height; its speed is redrawn each
   episode.
 
-Both follow the protocol of :mod:`fleet.plugins`: a layout generator is
+Both follow the protocol of :mod:`fleet.envs.plugins`: a layout generator is
 ``generate(scenario, rng, **params) -> LayoutResult``; a wind model factory is
 ``factory(scenario, **params)`` returning an object with ``reset(rng) -> state`` and
 ``model(positions, t, state) -> (N, 3)`` km/h.
@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from fleet.envs import geometry as geo
-from fleet.plugins import LayoutResult
-from fleet.scenario import Scenario
+from fleet.envs.plugins import LayoutResult
+from fleet.envs.scenario import Scenario
 
 __all__ = ["Valley", "pipe_rack"]
 
