@@ -2,7 +2,8 @@
 
 Public names:
 
-- ``DQNConfig``: typed, validated learner settings (``config.py``).
+- ``DQNConfig``: the learner settings, each field defined once with its default, bounds and
+  help (``config.py``; ``fleet.settings`` validates them and the CLI offers them).
 - ``make_qnet`` / ``QNet``: ``(B, N, D) -> (B, N, A)`` Q-networks over TorchRL's
   ``MultiAgentMLP``, shared or one per UAV (``qnet.py``).
 - ``NStepAccumulator`` / ``Transitions``: collector-side n-step returns for E env copies of N UAVs

@@ -291,8 +291,9 @@ class MixerLearner(DQNLearner):
         cfg: the settings (``cfg.learner`` is not read: ``shared`` picks the agent network).
         mixer: ``"vdn"`` (sum of the live UAVs' values) or ``"qmix"`` (monotonic mix on the
             global state).
-        mixing_embed_dim: QMIX's mixing width (hyper-network outputs); ignored by VDN.
-        shared: one agent network for all UAVs (default) or one per UAV.
+        mixing_embed_dim: QMIX's mixing width (hyper-network outputs); ignored by VDN. None:
+            ``cfg.mixing_embed_dim``.
+        shared: one agent network for all UAVs or one per UAV. None: ``cfg.mixer_shared``.
         device, seed, action_mask: as ``DQNLearner`` (the mixer is seeded from ``seed + 3``).
 
     The training loop is ``DQNLearner``'s, with ``make_accumulator``'s ``TeamNStepAccumulator``
@@ -310,12 +311,14 @@ class MixerLearner(DQNLearner):
         cfg: DQNConfig,
         *,
         mixer: MixerKind = "vdn",
-        mixing_embed_dim: int = 32,
-        shared: bool = True,
+        mixing_embed_dim: int | None = None,
+        shared: bool | None = None,
         device: torch.device | str = "cpu",
         seed: int = 0,
         action_mask: ActionMask | None = None,
     ) -> None:
+        mixing_embed_dim = cfg.mixing_embed_dim if mixing_embed_dim is None else mixing_embed_dim
+        shared = cfg.mixer_shared if shared is None else shared
         if mixer not in MIXER_KINDS:
             raise ValueError(f"MixerLearner: mixer must be one of {list(MIXER_KINDS)}, "
                              f"got {mixer!r}")

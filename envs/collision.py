@@ -25,7 +25,7 @@ import math
 import fcl
 import numpy as np
 
-from .geometry import ClearanceGrid, Obstacle, fcl_object
+from .geometry import ClearanceGrid, Obstacle
 
 HALF_DIAGONAL = math.sqrt(3.0) / 2.0  # farthest a point lies from its cell's centre
 _MARGIN = 1e-4  # the filters err this much on the side of asking FCL (float32 grid rounding)
@@ -132,7 +132,7 @@ class CollisionWorld:
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._near_uav = np.array(2.0 * radius + _MARGIN)
         self._near_obstacle = np.array(radius + _MARGIN + HALF_DIAGONAL)
-        self._obstacle_objs = [fcl_object(o) for o in obstacles]
+        self._obstacle_objs = [o.fcl_object() for o in obstacles]
         self._obstacles = fcl.DynamicAABBTreeCollisionManager()
         if self._obstacle_objs:
             self._obstacles.registerObjects(self._obstacle_objs)
@@ -140,7 +140,8 @@ class CollisionWorld:
         boxes = [o.aabb() for o in obstacles]
         self._aabb_lo = np.array([b[0] for b in boxes]).reshape(-1, 3)
         self._aabb_hi = np.array([b[1] for b in boxes]).reshape(-1, 3)
-        self._is_mesh = [o.shape == "mesh" for o in obstacles]
+        # obstacles whose nearest point is FCL's only world one (BVH models: Obstacle.fcl_bvh)
+        self._own_point_only = [o.fcl_bvh for o in obstacles]
         self._capsules = [fcl.Capsule(radius, 0.0) for _ in range(n)]
         self._uav_objs = [fcl.CollisionObject(g, fcl.Transform(_PARKED + 10.0 * i))
                           for i, g in enumerate(self._capsules)]
@@ -280,8 +281,8 @@ class CollisionWorld:
                 d, result, j = found
                 dist[i] = max(d, 0.0)
                 nearest = result.nearest_points
-                if self._is_mesh[j]:  # a mesh: FCL gives the sphere's point in the sphere's
-                    nearest = nearest[:1]  # frame, use the mesh's
+                if self._own_point_only[j]:  # a BVH (mesh): FCL gives the sphere's point
+                    nearest = nearest[:1]  # in the sphere's frame, use the obstacle's
                 seen.append(i)
                 towards.append(_towards_obstacle(pos[i], nearest))
         if seen:

@@ -5,39 +5,27 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from . import allocation
+from . import allocation, outcomes
 from . import battery as bat
 from . import kinematics as kin
 from . import wind as wnd
 from .collision import CollisionWorld
 from .layout import Layout, generate_layout
 from .navigation import GeodesicField
+from .outcomes import CRASHED, EMPTY, NO_CRASH, REACHED, TIMEOUT
 from .plugins import resolve_plant
+from .rewards import StepReward
 from .scenario import Scenario, as_scenario
 from .sensing import WIND_SCALE_KMH, ObsLayout, OccupancySensor, Sensed, head_affine, observe
 
-OUTCOMES = ("reached", "crashed", "battery", "timeout")
-OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still flying
-CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds")
-CRASH_CODE = {name: i for i, name in enumerate(CRASH_KINDS) if name}  # 0 = no crash
-NO_CRASH = 0
-_REACHED, _CRASHED, _EMPTY, _TIMEOUT = (OUTCOME_CODE[k] for k in OUTCOMES)
-
-
-def outcome_name(code: int) -> str | None:
-    """``infos[agent]["outcome"]`` as a word: reached, crashed, battery, timeout (None: flying)."""
-    return OUTCOMES[code - 1] if code else None
-
-
-def crash_name(code: int) -> str | None:
-    """``infos[agent]["crash"]`` as a word: obstacle, uav, ground, out_of_bounds (None: none)."""
-    return CRASH_KINDS[code] or None
+if TYPE_CHECKING:
+    from .render import Canvas
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -46,8 +34,27 @@ def _norm(v: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class _Cache:
+    """Values that follow from an episode's :class:`_State`, kept so that a step need not work
+    them out again."""
+
+    live: list[int] = field(default_factory=list)  # indices of the UAVs still flying
+    live_rows: np.ndarray | None = None  # the same as an int array
+    live_factor: np.ndarray | None = None  # (N,) 1.0 where still flying, else 0.0
+    drift_gain: np.ndarray | None = None  # (N, 1) wind.drift_gain where flying, else 0.0
+    drift: np.ndarray | None = None  # (N, 3) wind drift of the next step (0 once finished)
+    calm: np.ndarray | None = None  # (N,) the wind's energy term of the next step
+    goal_dist: np.ndarray | None = None  # (N,) straight-line distance to the goal now
+    left: np.ndarray | None = None  # indices of the targets not yet inspected
+    targets_left: float = 1.0  # the fraction of the targets not yet inspected (common: 1)
+    reassign: bool = True  # targets.assignment matching: match again at the next sense
+    spares: bool = False  # some flying UAV has no target (allocation.SPARE): it holds position
+    inside: bool = True  # every UAV still acting is in the world (none left it this step)
+
+
+@dataclass
 class _State:
-    """The mutable state of one episode (all agents at once)."""
+    """The mutable state of one episode (all agents at once); ``cache``: what follows from it."""
 
     layout: Layout
     collisions: CollisionWorld
@@ -62,27 +69,16 @@ class _State:
     clearance: np.ndarray  # (N,)
     clearance_dir: np.ndarray  # (N, 3)
     wind_now: np.ndarray  # (N, 3) km/h at the current positions
-    outcome: np.ndarray  # (N,) int code, see OUTCOME_CODE (0 = still flying)
-    crash: np.ndarray  # (N,) int code, index into CRASH_KINDS (0 = none)
+    outcome: np.ndarray  # (N,) int code, see outcomes.OUTCOME_CODE (0 = still flying)
+    crash: np.ndarray  # (N,) int code, index into outcomes.CRASH_KINDS (0 = none)
     goal: np.ndarray  # (N, 3) each UAV's current target
     goal_index: np.ndarray  # (N,) int, index of that target
     goal_code: np.ndarray  # (N,) int: goal_index, but -1 - i for a spare i (sensing's same-target)
     occupancy: OccupancySensor
     geodesic: GeodesicField | None  # rewards.distance: geodesic
-    live: list[int] = field(default_factory=list)  # indices of the UAVs still flying
-    live_rows: np.ndarray | None = None  # the same as an int array
-    live_factor: np.ndarray | None = None  # (N,) 1.0 where still flying, else 0.0
-    drift_gain: np.ndarray | None = None  # (N, 1) wind.drift_gain where flying, else 0.0
-    drift: np.ndarray | None = None  # (N, 3) wind drift of the next step (0 once finished)
-    calm: np.ndarray | None = None  # (N,) the wind's energy term of the next step
-    goal_dist: np.ndarray | None = None  # (N,) straight-line distance to the goal now
-    left: np.ndarray | None = None  # indices of the targets not yet inspected
-    targets_left: float = 1.0  # the fraction of the targets not yet inspected (common: 1)
-    reassign: bool = True  # targets.assignment matching: match again at the next sense
-    spares: bool = False  # some flying UAV has no target (allocation.SPARE): it holds position
-    inside: bool = True  # every UAV still acting is in the world (none left it this step)
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0
+    cache: _Cache = field(default_factory=_Cache)
 
 
 class InspectionEnv(ParallelEnv):
@@ -113,7 +109,8 @@ class InspectionEnv(ParallelEnv):
     ``+ idle`` when hovering ``+ step + energy × battery used`` ``+ separation ×
     Σ_j max(0, 1 − d_j / separation_radius)`` over flying teammates; plus ``reach`` on reaching a
     target, ``crash`` on a crash, ``timeout`` at the step limit, ``battery_empty`` when the
-    battery is empty. ``team: true`` gives every acting UAV the mean of their rewards.
+    battery is empty. ``team: true`` gives every acting UAV the mean of their rewards. See
+    :mod:`fleet.envs.rewards`.
 
     **Start state** a freshly generated, certified-solvable layout each episode
     (:mod:`fleet.envs.layout`); starts and targets at cell centres with clearance.
@@ -122,13 +119,13 @@ class InspectionEnv(ParallelEnv):
     target inspected by the fleet) → terminated; *crashed* (obstacle, other UAV, ground,
     leaving the world; exact FCL geometry on the swept volume) → terminated; *battery* empty →
     terminated; *timeout* at ``episode.max_steps`` → truncated. The episode ends when every
-    UAV is done or every target is inspected. ``infos[agent]`` holds ``outcome`` (None while
-    flying), ``crash`` (obstacle / uav / ground / out_of_bounds), ``battery`` (fraction),
-    ``energy`` (used), ``clearance`` (cells), ``inspected`` (targets this UAV inspected).
-    Every info value is a number or a bool, so TorchRL's ``PettingZooWrapper`` can carry
-    them: ``outcome`` and ``crash`` are codes (0 = none; :func:`outcome_name` and
-    :func:`crash_name` give the words) and ``reached``, ``crashed``, ``battery_empty``,
-    ``timeout`` are flags.
+    UAV is done or every target is inspected (the rules: :mod:`fleet.envs.outcomes`).
+    ``infos[agent]`` holds ``outcome`` (None while flying), ``crash`` (obstacle / uav / ground /
+    out_of_bounds), ``battery`` (fraction), ``energy`` (used), ``clearance`` (cells),
+    ``inspected`` (targets this UAV inspected). Every info value is a number or a bool, so
+    TorchRL's ``PettingZooWrapper`` can carry them: ``outcome`` and ``crash`` are codes (0 =
+    none; :func:`~fleet.envs.outcome_name` and :func:`~fleet.envs.crash_name` give the words)
+    and ``reached``, ``crashed``, ``battery_empty``, ``timeout`` are flags.
 
     **Arguments** ``scenario``: a path to a YAML file or a loaded
     :class:`fleet.envs.scenario.Scenario`; ``render_mode``: None, ``"rgb_array"`` or ``"human"``;
@@ -164,7 +161,7 @@ class InspectionEnv(ParallelEnv):
         self.state_space = spaces.Box(-1.0, 1.0, (11 * n + 4 * self._state_targets + 4,),
                                       dtype=np.float32)
         self._rng = np.random.default_rng()
-        self._figure = None
+        self._canvas: Canvas | None = None  # the figure of the last frame, once rendered
 
     # ---------------------------------------------------------------- spaces
     @functools.cache  # noqa: B019 - one env, a handful of agents: the same object every call
@@ -181,17 +178,9 @@ class InspectionEnv(ParallelEnv):
 
     def _apply(self, stage: int | None, scn: Scenario) -> None:
         """Make ``scn`` the scenario being played, with its derived constants."""
-        rw = scn.rewards
-        # bonus added when a flight ends, indexed by outcome code
-        self._end_bonus = np.array([0.0, 0.0, rw.crash, rw.battery_empty, rw.timeout])
-        self._idle = np.where(np.arange(kin.N_ACTIONS) == kin.HOVER, rw.idle, 0.0)
-        # 0-d constants: faster than Python floats in ufuncs on small arrays
-        self._climb, self._progress = np.array(rw.climb_weight), np.array(rw.target_weight)
-        self._step_cost = np.array(rw.step)
-        self._reach2 = np.array(scn.targets.radius**2)
+        self._reward = StepReward(scn.rewards, scn.targets.radius)
+        self._reach2 = np.array(scn.targets.radius**2)  # 0-d: faster than a float in ufuncs
         self._matching = scn.targets.assignment == "matching"
-        self._sep_r2 = scn.rewards.separation_radius**2
-        self._sep_inv = 1.0 / scn.rewards.separation_radius
         self._moves = kin.commanded_moves(np.arange(kin.N_ACTIONS), scn.uavs.step)  # (27, 3)
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._low, self._high = np.array(scn.uavs.radius), self._bounds - scn.uavs.radius
@@ -250,35 +239,39 @@ class InspectionEnv(ParallelEnv):
     # ---------------------------------------------------------------- step
     def step(self, actions: dict[str, int]):
         st, scn = self._require_flying(), self.scenario
-        acting, live = st.alive, st.live  # both are replaced, never changed, when flights end
+        c = st.cache
+        # who acts: these are replaced, never changed, when flights end
+        acting, live, rows, factor = st.alive, c.live, c.live_rows, c.live_factor
         everyone = len(live) == len(acting)
         idx = self._action_indices(actions, live)
         old, goal, goal_index = st.pos, st.goal, st.goal_index
-        used = self._energy(idx, st.wind_now, st.calm)
+        used = self._energy(idx, st.wind_now, c.calm)
         if not everyone:
-            used = used * st.live_factor  # 0 for finished UAVs
-        new = kin.move(old, self._moves.take(idx, axis=0), st.drift)  # finished: no drift
+            used = used * factor  # 0 for finished UAVs
+        new = kin.move(old, self._moves.take(idx, axis=0), c.drift)  # finished: no drift
         st.battery, empty = bat.drain(st.battery, used)
         st.energy = st.energy + used
         st.pos = new
         st.last_offsets = kin.ACTION_OFFSETS.take(idx, axis=0)  # finished: never observed again
         st.t += 1
-        crash = self._crashes(old, new, acting)
+        crash, c.inside = outcomes.crashes(old, new, acting, everyone, self._low, self._high,
+                                           st.collisions, scn.uavs.mutual_collisions)
         target_d2 = self._target_d2(new)
-        reward = self._shaping(old, new, goal, goal_index, idx, acting, used, target_d2)
+        d_old, d_new, d_start = self._goal_distances(old, new, goal, goal_index, target_d2)
+        crowding = self._reward.crowding(new, rows)
         flying = acting if crash is None else acting & (crash == NO_CRASH)
-        inspected = self._arrivals(flying, target_d2, reward, everyone and crash is None)
-        if crash is not None or inspected or empty.any() or st.t >= scn.episode.max_steps:
-            if crash is None:
-                crash = np.zeros(len(acting), dtype=np.int64)
-            ended = self._episode_ends(acting, crash, empty)
-            reward += self._end_bonus[st.outcome * ended]
-        if scn.rewards.team and live:
-            reward = np.where(acting, reward[acting].mean(), 0.0)
+        paid = self._arrivals(flying, target_d2, everyone and crash is None)
+        ends = None  # the outcome codes of the flights that end now
+        if crash is not None or paid is not None or empty.any() or st.t >= scn.episode.max_steps:
+            ends = st.outcome * self._flights_end(acting, crash, empty)
+        reward = self._reward(
+            d_old=d_old, d_new=d_new, z=new[:, 2], z_goal=goal[:, 2], actions=idx, used=used,
+            acting=acting, d_start=d_start, crowding=crowding,
+            live_factor=None if everyone else factor, paid=paid or (), ends=ends)
         self._plant.wind.step(st.wind, self._rng)
-        rows = new.tolist()
+        points = new.tolist()
         for i in live:
-            st.paths[i].append(rows[i])
+            st.paths[i].append(points[i])
         self._sense(target_d2)
         return self._pack(live, reward)
 
@@ -306,7 +299,7 @@ class InspectionEnv(ParallelEnv):
 
     def _require_flying(self) -> _State:
         st = self._require_state()
-        if not st.live:
+        if not st.cache.live:
             raise RuntimeError("the episode is over (every flight has ended): call reset()")
         return st
 
@@ -314,30 +307,6 @@ class InspectionEnv(ParallelEnv):
     def _st(self) -> _State:
         """The episode's state, inside a step or a reset (where it always exists)."""
         return self._state  # type: ignore[return-value]
-
-    def _crashes(self, old: np.ndarray, new: np.ndarray,
-                 acting: np.ndarray) -> np.ndarray | None:
-        """(N,) crash code per UAV (index into CRASH_KINDS; NO_CRASH = none), or None when no
-        UAV crashed."""
-        st, scn = self._st, self.scenario
-        kind = None
-        outside = (new < self._low) | (new > self._high)
-        if len(st.live) < len(new):  # finished UAVs stay where they ended, maybe outside
-            outside = outside & acting[:, None]
-        st.inside = not outside.any()  # one reduction on the common path
-        if not st.inside:
-            kind = np.zeros(len(new), dtype=np.int64)
-            kind[outside.any(axis=1)] = CRASH_CODE["out_of_bounds"]
-            kind[acting & (new[:, 2] < self._low)] = CRASH_CODE["ground"]
-        world = st.collisions
-        if not world.sweep(old, new, acting, inside=st.inside):
-            return kind  # nothing can touch: only the world's bounds can have ended a flight
-        if kind is None:
-            kind = np.zeros(len(new), dtype=np.int64)
-        if scn.uavs.mutual_collisions and len(new) > 1:
-            kind[acting & (kind == NO_CRASH) & world.hits_uavs()] = CRASH_CODE["uav"]
-        kind[acting & (kind == NO_CRASH) & world.hits_obstacles()] = CRASH_CODE["obstacle"]
-        return kind if kind.any() else None
 
     def _target_d2(self, points: np.ndarray) -> np.ndarray:
         """(N, K) squared distances from ``points`` (N, 3) to the episode's targets."""
@@ -350,147 +319,111 @@ class InspectionEnv(ParallelEnv):
         field = self._st.geodesic
         if field is None:
             return _norm(goal - points)
-        if self._st.spares:  # a spare's goal is its hold point, not a target: straight line
+        if self._st.cache.spares:  # a spare's goal is its hold point, not a target: straight line
             out, aimed = _norm(goal - points), goal_index != allocation.SPARE
             out[aimed] = field(points[aimed], goal_index[aimed])
             return out
         return field(points, goal_index)  # unit-cell moves: cells, like the straight line
 
-    def _shaping(self, old, new, goal, goal_index, idx, acting, used,
-                 target_d2) -> np.ndarray:
-        """Per-step reward (N,): climb term + progress towards the goal + idle penalty + time
-        and energy costs."""
-        st, rw = self._st, self.scenario.rewards
+    def _goal_distances(
+        self, old: np.ndarray, new: np.ndarray, goal: np.ndarray, goal_index: np.ndarray,
+        target_d2: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(N,) distances to the goal before and after the step, and from the start (None
+        without ``proximity_scaling``), as ``rewards.distance`` measures them; ``target_d2``
+        (N, K): squared distances from ``new`` to the targets."""
+        st = self._st
         if st.geodesic is None:  # straight line: |goal - old| is known from the last sense
-            d_old = st.goal_dist
-            d_new = (_norm(goal - new) if st.spares
+            d_old = st.cache.goal_dist
+            d_new = (_norm(goal - new) if st.cache.spares
                      else np.sqrt(target_d2[self._all_rows, goal_index]))
         else:
             d_old = self._distances(old, goal, goal_index)
             d_new = self._distances(new, goal, goal_index)
-        progress = self._progress * (d_old - d_new)
-        if rw.proximity_scaling:
-            d0 = self._distances(st.layout.starts, goal, goal_index)
-            radius = self.scenario.targets.radius
-            progress *= np.minimum(d0 / np.maximum(d_new, radius), rw.proximity_cap)
-        climb = self._climb * np.abs(new[:, 2] - goal[:, 2])
-        reward = climb + progress + self._step_cost + self._idle[idx]
-        if rw.energy:
-            reward += rw.energy * used
-        if rw.separation and len(st.live) > 1:
-            reward += rw.separation * self._crowding(new, acting)
-        if len(st.live) < len(acting):
-            reward = reward * st.live_factor  # 0 for finished UAVs
-        return reward
+        d_start = None
+        if self.scenario.rewards.proximity_scaling:
+            d_start = self._distances(st.layout.starts, goal, goal_index)
+        return d_old, d_new, d_start
 
-    def _crowding(self, pos: np.ndarray, acting: np.ndarray) -> np.ndarray:
-        """(N,) ``Σ_j max(0, 1 − d_ij / separation_radius)`` over the other acting UAVs j (0 for
-        UAVs not acting); few numpy calls when no two UAVs are that close."""
-        rows = self._st.live_rows
-        out = np.zeros(len(pos))
-        p = pos.take(rows, axis=0)
-        diff = p[:, None, :] - p[None, :, :]
-        d2 = np.einsum("ijc,ijc->ij", diff, diff)
-        i, j = (d2 < self._sep_r2).nonzero()
-        if len(i) == len(rows):  # each UAV is only close to itself
-            return out
-        near = 1.0 - np.sqrt(d2[i, j]) * self._sep_inv  # itself: d = 0, near = 1
-        out[rows] = np.bincount(i, weights=near, minlength=len(rows)) - 1.0
-        return out
+    def _arrivals(self, flying: np.ndarray, target_d2: np.ndarray,
+                  all_fly: bool) -> list[int] | None:
+        """:func:`fleet.envs.outcomes.arrivals` on the episode (who is paid for each target
+        reached; None: no flying UAV is within reach of any); in ``shared`` mode the caches of
+        the targets left are renewed."""
+        st = self._st
+        common = self.scenario.targets.mode == "common"
+        paid = outcomes.arrivals(target_d2, self._reach2, flying, all_fly, common,
+                                 st.inspected, st.inspected_by, st.outcome)
+        if paid is not None and not common:
+            c = st.cache
+            c.left = None  # recomputed at the next sense
+            c.reassign = True
+            c.targets_left = 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)
+        return paid
 
-    def _arrivals(self, flying: np.ndarray, dist2: np.ndarray, reward: np.ndarray,
-                  all_fly: bool) -> bool:
-        """Mark the targets within reach of the ``flying`` UAVs as reached, add their bonus to
-        ``reward`` (N,); ``dist2`` (N, K): squared distances to every target; ``all_fly``:
-        every UAV is flying. Whether any UAV reached a target."""
+    def _flights_end(self, acting: np.ndarray, crash: np.ndarray | None,
+                     empty: np.ndarray) -> np.ndarray:
+        """:func:`fleet.envs.outcomes.flights_end` on the episode: (N,) bool of the UAVs whose
+        flight ended this step; who flies is updated."""
         st, scn = self._st, self.scenario
-        within = dist2 <= self._reach2
-        if not all_fly:
-            within &= flying[:, None]
-        if not within.any():
-            return False
-        if scn.targets.mode == "common":
-            hit = within[:, 0]
-            reward[hit] += scn.rewards.reach
-            st.inspected_by[hit] += 1
-            st.inspected[0] = True
-            st.outcome[hit] = OUTCOME_CODE["reached"]
-            return True
-        d2 = np.where(flying[:, None], dist2, np.inf)
-        for k in (~st.inspected & within.any(axis=0)).nonzero()[0].tolist():
-            i = int(d2[:, k].argmin())  # the nearest UAV gets it first
-            st.inspected[k] = True
-            st.inspected_by[i] += 1
-            reward[i] += scn.rewards.reach
-        st.left = None  # recomputed at the next sense
-        st.reassign = True
-        st.targets_left = 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)
-        return True
-
-    def _episode_ends(self, acting, crash, empty) -> np.ndarray:
-        """Set outcomes of UAVs whose flight ended this step; (N,) bool of those UAVs."""
-        st, scn = self._st, self.scenario
-        out = st.outcome
-        open_ = acting & (out == 0)
-        out[open_ & (crash != NO_CRASH)] = OUTCOME_CODE["crashed"]
-        st.crash[open_] = crash[open_]
-        if scn.targets.mode == "shared" and st.inspected.all():
-            out[acting & (out == 0)] = OUTCOME_CODE["reached"]
-        out[acting & (out == 0) & empty] = OUTCOME_CODE["battery"]
-        if st.t >= scn.episode.max_steps:
-            out[acting & (out == 0)] = OUTCOME_CODE["timeout"]
-        ended = acting & (out != 0)
+        if crash is None:
+            crash = np.zeros(len(acting), dtype=np.int64)
+        all_inspected = scn.targets.mode == "shared" and st.inspected.all()
+        ended = outcomes.flights_end(st.outcome, st.crash, acting, crash, empty, all_inspected,
+                                     st.t >= scn.episode.max_steps)
         st.alive = acting & ~ended
         self._set_live(st)
-        if not st.reassign and (st.goal_index[ended] != allocation.SPARE).any():
-            st.reassign = True  # a point is free again (a spare's end frees none)
+        if not st.cache.reassign and (st.goal_index[ended] != allocation.SPARE).any():
+            st.cache.reassign = True  # a point is free again (a spare's end frees none)
         return ended
 
     def _set_live(self, st: _State) -> None:
         """Who still flies, in the forms the step uses (``st.alive`` is set)."""
-        st.live_rows = st.alive.nonzero()[0]
-        st.live = st.live_rows.tolist()
-        st.live_factor = st.alive.astype(float)
-        st.drift_gain = self._drift_gain * st.live_factor[:, None]
+        c = st.cache
+        c.live_rows = st.alive.nonzero()[0]
+        c.live = c.live_rows.tolist()
+        c.live_factor = st.alive.astype(float)
+        c.drift_gain = self._drift_gain * c.live_factor[:, None]
 
     # ---------------------------------------------------------------- sensing
     def _sense(self, target_d2: np.ndarray | None = None) -> None:
         """Wind, clearance and current goal at the new positions (used by obs and next step);
         ``target_d2``: squared distances (N, K) to the targets there, when already known."""
         st, scn = self._st, self.scenario
+        c = st.cache
         st.wind_now = wind = self._plant.wind(st.pos, st.t, st.wind)
-        st.drift = wnd.drift(wind, st.drift_gain)  # 0 once finished
-        st.calm = self._energy.calm(wind)
+        c.drift = wnd.drift(wind, c.drift_gain)  # 0 once finished
+        c.calm = self._energy.calm(wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
-            st.pos, st.alive, scn.sensing.clearance_range, live=st.live)
+            st.pos, st.alive, scn.sensing.clearance_range, live=c.live)
         if target_d2 is None:
             target_d2 = self._target_d2(st.pos)
         self._choose_targets(target_d2)
-        st.goal_dist = (_norm(st.goal - st.pos) if st.spares
-                        else np.sqrt(target_d2[self._all_rows, st.goal_index]))
+        c.goal_dist = (_norm(st.goal - st.pos) if c.spares
+                       else np.sqrt(target_d2[self._all_rows, st.goal_index]))
 
     def _choose_targets(self, target_d2: np.ndarray) -> None:
         """Set each UAV's current target (``goal``, ``goal_index``) by ``targets.assignment``
         among those not yet inspected; ``target_d2`` (N, K): squared distances to the targets."""
         st = self._st
-        targets = st.layout.targets
+        c, targets = st.cache, st.layout.targets
         if len(targets) == 1:
             if st.t == 0:
                 st.goal = np.repeat(targets, len(st.pos), axis=0)
             return
-        if st.left is None:
+        if c.left is None:
             left = (~st.inspected).nonzero()[0]
-            st.left = left if len(left) else np.arange(len(targets))
+            c.left = left if len(left) else np.arange(len(targets))
         if not self._matching:
-            st.goal_index = st.goal_code = allocation.nearest(target_d2, st.left)
-        elif st.reassign:
+            st.goal_index = st.goal_code = allocation.nearest(target_d2, c.left)
+        elif c.reassign:
             before = st.goal_index
-            st.goal_index = allocation.matching(target_d2, st.left, st.alive, before)
-            st.reassign = False
+            st.goal_index = allocation.matching(target_d2, c.left, st.alive, before)
+            c.reassign = False
             spare = st.goal_index == allocation.SPARE
-            st.spares = bool(spare.any())
+            c.spares = bool(spare.any())
             st.goal_code = st.goal_index
-            if st.spares:  # a spare holds: where it is, or where it already held
+            if c.spares:  # a spare holds: where it is, or where it already held
                 st.goal_code = np.where(spare, -1 - self._all_rows, st.goal_index)
                 held = spare & (before == allocation.SPARE)
                 goal = targets.take(np.maximum(st.goal_index, 0), axis=0)
@@ -505,18 +438,19 @@ class InspectionEnv(ParallelEnv):
     def _observations(self, rows: list[int] | None = None) -> np.ndarray:
         """Observations (len(rows), D) of the UAVs ``rows`` (default: all, in order)."""
         st, scn = self._st, self.scenario
+        c = st.cache
         everyone = rows is None or len(rows) == len(st.pos)
         delta = st.goal - st.pos
         # the raw values of the slices position … clearance_direction, every UAV at once
-        head = np.concatenate((st.pos, st.last_offsets, delta, delta, st.goal_dist[:, None],
+        head = np.concatenate((st.pos, st.last_offsets, delta, delta, c.goal_dist[:, None],
                                st.battery[:, None], st.wind_now, st.clearance[:, None],
                                st.clearance_dir), axis=1)
         at = self._all_rows if everyone else np.asarray(rows)
         sensed = Sensed(
             head=head if everyone else head.take(at, axis=0),
-            positions=st.pos if everyone else st.pos.take(at, axis=0), inside=st.inside,
+            positions=st.pos if everyone else st.pos.take(at, axis=0), inside=c.inside,
             # common mode: the one target stays to be reached by every UAV still flying
-            targets_left=st.targets_left,
+            targets_left=c.targets_left,
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
             fleet=st.pos, fleet_alive=st.alive, fleet_moves=st.last_offsets,
             fleet_goals=st.goal_code,
@@ -530,7 +464,7 @@ class InspectionEnv(ParallelEnv):
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
-        reached, crashed, empty, timeout = _REACHED, _CRASHED, _EMPTY, _TIMEOUT
+        reached, crashed, empty, timeout = REACHED, CRASHED, EMPTY, TIMEOUT
         return {
             self.possible_agents[i]: {
                 "outcome": outcome[i], "crash": crash[i],
@@ -548,15 +482,17 @@ class InspectionEnv(ParallelEnv):
         names = self.possible_agents
         rew, out = reward.tolist(), st.outcome.tolist()
         keys = [names[i] for i in rows]
+        terminated, truncated = outcomes.terminated, outcomes.truncated
         result = (
             dict(zip(keys, obs, strict=True)),
             {a: rew[i] for a, i in zip(keys, rows, strict=True)},
-            {a: out[i] != 0 and out[i] != _TIMEOUT for a, i in zip(keys, rows, strict=True)},
-            {a: out[i] == _TIMEOUT for a, i in zip(keys, rows, strict=True)},
+            {a: terminated(out[i]) for a, i in zip(keys, rows, strict=True)},
+            {a: truncated(out[i]) for a, i in zip(keys, rows, strict=True)},
             self._infos(rows),
         )
-        if len(self.agents) != len(st.live):
-            self.agents = [names[i] for i in st.live]
+        live = st.cache.live
+        if len(self.agents) != len(live):
+            self.agents = [names[i] for i in live]
         return result
 
     # ---------------------------------------------------------------- views
@@ -654,13 +590,12 @@ class InspectionEnv(ParallelEnv):
     def render(self):
         if self.render_mode is None:
             return None
-        from .render import render_env
+        from .render import Canvas, render_env
 
-        return render_env(self, self.render_mode)
+        if self._canvas is None:
+            self._canvas = Canvas()
+        return render_env(self, self.render_mode, self._canvas)
 
     def close(self) -> None:
-        if self._figure is not None:
-            import matplotlib.pyplot as plt
-
-            plt.close(self._figure)
-            self._figure = None
+        if self._canvas is not None:
+            self._canvas.close()

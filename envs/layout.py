@@ -65,19 +65,8 @@ def _xy(rng: np.random.Generator, region) -> np.ndarray:
 
 
 def fixed_obstacles(scn: Scenario) -> list[Obstacle]:
-    out = []
-    for spec in scn.obstacles.fixed:
-        if spec.shape == "box":
-            out.append(geo.box(spec.center, spec.size, spec.yaw))
-        elif spec.shape == "cylinder":
-            out.append(geo.cylinder_from_base(spec.base, spec.radius, spec.height, kind="tower"))
-        elif spec.shape == "capsule":
-            out.append(geo.capsule(spec.start, spec.end, spec.radius))
-        elif spec.shape == "mesh":
-            out.append(geo.mesh(spec.file, spec.position, spec.scale, spec.yaw, kind=spec.kind))
-        else:
-            out.append(geo.sphere(spec.center, spec.radius))
-    return out
+    """The obstacles of ``obstacles.fixed`` (each built by its shape class)."""
+    return [geo.obstacle_from_spec(spec) for spec in scn.obstacles.fixed]
 
 
 def random_layout(scn: Scenario, rng: np.random.Generator) -> LayoutResult:

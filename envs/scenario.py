@@ -28,8 +28,9 @@ import math
 import numbers
 import reprlib
 from collections.abc import Iterator
+from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import (
@@ -236,6 +237,10 @@ class MeshSpec(_Strict):
 ObstacleSpec = Annotated[
     BoxSpec | CylinderSpec | CapsuleSpec | SphereSpec | MeshSpec, Field(discriminator="shape")
 ]
+#: the ``shape:`` names of :data:`ObstacleSpec`, each that of a shape class
+#: (:data:`fleet.envs.shapes.SHAPES`, which builds the obstacle from its spec)
+SHAPE_NAMES: tuple[str, ...] = tuple(get_args(spec.model_fields["shape"].annotation)[0]
+                                     for spec in get_args(get_args(ObstacleSpec)[0]))
 
 
 class Region2D(_Strict):
@@ -535,7 +540,7 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- loading
-_TAGS = ("box", "cylinder", "capsule", "sphere", "mesh", "buildings", "chimneys", "power_lines")
+_TAGS = (*SHAPE_NAMES, "buildings", "chimneys", "power_lines")
 
 
 def _format_loc(loc: tuple[Any, ...]) -> str:
@@ -642,9 +647,42 @@ def _stage_errors(scn: Scenario, i: int) -> list[ScenarioError]:
     return errors
 
 
+#: the package whose data are the shipped scenarios (the repository's ``scenarios/`` folder)
+SCENARIO_PACKAGE = "fleet.scenarios"
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """The shipped scenario files by name (the file's stem), sorted by name: the ``*.yaml``
+    package data of :data:`SCENARIO_PACKAGE`, found with :mod:`importlib.resources` (from a
+    wheel too; the package is installed unpacked, as pip does)."""
+    files = [f for f in resources.files(SCENARIO_PACKAGE).iterdir()
+             if f.name.endswith(".yaml") and f.is_file()]
+    return {f.name.removesuffix(".yaml"): Path(str(f))
+            for f in sorted(files, key=lambda f: f.name)}
+
+
+def scenario_path(scenario: str | Path) -> str | Path:
+    """The file a scenario argument names (``fleet train SCENARIO``, :func:`load_scenario`,
+    ``fleet.envs.make``): a file that exists wins, as given; otherwise a bare name (no folder,
+    ``.yaml`` optional) is a shipped scenario (:func:`shipped_scenarios`), and an unknown one
+    is a one-line :class:`ScenarioError` listing the shipped names. Any other path is returned
+    as given (reading it says what is wrong)."""
+    text = str(scenario)
+    if Path(scenario).is_file() or text in ("", "..") or Path(text).name != text:
+        return scenario
+    shipped = shipped_scenarios()
+    name = text.removesuffix(".yaml")
+    if name not in shipped:
+        raise ScenarioError(text, "", "no such file, and no shipped scenario of that name "
+                                      f"(shipped: {', '.join(shipped)})")
+    return shipped[name]
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file; any problem is a one-line :class:`ScenarioError`,
-    the first of :func:`scenario_errors` (``fleet scenarios validate`` prints all of them)."""
+    """Read and validate a scenario YAML file, or a shipped scenario by name (see
+    :func:`scenario_path`); any problem is a one-line :class:`ScenarioError`, the first of
+    :func:`scenario_errors` (``fleet scenarios validate`` prints all of them)."""
+    path = scenario_path(path)
     data = read_scenario_file(path)
     errors = scenario_errors(data, source=str(path))
     if errors:
@@ -769,7 +807,7 @@ def _farthest(lo_a: Vec3, hi_a: Vec3, lo_b: Vec3, hi_b: Vec3) -> float:
 
 def _mesh_errors(scn: Scenario) -> Iterator[ScenarioError]:
     """Every mesh must load (trimesh installed, a readable file with triangles)."""
-    meshes = [(i, o) for i, o in enumerate(scn.obstacles.fixed) if o.shape == "mesh"]
+    meshes = [(i, o) for i, o in enumerate(scn.obstacles.fixed) if isinstance(o, MeshSpec)]
     if not meshes:
         return
     from .geometry import MeshError, load_mesh

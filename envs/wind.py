@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .scenario import Scenario, Wind
+from .scenario import Scenario
 
 _Z_MIN = 0.5  # the profile is held constant below half a cell
 _Z_MIN_0D = np.array(_Z_MIN)
@@ -40,41 +40,6 @@ class WindState:
     base: np.ndarray
     gust: np.ndarray
     model: Any = None
-
-
-def reset_wind(params: Wind, rng: np.random.Generator) -> WindState:
-    speed = max(params.speed_kmh + params.speed_jitter_kmh * rng.standard_normal(), 0.0)
-    if params.direction_deg is None:
-        theta = rng.uniform(0.0, 2 * np.pi)
-    else:
-        theta = np.radians(params.direction_deg)
-    base = np.array([np.cos(theta) * speed, np.sin(theta) * speed, params.vertical_kmh])
-    gust = np.zeros(3)
-    if params.gusts.sigma_kmh > 0:
-        gust[:2] = rng.normal(0.0, params.gusts.sigma_kmh, 2)  # start in the stationary law
-    return WindState(base=base, gust=gust)
-
-
-def step_gust(state: WindState, params: Wind, rng: np.random.Generator) -> None:
-    """Advance the OU gust by one step (exact discretisation), in place."""
-    sigma = params.gusts.sigma_kmh
-    if sigma <= 0:
-        return
-    decay = np.exp(-1.0 / params.gusts.tau_steps)
-    noise = rng.standard_normal(2) * sigma * np.sqrt(1.0 - decay**2)
-    gust = state.gust[:2]  # a view: updated in place
-    gust *= decay
-    gust += noise
-
-
-def wind_at(positions: np.ndarray, state: WindState, params: Wind) -> np.ndarray:
-    """Wind vectors (N, 3) in km/h at ``positions`` (N, 3)."""
-    z = np.maximum(positions[:, 2], _Z_MIN)
-    profile = (z / params.reference_height) ** params.shear_exponent
-    out = np.empty_like(positions)
-    out[:, :2] = profile[:, None] * state.base[:2] + state.gust[:2]
-    out[:, 2] = state.base[2] + state.gust[2]
-    return out
 
 
 def drift(wind_kmh: np.ndarray, gain: float | np.ndarray) -> np.ndarray:
@@ -94,7 +59,7 @@ class PowerLawWind:
         self._split: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
-        """The episode's base vector (3,) km/h (the same draws as :func:`reset_wind`)."""
+        """The episode's base vector (3,) km/h."""
         p = self.params
         speed = max(p.speed_kmh + p.speed_jitter_kmh * rng.standard_normal(), 0.0)
         theta = (
@@ -244,7 +209,7 @@ class GustyWind:
         self.model = model
         self.params = scenario.wind
         gusts = self.params.gusts
-        decay = np.exp(-1.0 / gusts.tau_steps)  # as step_gust, computed once
+        decay = np.exp(-1.0 / gusts.tau_steps)  # the OU process's, computed once
         self._decay, self._noise = np.array(decay), np.array(np.sqrt(1.0 - decay**2))
         self._sigma = np.array(gusts.sigma_kmh)
         bx, by, _ = scenario.world.bounds
@@ -263,7 +228,7 @@ class GustyWind:
         return WindState(base=base, gust=gust, model=inner)
 
     def step(self, state: WindState, rng: np.random.Generator) -> None:
-        """:func:`step_gust`, with its constants computed once."""
+        """Advance the OU gust by one step (exact discretisation), in place of ``state``."""
         if self.params.gusts.sigma_kmh <= 0:
             return
         noise = rng.standard_normal(2) * self._sigma * self._noise

@@ -8,7 +8,6 @@ with the step, each UAV's battery and the wind at the fleet. Headless (matplotli
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,11 +18,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fleet.envs import InspectionEnv, outcome_name
+from fleet.collect import Collector, EpisodeRecord, Policy
+from fleet.envs import InspectionEnv
 from fleet.envs.render import UAV_COLORS, draw_scene
 from fleet.envs.scenario import Scenario
 from fleet.envs.sensing import WIND_SCALE_KMH
-from fleet.train import RunError
+from fleet.errors import RunError
 
 
 @dataclass
@@ -45,16 +45,39 @@ class Flight:
         return len(self.positions) - 1
 
 
-def fly(policy: Callable[[np.ndarray], np.ndarray], scenario: Scenario, seed: int) -> Flight:
-    """Fly one greedy episode of ``scenario`` reset with ``seed`` and record every step."""
-    env = InspectionEnv(scenario)
-    obs, infos = env.reset(seed=seed)
-    agents = env.possible_agents
-    wind_slice = env.obs_layout.slices["wind"]
-    x = np.stack([obs[a] for a in agents]).astype(np.float32)
-    flight = Flight(seed=seed, scene=env.scene())
+def fly(policy: Policy, scenario: Scenario, seed: int) -> Flight:
+    """Fly one greedy episode of ``scenario`` reset with ``seed`` (the rollout of
+    :class:`fleet.collect.Collector`, one copy) and record every step."""
+    frames = _Frames(seed)
+    Collector.for_episodes(scenario, [seed], 1, watcher=frames).play(policy)
+    return frames.flight
 
-    def record(infos: dict[str, dict[str, Any]], x: np.ndarray, alive: np.ndarray) -> None:
+
+@dataclass
+class _Frames:
+    """The :class:`fleet.collect.Watcher` of :func:`fly`: one :class:`Flight` frame after the
+    reset and after each step."""
+
+    seed: int
+    flight: Flight = field(init=False)
+
+    def started(self, e: int, k: int, env: InspectionEnv, obs: np.ndarray,
+                infos: dict[str, dict]) -> None:
+        self.flight = Flight(seed=self.seed, scene=env.scene())
+        self._add(env, obs, infos, np.ones(len(env.possible_agents), dtype=bool))
+
+    def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: np.ndarray,
+                infos: dict[str, dict]) -> None:
+        self._add(env, obs, infos, np.array([a in env.agents for a in env.possible_agents]))
+
+    def ended(self, e: int, env: InspectionEnv, record: EpisodeRecord) -> None:
+        self.flight.outcomes = list(record.outcomes)
+
+    def _add(self, env: InspectionEnv, obs: np.ndarray, infos: dict[str, dict[str, Any]],
+             alive: np.ndarray) -> None:
+        """One frame: ``obs`` the UAVs' observation rows (finished ones: their last), ``infos``
+        those of the UAVs that just reset or acted (the others keep their last battery)."""
+        flight, agents = self.flight, env.possible_agents
         flight.positions.append(env.positions)
         flight.alive.append(alive.copy())
         last = flight.battery[-1] if flight.battery else np.ones(len(agents))
@@ -62,20 +85,9 @@ def fly(policy: Callable[[np.ndarray], np.ndarray], scenario: Scenario, seed: in
             np.array([infos[a]["battery"] if a in infos else last[i] for i, a in enumerate(agents)])
         )
         who = int(np.argmax(alive)) if alive.any() else 0
-        flight.wind.append(x[who, wind_slice] * WIND_SCALE_KMH)
+        flight.wind.append(obs[who, env.obs_layout.slices["wind"]] * WIND_SCALE_KMH)
         flight.inspected.append(env.inspected)
         flight.assigned.append(env.assignment)
-
-    record(infos, x, np.ones(len(agents), dtype=bool))
-    while env.agents:
-        acts = policy(x[None])[0]
-        live = list(env.agents)
-        obs, _, _, _, infos = env.step({a: int(acts[agents.index(a)]) for a in live})
-        for a in live:
-            x[agents.index(a)] = obs[a]
-        record(infos, x, np.array([a in env.agents for a in agents]))
-    flight.outcomes = [outcome_name(env.agent_info(a)["outcome"]) or "timeout" for a in agents]
-    return flight
 
 
 _TODO, _DONE = "#ffbf00", "#999999"  # a target's colour before and after its inspection

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
-from collections.abc import Sequence
+import types
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import get_args
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel
+from pydantic.fields import FieldInfo
 
 from fleet.algorithms.config import LearnerKind  # no torch: the names only
-from fleet.envs.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario
+from fleet.envs.scenario import Scenario, ScenarioError, load_scenario
+from fleet.settings import TrainSettings, out_of_bounds, setting_problem
 
 EXIT_USAGE = 2
 
@@ -24,28 +30,127 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def int_at_least(minimum: int, maximum: int | None = None):
+def _whole_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
     """An argparse ``type``: a whole number >= ``minimum`` (and <= ``maximum``), else a
     one-line usage error."""
 
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
-        if maximum is not None and value > maximum:
-            raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {value}")
+        value = _whole_number(text)
+        problem = out_of_bounds(value, minimum, maximum)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
         return value
 
     return parse
 
 
+# ---------------------------------------------------------------------- options from settings
+def _base(annotation: Any) -> Any:
+    """The type under ``X | None`` and ``Annotated[X, ...]``."""
+    if get_origin(annotation) in (Union, types.UnionType):
+        (annotation,) = [a for a in get_args(annotation) if a is not type(None)]
+    return get_args(annotation)[0] if get_origin(annotation) is Annotated else annotation
+
+
+def _is_switch(info: FieldInfo) -> bool:
+    return _base(info.annotation) is bool
+
+
+def option_name(model: type[BaseModel], name: str, rename: Mapping[str, str] | None = None) -> str:
+    """The option that sets the field ``name`` of ``model``: ``--n-envs`` for ``n_envs``,
+    ``--no-curriculum`` for a switch that is on by default, or ``rename[name]``."""
+    if rename and name in rename:
+        return rename[name]
+    info, dashed = model.model_fields[name], name.replace("_", "-")
+    return f"--no-{dashed}" if _is_switch(info) and info.default else f"--{dashed}"
+
+
+def setting_type(model: type[BaseModel], name: str) -> Callable[[str], Any]:
+    """An argparse ``type``: the text as the field ``name`` of ``model``, checked by that field;
+    a bad value is a one-line usage error worded as the same value's in a scenario file."""
+    base = _base(model.model_fields[name].annotation)
+    convert = {int: _whole_number, float: _number}.get(base, str)
+
+    def parse(text: str) -> Any:
+        value = convert(text)
+        problem = setting_problem(model, name, value)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
+        return value
+
+    return parse
+
+
+def _summary(info: FieldInfo) -> str:
+    """The first paragraph of a field's description, as plain text for argparse."""
+    text = (info.description or "").split("\n\n")[0].replace("``", "")
+    return re.sub(r"\s+", " ", text).strip().replace("%", "%%")
+
+
+def _shown(value: Any) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _help(info: FieldInfo, key: str | None) -> str:
+    """The help of an option: the field's summary, what giving the option does to a switch, and
+    the default: ``key``'s value in the scenario, else the field's, where ``key`` is given."""
+    default = _shown(info.default) if info.default is not None else None
+    if key:
+        default = f"the scenario's {key}" + (f", else {default}" if default else "")
+    off = " This option turns it off." if _is_switch(info) and info.default else ""
+    return f"{_summary(info)}{off}" + (f" (default: {default})" if default else "")
+
+
+def add_setting_options(parser: argparse.ArgumentParser, model: type[BaseModel],
+                        names: Sequence[str], *, scenario_key: str | None = None,
+                        rename: Mapping[str, str] | None = None) -> None:
+    """Add to ``parser`` an option per field of ``model`` in ``names`` (see
+    :func:`option_name`): type, choices, check, default and help all from the field.
+
+    With ``scenario_key`` (``"training"``), an option not given is None, so the scenario's
+    ``training:`` value (else the field's default) stands; without it, the field's default.
+    A renamed option stores at its own name (``--eval-episodes``: ``eval_episodes``)."""
+    for name in names:
+        info, option = model.model_fields[name], option_name(model, name, rename)
+        renamed = rename is not None and name in rename
+        kwargs: dict[str, Any] = {
+            "dest": option.removeprefix("--").replace("-", "_") if renamed else name,
+            "default": None if scenario_key else info.default,
+            "help": _help(info, f"{scenario_key}.{name}" if scenario_key else None),
+        }
+        if _is_switch(info):
+            parser.add_argument(option, action="store_false" if info.default else "store_true",
+                                **kwargs)
+            continue
+        base = _base(info.annotation)
+        choices = get_args(base) if get_origin(base) is Literal else None
+        parser.add_argument(option, type=setting_type(model, name), choices=choices, **kwargs)
+
+
+# ---------------------------------------------------------------------- fleet train
 positive_int = int_at_least(1)
-seed_int = int_at_least(0, MAX_SEED)
+seed_int = setting_type(TrainSettings, "seed")
 #: every learner, in the order of ``LearnerKind``
 LEARNERS: tuple[str, ...] = get_args(LearnerKind)
+#: the settings that ``fleet train`` options set (fields of ``TrainSettings``)
+TRAIN_OPTIONS = ("learner", "seed", "steps", "episodes", "n_envs", "device", "eval_episodes",
+                 "curriculum")
+#: those a resumed run keeps as it began (a budget, the device and the evaluation may change)
+FIXED_ON_RESUME = ("learner", "seed", "n_envs", "curriculum")
 
 
 def _add_train(sub) -> None:
@@ -55,26 +160,11 @@ def _add_train(sub) -> None:
                     "on SCENARIO. Settings come from the scenario's training: section; "
                     "options given here win.")
     p.add_argument("scenario", nargs="?", help="scenario YAML file (not needed with --resume)")
-    p.add_argument("--learner", choices=LEARNERS,
-                   help="one Q-network for all UAVs (shared), one per UAV (independent), or "
-                        "value decomposition of the team reward through a VDN sum (vdn) or a "
-                        "QMIX mix on the global state (qmix); default: shared")
-    p.add_argument("--seed", type=seed_int, help="seed of networks, exploration, replay and "
-                                                 "layouts (default 0)")
-    p.add_argument("--steps", type=positive_int, help="budget: env steps summed over the env "
-                                                       "copies")
-    p.add_argument("--episodes", type=positive_int, help="budget: finished episodes")
-    p.add_argument("--n-envs", type=positive_int, dest="n_envs",
-                   help="env copies stepped together (default 8)")
+    add_setting_options(p, TrainSettings, TRAIN_OPTIONS, scenario_key="training")
     p.add_argument("--out", type=Path, help="run folder (default runs/<scenario>__<learner>__"
                                             "<seed>__<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR",
                    help="continue a run from its last checkpoint (a budget given here extends it)")
-    p.add_argument("--device", help="torch device of the learner: cpu, cuda, cuda:1 (default cpu)")
-    p.add_argument("--eval-episodes", type=int, dest="eval_episodes",
-                   help="greedy episodes on unseen seeds at the end (default 100)")
-    p.add_argument("--no-curriculum", action="store_false", dest="curriculum", default=None,
-                   help="train on the scenario as written, without its curriculum stages")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_train)
 
@@ -83,22 +173,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     from fleet.settings import resolve_settings
     from fleet.train import Trainer, default_run_dir, load_run_config
 
-    overrides = {k: getattr(args, k) for k in ("learner", "seed", "steps", "episodes", "n_envs",
-                                               "device", "eval_episodes", "curriculum")}
+    overrides = {k: getattr(args, k) for k in TRAIN_OPTIONS}
     if args.resume:
         if args.scenario:
             raise CliError("give either SCENARIO or --resume RUN_DIR, not both")
         scenario, saved = load_run_config(args.resume)
-        fixed = {
-            "learner": "--learner",
-            "seed": "--seed",
-            "n_envs": "--n-envs",
-            "curriculum": "--no-curriculum",
-        }
-        changed = [k for k in fixed if overrides[k] is not None and overrides[k] != saved.get(k)]
+        changed = [k for k in FIXED_ON_RESUME
+                   if overrides[k] is not None and overrides[k] != saved.get(k)]
         if changed:
-            raise CliError(f"{fixed[changed[0]]} cannot change when resuming")
-        budget = {k: overrides[k] for k in ("steps", "episodes", "device", "eval_episodes")}
+            raise CliError(f"{option_name(TrainSettings, changed[0])} cannot change when resuming")
+        budget = {k: v for k, v in overrides.items() if k not in FIXED_ON_RESUME}
         settings = resolve_settings(scenario.model_copy(update={"training": saved}), budget)
         out = args.resume
     else:

@@ -13,9 +13,24 @@ import sys
 import time
 from pathlib import Path
 
-from fleet.cli import LEARNERS, CliError, int_at_least, positive_int, seed_int
+from fleet.cli import (
+    LEARNERS,
+    CliError,
+    add_setting_options,
+    int_at_least,
+    option_name,
+    positive_int,
+    seed_int,
+)
+from fleet.settings import EvalSettings, TrainSettings
 
 _non_negative_int = int_at_least(0)
+#: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
+EVAL_OPTIONS = ("episodes", "n_envs", "oracle")
+#: the budget of each ``fleet compare`` run (fields of ``TrainSettings``, the scenario's unless
+#: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
+COMPARE_BUDGET = ("steps", "episodes", "n_envs")
+COMPARE_EVAL, COMPARE_RENAME = ("episodes", "oracle"), {"episodes": "--eval-episodes"}
 
 
 def _seeds(text: str) -> list[int]:
@@ -72,9 +87,7 @@ def _add_eval(sub) -> None:
         "RUN_DIR/eval/ (or --out).",
     )
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
-    p.add_argument(
-        "--episodes", type=positive_int, default=200, help="greedy episodes (default 200)"
-    )
+    add_setting_options(p, EvalSettings, EVAL_OPTIONS)
     p.add_argument(
         "--seed",
         type=seed_int,
@@ -97,19 +110,6 @@ def _add_eval(sub) -> None:
         type=Path,
         metavar="TRAJ_JSON",
         help="also write every episode's scene and flights as JSON (see README)",
-    )
-    p.add_argument(
-        "--n-envs",
-        type=positive_int,
-        default=8,
-        dest="n_envs",
-        help="env copies stepped together (default 8)",
-    )
-    p.add_argument(
-        "--no-oracle",
-        action="store_false",
-        dest="oracle",
-        help="skip the oracle (no ratios to the shortest flights)",
     )
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=cmd_eval)
@@ -202,38 +202,22 @@ def _add_compare(sub) -> None:
     p.add_argument(
         "--learners",
         type=_learners,
-        default=["shared", "independent"],
-        help=f"comma-separated, from {','.join(LEARNERS)} (default shared,independent)",
+        default="shared,independent",  # a text: argparse parses it with the type
+        help=f"comma-separated, from {','.join(LEARNERS)} (default %(default)s)",
     )
     p.add_argument(
         "--seeds",
         type=_seeds,
-        default=list(range(3)),
-        help="a count (5 = seeds 0..4) or a list (0,3,7); default 3",
+        default="3",
+        help="a count (5 = seeds 0..4) or a list (0,3,7); default %(default)s",
     )
-    p.add_argument("--steps", type=positive_int, help="budget per run: env steps")
-    p.add_argument("--episodes", type=positive_int, help="budget per run: finished episodes")
-    p.add_argument(
-        "--n-envs",
-        type=positive_int,
-        dest="n_envs",
-        help="env copies per run (default: the scenario's training.n_envs)",
-    )
-    p.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=200,
-        dest="eval_episodes",
-        help="greedy evaluation episodes per run (default 200)",
-    )
-    p.add_argument(
-        "--no-oracle", action="store_false", dest="oracle", help="evaluate without the oracle"
-    )
+    add_setting_options(p, TrainSettings, COMPARE_BUDGET, scenario_key="training")
+    add_setting_options(p, EvalSettings, COMPARE_EVAL, rename=COMPARE_RENAME)
     p.add_argument(
         "--jobs",
         type=positive_int,
         default=default_jobs(),
-        help=f"runs at once (default: the cores, here {default_jobs()})",
+        help="runs at once (default: the cores, here %(default)s)",
     )
     p.add_argument(
         "--backend",
@@ -261,9 +245,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.backend == "ray":
         import_ray()
     scenario = load_scenario(args.scenario)
-    budget = {
-        k: getattr(args, k) for k in ("steps", "episodes", "n_envs") if getattr(args, k) is not None
-    }
+    budget = {k: getattr(args, k) for k in COMPARE_BUDGET if getattr(args, k) is not None}
     for learner in args.learners:  # bad training settings fail here, before any work
         resolve_settings(scenario, {"learner": learner, **budget})
     spec = CompareSpec(
@@ -314,12 +296,13 @@ def _compare_command(args: argparse.Namespace, out: Path) -> str:
         "--seeds",
         seed_text,
     ]
-    for option in ("steps", "episodes", "n_envs"):
-        if getattr(args, option) is not None:
-            parts += [f"--{option.replace('_', '-')}", str(getattr(args, option))]
-    parts += ["--eval-episodes", str(args.eval_episodes), "--jobs", str(args.jobs)]
+    for name in COMPARE_BUDGET:
+        if getattr(args, name) is not None:
+            parts += [option_name(TrainSettings, name), str(getattr(args, name))]
+    parts += [option_name(EvalSettings, "episodes", COMPARE_RENAME), str(args.eval_episodes)]
+    parts += ["--jobs", str(args.jobs)]
     if not args.oracle:
-        parts.append("--no-oracle")
+        parts.append(option_name(EvalSettings, "oracle"))
     if args.backend != "local":
         parts += ["--backend", args.backend]
     if args.address:
@@ -347,7 +330,7 @@ def _add_render(sub) -> None:
         "--episode",
         type=_non_negative_int,
         default=0,
-        help="evaluation episode K (the plant of fleet eval's episode K; default 0)",
+        help="evaluation episode K (the plant of fleet eval's episode K; default %(default)s)",
     )
     which.add_argument(
         "--seed",
@@ -365,10 +348,12 @@ def _add_render(sub) -> None:
         type=positive_int,
         default=200,
         dest="max_frames",
-        help="at most this many frames (default 200; longer flights are sampled)",
+        help="at most this many frames (default %(default)s; longer flights are sampled)",
     )
-    p.add_argument("--fps", type=positive_int, default=10, help="frames per second (10)")
-    p.add_argument("--dpi", type=positive_int, default=80, help="resolution (default 80)")
+    p.add_argument("--fps", type=positive_int, default=10,
+                   help="frames per second (default %(default)s)")
+    p.add_argument("--dpi", type=positive_int, default=80,
+                   help="resolution (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=cmd_render)
 

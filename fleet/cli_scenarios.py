@@ -1,15 +1,18 @@
 """``fleet scenarios``: what plants are there, is a plant file right, what does it look like.
 
-- ``fleet scenarios list``: the scenarios shipped in the repository's ``scenarios/`` folder and
+- ``fleet scenarios list``: the shipped scenarios (the package data of ``fleet.scenarios``, the
+  repository's ``scenarios/`` folder, see :func:`fleet.envs.scenario.shipped_scenarios`) and
   the registered layout generators and wind models (built-ins and installed entry points);
-- ``fleet scenarios validate FILE``: every error in FILE, one per line as ``file: key:
-  problem`` (exit 2 if any): the schema, the cross checks, each curriculum stage, the plugins
-  (found, importable, params accepted) and the ``training:`` section, through the same checks
-  as ``fleet train`` (:func:`fleet.envs.scenario.scenario_errors`,
+- ``fleet scenarios validate FILE``: every error in FILE (a path, or a shipped scenario's name
+  as everywhere a scenario is asked for: :func:`fleet.envs.scenario.scenario_path`), one per
+  line as ``file: key: problem`` (exit 2 if any): the schema, the cross checks, each curriculum
+  stage, the plugins (found, importable, params accepted) and the ``training:`` section,
+  through the same checks as ``fleet train`` (:func:`fleet.envs.scenario.scenario_errors`,
   :func:`fleet.settings.settings_errors`), then a trial episode (the layout is certified
   solvable, the plugins' results have the right shapes);
 - ``fleet scenarios show FILE --out plant.png [--seed S]``: a picture of one episode's layout
-  with the UAVs' starts (green) and the targets (stars).
+  (FILE a path or a shipped scenario's name) with the UAVs' starts (green) and the targets
+  (stars).
 
 Registered in :func:`fleet.cli.build_parser` by :func:`add_scenarios_parser`.
 """
@@ -21,11 +24,18 @@ from pathlib import Path
 from typing import Any
 
 from fleet.cli import seed_int
-from fleet.envs.scenario import ScenarioError, read_scenario_file, read_yaml, scenario_errors
+from fleet.envs.scenario import (
+    SCENARIO_PACKAGE,
+    ScenarioError,
+    read_scenario_file,
+    read_yaml,
+    scenario_errors,
+    scenario_path,
+    shipped_scenarios,
+)
 from fleet.envs.yaml_safe import YamlError
 
 EXIT_USAGE = 2
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 
 def add_scenarios_parser(subparsers: Any) -> None:
@@ -42,8 +52,8 @@ def add_scenarios_parser(subparsers: Any) -> None:
     ls = sub.add_parser(
         "list",
         help="shipped scenarios and registered layout / wind plugins",
-        description="The scenarios in the repository's scenarios/ folder, then the layout "
-        "generators (entry points 'fleet.layouts') and wind models ('fleet.wind').",
+        description="The shipped scenarios (by name: any scenario argument takes one), then "
+        "the layout generators (entry points 'fleet.layouts') and wind models ('fleet.wind').",
     )
     ls.set_defaults(func=cmd_list)
 
@@ -55,7 +65,7 @@ def add_scenarios_parser(subparsers: Any) -> None:
         "stage, the plugins and the training: section (everything fleet train checks), then "
         "builds a trial episode of each stage.",
     )
-    val.add_argument("file", type=Path, help="scenario YAML file")
+    val.add_argument("file", type=Path, help="scenario YAML file or shipped scenario name")
     val.add_argument("--seed", type=seed_int, default=0,
                      help="seed of the trial episode (default 0)")
     val.set_defaults(func=cmd_validate)
@@ -66,7 +76,7 @@ def add_scenarios_parser(subparsers: Any) -> None:
         description="Draw the layout of one episode of FILE (obstacles, UAV starts in green, "
         "targets as stars) to a picture.",
     )
-    show.add_argument("file", type=Path, help="scenario YAML file")
+    show.add_argument("file", type=Path, help="scenario YAML file or shipped scenario name")
     show.add_argument("--out", type=Path, help="picture file (default: <scenario name>.png)")
     show.add_argument("--seed", type=seed_int, default=0, help="seed of the episode (default 0)")
     show.add_argument("--stage", type=int, help="curriculum stage to draw (default: the file)")
@@ -108,15 +118,14 @@ def _table(rows: list[tuple[str, ...]]) -> list[str]:
 def cmd_list(args: argparse.Namespace) -> int:
     from fleet.envs.plugins import LAYOUT_GROUP, WIND_GROUP, registry
 
-    lines = []
-    files = sorted(SCENARIO_DIR.glob("*.yaml")) if SCENARIO_DIR.is_dir() else []
+    files = list(shipped_scenarios().values())
     if files:
-        lines.append(f"scenarios ({SCENARIO_DIR}):")
+        lines = [f"scenarios (shipped, package {SCENARIO_PACKAGE} at {files[0].parent}):"]
         lines += _table(
             [(name, uavs, p.name, desc) for p in files for name, uavs, desc in [_summary(p)]]
         )
     else:
-        lines.append(f"scenarios: none (no scenarios/ folder at {SCENARIO_DIR})")
+        lines = [f"scenarios: none (no *.yaml in the package {SCENARIO_PACKAGE})"]
     for title, kind, group in (
         ("layouts", "layout", LAYOUT_GROUP),
         ("wind models", "wind", WIND_GROUP),
@@ -129,12 +138,14 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- validate
 def file_errors(path: Path, seed: int = 0) -> list[ScenarioError]:
-    """Every error of the scenario file ``path`` (see the module docstring); empty if none."""
+    """Every error of the scenario file ``path`` (or shipped scenario name; see the module
+    docstring); empty if none."""
     from fleet.envs.plugins import dry_run
     from fleet.envs.scenario import scenario_from_dict
     from fleet.settings import fit_errors, settings_errors
 
     try:
+        path = Path(scenario_path(path))
         data = read_scenario_file(path)
     except ScenarioError as err:
         return [err]

@@ -1,4 +1,12 @@
-"""Stepping E copies of the PettingZoo env directly, all agents batched into arrays.
+"""The one rollout of fleet: E copies of the PettingZoo env stepped together, all agents batched.
+
+:class:`Collector` resets the copies, steps them with a policy's actions and records every
+finished episode (:func:`episode_record`, the one builder of :class:`EpisodeRecord`). Training
+collects with it (each copy keeps its own generator; kill-proof resume replays its episodes in
+progress), and so do validation, evaluation and trajectory export (:func:`fleet.evaluate.evaluate`)
+and ``fleet render`` (:func:`fleet.animate.fly`): they play a fixed list of episode seeds
+(``episode_seeds``) and record what they need beyond the episode record through a
+:class:`Watcher`. :func:`greedy_policy` is the one greedy policy of a Q-network.
 
 TorchRL's ``PettingZooWrapper`` costs 0.66 ms a step with one agent and 2.5 ms with 16 (measured
 on a toy env whose own step takes 4–43 µs; a minimal native ``EnvBase`` took 0.2–0.26 ms), many
@@ -8,13 +16,15 @@ its per-agent dicts into ``(E, N, D)`` arrays for one batched forward pass.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
+import torch
 
-from fleet.algorithms import ActionMask, TeammateMask
+from fleet.algorithms import ActionMask, QNet, TeammateMask
 from fleet.envs import (
     ACTION_OFFSETS,
     CRASH_KINDS,
@@ -28,6 +38,8 @@ from fleet.envs import (
 )
 from fleet.envs.scenario import Scenario
 from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
+
+Policy = Callable[[np.ndarray], np.ndarray]  # (E, N, D) observations -> (E, N) actions
 
 
 def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:
@@ -52,9 +64,22 @@ def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:
     return ActionMask(occupancy.start, occupancy.stop, moves, teammates)
 
 
+def greedy_policy(qnet: QNet, device: torch.device | str = "cpu") -> Policy:
+    """Greedy actions ``(E, N)`` for observations ``(E, N, D)``: each UAV's best action by
+    ``qnet`` (on ``device``), blocked actions masked as when acting. What training validates and
+    evaluates, and what ``fleet eval`` / ``fleet render`` fly."""
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(obs).to(device)
+        return qnet.q_values(x).argmax(dim=-1).cpu().numpy()
+
+    return policy
+
+
 @dataclass
 class EpisodeRecord:
-    """What one finished episode of one env copy reports (one line of metrics.jsonl)."""
+    """What one finished episode of one env copy reports (one line of metrics.jsonl); built by
+    :func:`episode_record`."""
 
     returns: list[float]
     outcomes: list[str]
@@ -86,6 +111,40 @@ class EpisodeRecord:
             "steps": self.steps,
             "stage": self.stage,
         }
+
+    @classmethod
+    def from_json(cls, row: dict[str, Any]) -> EpisodeRecord:
+        """A record back from its :meth:`to_json` row (rounded; checkpoints of resume format 1)."""
+        return cls(returns=row["return"], outcomes=row["outcome"], crashes=row["crash"],
+                   energy=row["energy"], inspected=row["inspected"], targets=row["targets"],
+                   steps=row["steps"], stage=row["stage"])
+
+    def state(self) -> dict[str, Any]:
+        """The record exactly (unrounded; plain Python types, for weights_only loading):
+        ``EpisodeRecord(**record.state())`` is ``record``."""
+        row = dataclasses.asdict(self)
+        for key in ("returns", "energy"):
+            row[key] = [float(x) for x in row[key]]
+        for key in ("inspected", "targets", "steps", "stage"):
+            row[key] = int(row[key])
+        return row
+
+
+def episode_record(env: InspectionEnv, returns: np.ndarray, steps: int) -> EpisodeRecord:
+    """The record of the episode ``env`` has just finished: each UAV's ``returns`` (N,) summed
+    over its ``steps`` env steps, and from the env how each flight ended (a flight still on
+    at the end is a timeout), the energy used and the points inspected."""
+    infos = [env.agent_info(a) for a in env.possible_agents]
+    return EpisodeRecord(
+        returns=returns.tolist(),
+        outcomes=[outcome_name(i["outcome"]) or "timeout" for i in infos],
+        crashes=[crash_name(i["crash"]) for i in infos],
+        energy=[i["energy"] for i in infos],
+        inspected=int(env.inspected.sum()),
+        targets=len(env.targets),
+        steps=steps,
+        stage=env.stage or 0,
+    )
 
 
 def flight_rates(records: Sequence[EpisodeRecord]) -> dict[str, float]:
@@ -131,6 +190,26 @@ def describe_rates(rates: dict[str, float], scenario: Scenario, decimals: int = 
     return line
 
 
+class Watcher(Protocol):
+    """What a rollout records beyond the :class:`EpisodeRecord` (evaluation: each UAV's actions
+    and first leg; render: every step's positions). :class:`Collector` calls it for env copy
+    ``e`` right after each reset and step of it, ``obs`` being that copy's ``(N, D)``
+    observation rows then (finished UAVs keep their last ones) and ``infos`` what the env
+    returned (after a step: the UAVs that acted in it)."""
+
+    def started(self, e: int, k: int, env: InspectionEnv, obs: np.ndarray,
+                infos: dict[str, dict]) -> None:
+        """Copy ``e`` was reset for episode ``k`` (the index into ``episode_seeds``)."""
+
+    def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: np.ndarray,
+                infos: dict[str, dict]) -> None:
+        """Copy ``e`` took one step; ``actions``: its row of actions (per UAV, in agent order;
+        only those of the UAVs in ``infos`` were flown)."""
+
+    def ended(self, e: int, env: InspectionEnv, record: EpisodeRecord) -> None:
+        """Copy ``e``'s episode ended (``env`` not reset yet: paths and scene are there)."""
+
+
 @dataclass
 class _Running:
     returns: np.ndarray
@@ -139,8 +218,12 @@ class _Running:
 
 @dataclass
 class Collector:
-    """E env copies of one scenario; env ``e`` is seeded ``seeds[e]`` at its first reset and
-    keeps its own RNG afterwards.
+    """E env copies of one scenario stepped together: the one rollout (see the module).
+
+    Training: env copy ``e`` is seeded ``seeds[e]`` at its first reset and keeps its own RNG
+    afterwards. With ``episode_seeds`` (evaluation, validation, render; see
+    :meth:`for_episodes`) each reset of a copy takes the next of these seeds instead, in order,
+    and a copy left without one idles; :meth:`play` flies them all with a policy.
 
     With ``with_state`` (a learner whose mixer reads the env's global state: QMIX) it also
     keeps ``global_state`` ``(E, S)``, each copy's ``env.state()`` after its last reset or
@@ -151,7 +234,18 @@ class Collector:
     seeds: list[int]
     stage: int | None = None
     with_state: bool = False
+    episode_seeds: Sequence[int] | None = None
+    watcher: Watcher | None = None
     envs: list[InspectionEnv] = field(init=False)
+
+    @classmethod
+    def for_episodes(cls, scenario: Scenario, episode_seeds: Sequence[int], n_envs: int,
+                     watcher: Watcher | None = None) -> Collector:
+        """Copies (at most ``n_envs``, one per episode) that play the episodes reset with
+        ``episode_seeds``, episode ``k`` from ``episode_seeds[k]``, at the scenario's own stage."""
+        n = max(1, min(n_envs, len(episode_seeds)))
+        return cls(scenario, list(episode_seeds[:n]), episode_seeds=list(episode_seeds),
+                   watcher=watcher)
 
     def __post_init__(self) -> None:
         self.envs = [InspectionEnv(self.scenario, stage=self.stage) for _ in self.seeds]
@@ -175,6 +269,25 @@ class Collector:
         # they replay its episode in progress exactly (see state() / load_state())
         self._actions: list[list[list[int]]] = [[] for _ in self.envs]
         self._seeded = [False] * self.n_envs
+        #: the episode each copy plays: its index among the episodes this collector started
+        #: (with ``episode_seeds``: into them); None: idle, no episode left to play
+        self.episode: list[int | None] = [None] * self.n_envs
+        self._started = 0
+
+    @property
+    def playing(self) -> bool:
+        """Whether some copy still plays an episode (always, once reset, without
+        ``episode_seeds``)."""
+        return any(k is not None for k in self.episode)
+
+    def play(self, policy: Policy) -> None:
+        """Reset every copy, then step them with ``policy``'s actions for their observations
+        until every episode of ``episode_seeds`` is played (the watcher records them)."""
+        if self.episode_seeds is None:
+            raise ValueError("Collector.play: without episode_seeds the episodes never run out")
+        self.reset_all()
+        while self.playing:
+            self.step(policy(self.obs))
 
     # ------------------------------------------------------------------ reset
     def reset_all(self) -> None:
@@ -183,11 +296,10 @@ class Collector:
 
     def _reset(self, e: int) -> None:
         env = self.envs[e]
-        if not self._seeded[e]:  # the same generator reset(seed=...) would make, once
-            env.rng_state = np.random.default_rng(self.seeds[e]).bit_generator.state
-            self._seeded[e] = True
+        if not self._seed(e):
+            return
         self._rng_at_reset[e] = env.rng_state  # to replay this episode on resume
-        obs, _ = env.reset()
+        obs, infos = env.reset()
         self._stage_at_reset[e] = env.stage
         self._actions[e] = []
         self.obs[e] = 0.0
@@ -197,6 +309,25 @@ class Collector:
         if self.global_state is not None:
             self.global_state[e] = env.state()
         self._running[e] = _Running(np.zeros(self.n_agents))
+        self.episode[e], self._started = self._started, self._started + 1
+        if self.watcher is not None:
+            self.watcher.started(e, self.episode[e], env, self.obs[e], infos)
+
+    def _seed(self, e: int) -> bool:
+        """Seed copy ``e``'s generator where its next reset needs it: the same generator
+        ``reset(seed=...)`` would make. False (and the copy idles): no episode left."""
+        if self.episode_seeds is None:
+            if self._seeded[e]:
+                return True
+            seed = self.seeds[e]
+        elif self._started < len(self.episode_seeds):
+            seed = self.episode_seeds[self._started]
+        else:
+            self.episode[e] = None
+            return False
+        self.envs[e].rng_state = np.random.default_rng(seed).bit_generator.state
+        self._seeded[e] = True
+        return True
 
     def set_stage(self, stage: int | None) -> None:
         """Curriculum: play ``stage`` from each copy's next episode on."""
@@ -206,7 +337,8 @@ class Collector:
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray):
-        """Step every copy with ``actions`` (E, N); finished UAVs' actions are ignored.
+        """Step every copy with ``actions`` (E, N); finished UAVs' (and idle copies') actions
+        are ignored.
 
         Returns ``(obs, reward, next_obs, terminated, truncated, mask, finished)`` where
         ``obs``/``mask`` are those the actions were chosen from, ``next_obs`` the observations
@@ -221,17 +353,22 @@ class Collector:
         shape = (self.n_envs, self.n_agents)
         reward, term, trunc = np.zeros(shape), np.zeros(shape, bool), np.zeros(shape, bool)
         finished: list[EpisodeRecord] = []
+        ended: list[int] = []
         acts = actions.tolist()
         for e, env in enumerate(self.envs):
+            if self.episode[e] is None:
+                continue
             info = self._step_copy(e, acts[e], reward[e], term[e], trunc[e])
+            if self.watcher is not None:
+                self.watcher.stepped(e, env, acts[e], self.obs[e], info)
             if not env.agents:
-                finished.append(self._record(e, info))
+                finished.append(self._record(e))
+                ended.append(e)
         next_obs = self.obs.copy()
         if state is not None:
             self.step_states = (state, self.global_state.copy())
-        for e, env in enumerate(self.envs):
-            if not env.agents:
-                self._reset(e)
+        for e in ended:
+            self._reset(e)
         return obs, reward, next_obs, term, trunc, mask, finished
 
     def _step_copy(self, e: int, act: list[int], reward: np.ndarray, term: np.ndarray,
@@ -258,21 +395,13 @@ class Collector:
             self.global_state[e] = env.state()
         return info
 
-    def _record(self, e: int, last_info: dict[str, dict]) -> EpisodeRecord:
-        env, run = self.envs[e], self._running[e]
-        infos = self._final_infos(e, last_info)
-        return EpisodeRecord(
-            returns=run.returns.tolist(),
-            outcomes=[outcome_name(infos[a]["outcome"]) or "timeout" for a in self.agents],
-            crashes=[crash_name(infos[a]["crash"]) for a in self.agents],
-            energy=[infos[a]["energy"] for a in self.agents],
-            inspected=int(env.inspected.sum()), targets=len(env.targets), steps=run.steps,
-            stage=env.stage or 0,
-        )
-
-    def _final_infos(self, e: int, last_info: dict[str, dict]) -> dict[str, dict]:
-        env = self.envs[e]
-        return {a: last_info.get(a) or env.agent_info(a) for a in self.agents}
+    def _record(self, e: int) -> EpisodeRecord:
+        """Copy ``e``'s finished episode (told to the watcher, before the copy is reset)."""
+        run = self._running[e]
+        record = episode_record(self.envs[e], run.returns, run.steps)
+        if self.watcher is not None:
+            self.watcher.ended(e, self.envs[e], record)
+        return record
 
     # ------------------------------------------------------------------ resume
     def state(self) -> dict[str, Any]:

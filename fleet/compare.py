@@ -123,11 +123,27 @@ def read_result(out: Path) -> dict[str, Any]:
     }
 
 
-def _init_worker() -> None:
+def _init_worker(compare_pid: int) -> None:
     os.environ.setdefault("MPLBACKEND", "Agg")
+    _exit_with_parent(compare_pid)
     import torch
 
     torch.set_num_threads(1)
+
+
+def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
+    """Stop this worker once the compare ``parent`` that started it is gone (killed, even by
+    SIGKILL, perhaps before this worker got here): a worker left alone would go on training into
+    the report folder, beside the runs of the compare started again there. Its run loses at
+    most the steps since its last checkpoint."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 # ---------------------------------------------------------------------- backends
@@ -150,7 +166,8 @@ def run_local(jobs: Sequence[RunJob], n_jobs: int, on_done: Done) -> None:
 
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(
-        max_workers=min(n_jobs, len(jobs)), mp_context=ctx, initializer=_init_worker
+        max_workers=min(n_jobs, len(jobs)), mp_context=ctx, initializer=_init_worker,
+        initargs=(os.getpid(),),
     ) as pool:
         futures = {pool.submit(run_job, job): job for job in jobs}
         for fut in as_completed(futures):

@@ -22,14 +22,16 @@ from typing import Any
 
 import numpy as np
 
-from fleet.collect import EpisodeRecord, flight_rates
-from fleet.envs import InspectionEnv, crash_name, outcome_name
+from fleet.collect import Collector, EpisodeRecord, Policy, flight_rates
+from fleet.envs import CRASH_KINDS, OUTCOMES, InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.oracle import count_turns
 
 EVAL_SEED_BASE = 1_000_000_007
 VALID_SEED_BASE = 2_000_000_011
-Policy = Callable[[np.ndarray], np.ndarray]  # (E, N, D) observations -> (E, N) actions
+#: crash cause -> the ``crash_<name>_rate`` metric that counts it (ground and out of bounds
+#: together: both are flying out of the plant's box)
+CRASH_METRIC = {kind: "ground" if kind == "out_of_bounds" else kind for kind in CRASH_KINDS[1:]}
 
 
 def train_seed(seed: int, copy: int) -> int:
@@ -168,11 +170,10 @@ class EvalResult:
 
         for ep in self.episodes:
             rec, n = ep.record, len(ep.record.outcomes)
-            for kind in ("reached", "crashed", "battery", "timeout"):
+            for kind in OUTCOMES:
                 add(f"{kind}_rate", sum(o == kind for o in rec.outcomes), n)
-            add("crash_obstacle_rate", sum(c == "obstacle" for c in rec.crashes), n)
-            add("crash_uav_rate", sum(c == "uav" for c in rec.crashes), n)
-            add("crash_ground_rate", sum(c in ("ground", "out_of_bounds") for c in rec.crashes), n)
+            for name in dict.fromkeys(CRASH_METRIC.values()):
+                add(f"crash_{name}_rate", sum(CRASH_METRIC.get(c) == name for c in rec.crashes), n)
             add("targets_inspected", rec.inspected, 1)
             add("inspected_rate", rec.inspected, rec.targets)
             add("mean_return", sum(rec.returns), n)
@@ -220,7 +221,8 @@ def evaluate(
     oracle: bool = False,
     seed_of: Callable[[int, int], int] | None = None,
 ) -> EvalResult:
-    """Run ``episodes`` greedy episodes of ``scenario`` (batched over ``n_envs`` copies).
+    """Run ``episodes`` greedy episodes of ``scenario`` (batched over ``n_envs`` copies of the
+    rollout, :class:`fleet.collect.Collector`).
 
     ``keep``: how many of the first episodes keep their paths, actions and scene (for plots and
     export). ``oracle``: also find the oracle's flight for every UAV that inspected a target.
@@ -228,115 +230,79 @@ def evaluate(
     validates on :func:`valid_seed`, a range disjoint from both training and evaluation).
     """
     seed_of = seed_of or eval_seed
-    n_envs = max(1, min(n_envs, episodes))
-    envs = [InspectionEnv(scenario) for _ in range(n_envs)]
-    agents = envs[0].possible_agents
-    row = {a: i for i, a in enumerate(agents)}
-    n, dim = len(agents), envs[0].obs_layout.dim
-    obs = np.zeros((n_envs, n, dim), dtype=np.float32)
-    result: dict[int, EvalEpisode] = {}
-    current: list[int | None] = [None] * n_envs
-    returns = np.zeros((n_envs, n))
-    steps = np.zeros(n_envs, dtype=int)
-    actions_of: list[list[list[int]]] = [[] for _ in range(n_envs)]
-    assigned_of: list[list[list[int]]] = [[] for _ in range(n_envs)]
-    first_leg: list[list[int | None]] = [[] for _ in range(n_envs)]
-    next_episode = 0
+    seeds = [seed_of(seed, k) for k in range(episodes)]
+    flights = _FlightLog(seeds, keep, oracle)
+    Collector.for_episodes(scenario, seeds, n_envs, watcher=flights).play(policy)
+    return EvalResult([flights.episodes[k] for k in sorted(flights.episodes)])
 
-    def start(e: int) -> None:
-        nonlocal next_episode
-        if next_episode >= episodes:
-            current[e] = None
-            return
-        k, next_episode = next_episode, next_episode + 1
-        o, _ = envs[e].reset(seed=seed_of(seed, k))
-        obs[e] = 0.0
-        for i, a in enumerate(agents):
-            obs[e, i] = o[a]
-        current[e], returns[e], steps[e] = k, 0.0, 0
-        actions_of[e] = [[] for _ in agents]
+
+@dataclass
+class _Flying:
+    """One episode in progress: each UAV's actions, step of its first inspection and (kept
+    episodes) assigned point at each of its positions."""
+
+    k: int
+    actions: list[list[int]]
+    first_leg: list[int | None]
+    assigned: list[list[int]]
+    steps: int = 0
+
+
+@dataclass
+class _FlightLog:
+    """The :class:`fleet.collect.Watcher` of :func:`evaluate`: what each episode adds to its
+    record (:class:`EvalEpisode`)."""
+
+    seeds: list[int]
+    keep: int
+    oracle: bool
+    episodes: dict[int, EvalEpisode] = field(default_factory=dict)
+    _flying: dict[int, _Flying] = field(default_factory=dict)
+    _row: dict[str, int] = field(default_factory=dict)  # agent name -> UAV index
+
+    def started(self, e: int, k: int, env: InspectionEnv, obs: np.ndarray,
+                infos: dict[str, dict]) -> None:
+        self._row = {a: i for i, a in enumerate(env.possible_agents)}
+        n = len(self._row)
         # who flies to which point, kept (like paths) for the first ``keep`` episodes only
-        assigned_of[e] = [[g] for g in envs[e].assignment.tolist()] if k < keep else []
-        first_leg[e] = [None] * n
+        assigned = [[g] for g in env.assignment.tolist()] if k < self.keep else []
+        self._flying[e] = _Flying(k, [[] for _ in range(n)], [None] * n, assigned)
 
-    for e in range(n_envs):
-        start(e)
-    while any(c is not None for c in current):
-        actions = policy(obs)
-        for e, env in enumerate(envs):
-            k = current[e]
-            if k is None:
-                continue
-            live = list(env.agents)
-            chosen = {a: int(actions[e, row[a]]) for a in live}
-            o, r, _, _, info = env.step(chosen)
-            steps[e] += 1
-            assigned = env.assignment.tolist() if assigned_of[e] else None
-            for a in live:
-                i = row[a]
-                obs[e, i] = o[a]
-                returns[e, i] += r[a]
-                actions_of[e][i].append(chosen[a])
-                if assigned is not None:
-                    assigned_of[e][i].append(assigned[i])
-                if first_leg[e][i] is None and info[a]["inspected"] > 0:
-                    first_leg[e][i] = int(steps[e])
-            if not env.agents:
-                result[k] = _finish(
-                    env,
-                    k,
-                    seed_of(seed, k),
-                    returns[e],
-                    int(steps[e]),
-                    keep_paths=k < keep,
-                    actions=actions_of[e],
-                    assigned=assigned_of[e],
-                    first_leg=first_leg[e],
-                    oracle=oracle,
-                )
-                start(e)
-    return EvalResult([result[k] for k in sorted(result)])
+    def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: np.ndarray,
+                infos: dict[str, dict]) -> None:
+        fl = self._flying[e]
+        fl.steps += 1
+        assigned = env.assignment.tolist() if fl.assigned else None
+        for a, info in infos.items():
+            i = self._row[a]
+            fl.actions[i].append(actions[i])
+            if assigned is not None:
+                fl.assigned[i].append(assigned[i])
+            if fl.first_leg[i] is None and info["inspected"] > 0:
+                fl.first_leg[i] = fl.steps
+
+    def ended(self, e: int, env: InspectionEnv, record: EpisodeRecord) -> None:
+        fl = self._flying.pop(e)
+        self.episodes[fl.k] = _finish(env, fl, record, self.seeds[fl.k], fl.k < self.keep,
+                                      self.oracle)
 
 
-def _finish(
-    env: InspectionEnv,
-    k: int,
-    seed: int,
-    returns: np.ndarray,
-    steps: int,
-    keep_paths: bool,
-    actions: list[list[int]] | None = None,
-    first_leg: list[int | None] | None = None,
-    oracle: bool = False,
-    assigned: list[list[int]] | None = None,
-) -> EvalEpisode:
-    infos = [env.agent_info(a) for a in env.possible_agents]
-    rec = EpisodeRecord(
-        returns=returns.tolist(),
-        outcomes=[outcome_name(i["outcome"]) or "timeout" for i in infos],
-        crashes=[crash_name(i["crash"]) for i in infos],
-        energy=[i["energy"] for i in infos],
-        inspected=int(env.inspected.sum()),
-        targets=len(env.targets),
-        steps=steps,
-        stage=env.stage or 0,
-    )
+def _finish(env: InspectionEnv, fl: _Flying, record: EpisodeRecord, seed: int,
+            keep_paths: bool, oracle: bool) -> EvalEpisode:
+    """The :class:`EvalEpisode` of the episode ``env`` has just finished."""
     paths = env.paths()
-    actions = actions or [[] for _ in paths]
-    flights = [
-        flight_stats(p, a, f)
-        for p, a, f in zip(paths, actions, first_leg or [None] * len(paths), strict=True)
-    ]
+    flights = [flight_stats(p, a, f)
+               for p, a, f in zip(paths, fl.actions, fl.first_leg, strict=True)]
     if oracle:
         _add_oracle(env, flights)
     return EvalEpisode(
         seed=seed,
-        record=rec,
+        record=record,
         paths=paths if keep_paths else [],
         scene=env.scene() if keep_paths else {},
         flights=flights,
-        actions=[list(a) for a in actions] if keep_paths else [],
-        assigned=assigned or [],
+        actions=[list(a) for a in fl.actions] if keep_paths else [],
+        assigned=fl.assigned,
     )
 
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from fleet.envs import ACTION_OFFSETS, HOVER
 from fleet.envs.collision import CollisionWorld
-from fleet.envs.geometry import Obstacle, grid_signed_distance
+from fleet.envs.geometry import Obstacle, obstacle_from_dict
 
 MOVES = np.delete(ACTION_OFFSETS, HOVER, axis=0).astype(np.int64)  # (26, 3)
 _NORMS = np.linalg.norm(MOVES, axis=1)  # 1, √2 or √3
@@ -81,26 +81,6 @@ def count_turns(moves: np.ndarray) -> int:
     if change.ndim > 1:
         change = change.any(axis=tuple(range(1, change.ndim)))
     return int(change.sum())
-
-
-def obstacle_from_dict(d: dict[str, Any]) -> Obstacle:
-    """An :class:`Obstacle` from its scene dict (``env.scene()["obstacles"]``)."""
-    extra = {}
-    if d["shape"] == "mesh":
-        extra = {
-            "file": d["file"],
-            "scale": float(d.get("scale", 1.0)),
-            "position": tuple(float(v) for v in d.get("position", (0.0, 0.0, 0.0))),
-        }
-    return Obstacle(
-        d["shape"],
-        tuple(float(v) for v in d["center"]),
-        tuple(float(v) for v in d["sizes"]),
-        float(d.get("yaw", 0.0)),
-        tuple(float(v) for v in d.get("axis", (0.0, 0.0, 1.0))),
-        d.get("kind", ""),
-        **extra,
-    )
 
 
 class Lattice:
@@ -153,7 +133,7 @@ class Lattice:
             if any(i1 <= i0 for i0, i1 in win):
                 continue
             axes = [x[i0:i1] for x, (i0, i1) in zip(self.axes, win, strict=True)]
-            sd = grid_signed_distance(ob, *axes, cap=cap)
+            sd = ob.grid_signed_distance(*axes, cap=cap)
             view = dist[win[0][0] : win[0][1], win[1][0] : win[1][1], win[2][0] : win[2][1]]
             np.minimum(view, sd, out=view)
         return dist

@@ -9,7 +9,6 @@ Shared by ``fleet eval``, ``fleet compare`` (every run it trains is evaluated he
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,11 +17,11 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
-from fleet.collect import action_mask
+from fleet.collect import Policy, action_mask, greedy_policy
 from fleet.envs import InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
-from fleet.train import CHECKPOINT_FORMAT, RunError, atomic_write_bytes, load_run_config
+from fleet.train import RunError, atomic_write_bytes, load_run_config, load_saved
 
 EXPORT_FORMAT = "fleet-trajectories"
 EXPORT_VERSION = 1
@@ -46,10 +45,10 @@ class LoadedRun:
     def learner(self) -> str:
         return str(self.settings.get("learner", "shared"))
 
-    def policy(self) -> Callable[[np.ndarray], np.ndarray]:
-        """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates)."""
-        qnet = self.qnet
-        return lambda obs: qnet.q_values(torch.from_numpy(obs)).argmax(dim=-1).numpy()
+    def policy(self) -> Policy:
+        """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates:
+        :func:`fleet.collect.greedy_policy`)."""
+        return greedy_policy(self.qnet)
 
     def check_scenario(self, scenario: Scenario, name: str) -> None:
         """Raise :class:`RunError` unless ``scenario`` has this policy's N and observation size."""
@@ -80,12 +79,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
             f"{run_dir}: no model.pt (the run has not finished; resume it with "
             f"fleet train --resume {run_dir})"
         )
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated or foreign file: one line
-        raise RunError(f"{path}: unreadable model ({type(exc).__name__})") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise RunError(f"{path}: not a fleet model (format {CHECKPOINT_FORMAT})")
+    state = load_saved(path, "model")
     try:
         dims = {k: int(v) for k, v in state["dims"].items()}
         cfg = DQNConfig(**state["dqn"])

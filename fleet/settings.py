@@ -1,14 +1,36 @@
-"""Training settings: one typed object, documented field by field.
+"""Training and evaluation settings: typed objects, documented field by field.
 
 Settings come from the scenario's ``training:`` section, then the command line (which wins).
-``dqn:`` holds the learner's own settings (:class:`fleet.algorithms.DQNConfig`).
+Each is defined once: the learner's (``learner`` and ``dqn:``) as the fields of
+:class:`fleet.algorithms.DQNConfig` (default, help and bounds in their metadata), the others as
+the fields of :class:`TrainSettings` and :class:`EvalSettings` below (their docstrings are their
+help). From these definitions come the model of ``dqn:`` (:data:`DQNSettings`), every check of a
+scenario's ``training:`` and the command line's options (:func:`fleet.cli.add_setting_options`),
+which check a value through the same field and word its problem the same way.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal, get_args
+import dataclasses
+import math
+import types
+from collections.abc import Callable, Mapping
+from typing import Annotated, Any, Literal, Union, get_args, get_origin, get_type_hints
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    FieldSerializationInfo,
+    PlainValidator,
+    StrictBool,
+    ValidationError,
+    ValidationInfo,
+    create_model,
+    field_serializer,
+    field_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from fleet.algorithms import DQNConfig
 from fleet.algorithms.config import LearnerKind
@@ -16,33 +38,201 @@ from fleet.envs.scenario import MAX_SEED, Int, Real, Scenario, ScenarioError, fo
 
 DEFAULT_STEPS = 150_000
 MAX_ENVS = 1_024
+#: env copies stepped together, in training and in evaluation
+DEFAULT_ENVS = 8
 #: the learners ``fleet train --learner`` and ``fleet compare --learners`` offer (named once, in
 #: ``fleet.algorithms.config``)
 Learner = LearnerKind
 
 
+# ---------------------------------------------------------------------- problems, worded once
+def out_of_bounds(value: int, ge: int | None = None, le: int | None = None) -> str | None:
+    """What is wrong with the whole number ``value`` given the bounds ``ge`` and ``le`` (None:
+    nothing), in the words of a setting's and of a command line option's problem."""
+    if ge is not None and value < ge:
+        return f"must be at least {ge}, got {value}"
+    if le is not None and value > le:
+        return f"must be at most {le}, got {value}"
+    return None
+
+
+_BOUND_ERRORS = {"greater_than_equal": "ge", "less_than_equal": "le"}
+#: the type of the errors of the ``dqn:`` checks: each says the value it got itself
+_WORDED = "dqn_setting"
+
+
+def problem(err: Mapping[str, Any]) -> tuple[str, str]:
+    """``(key, problem)`` of one pydantic error: :func:`format_error`'s, but the ``dqn:`` checks'
+    own words, and the bounds of a whole number worded by :func:`out_of_bounds`."""
+    key, text = format_error(dict(err))
+    if err["type"] == _WORDED:
+        return key, err["msg"]
+    side = _BOUND_ERRORS.get(err["type"])
+    if side and isinstance(err.get("input"), int):
+        text = out_of_bounds(err["input"], **{side: err["ctx"][side]}) or text
+    return key, text
+
+
+def setting_problem(model: type[BaseModel], name: str, value: Any) -> str | None:
+    """The problem of ``value`` as the setting ``name`` of ``model`` (None: none), the words a
+    file's value gets (for a command line option)."""
+    try:
+        model.model_validate({name: value})
+    except ValidationError as exc:
+        return next((problem(e)[1] for e in exc.errors() if e["loc"][:1] == (name,)), None)
+    return None
+
+
+# ---------------------------------------------------------------------- dqn: from DQNConfig
+_DQN_FIELDS = {f.name: f for f in dataclasses.fields(DQNConfig)}
+#: a bound of a setting: its value and how a problem names it (``batch_size (256)``)
+Bound = tuple[Any, str]
+Check = Callable[[Any, Mapping[str, Any]], "str | None"]
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _bound(meta: Mapping[str, Any], side: str, data: Mapping[str, Any]) -> Bound | None:
+    """The bound ``side`` (``ge``, ``gt``, ``le``) of a field's ``meta``: a number, or another
+    field's value in the settings validated so far (``data``), else that field's own bound."""
+    bound = meta.get(side)
+    if isinstance(bound, str):
+        if bound in data:
+            return data[bound], f"{bound} ({data[bound]})"
+        bound = _DQN_FIELDS[bound].metadata.get(side)
+    return None if bound is None else (bound, str(bound))
+
+
+def _choice_check(choices: tuple[Any, ...]) -> Check:
+    def check(value: Any, _data: Mapping[str, Any]) -> str | None:
+        return None if value in choices else f"must be one of {list(choices)}, got {value!r}"
+
+    return check
+
+
+def _bool_check(value: Any, _data: Mapping[str, Any]) -> str | None:
+    return None if isinstance(value, bool) else "must be true or false"
+
+
+def _int_check(meta: Mapping[str, Any]) -> Check:
+    def check(value: Any, data: Mapping[str, Any]) -> str | None:
+        low, high = _bound(meta, "ge", data), _bound(meta, "le", data)
+        if not (_is_int(value) and (low is None or value >= low[0])):
+            return f"must be an integer{f' >= {low[1]}' if low else ''}, got {value!r}"
+        if high is not None and value > high[0]:
+            return f"must be an integer <= {high[1]}, got {value!r}"
+        return None
+
+    return check
+
+
+def _number_check(meta: Mapping[str, Any]) -> Check:
+    def check(value: Any, data: Mapping[str, Any]) -> str | None:
+        open_low = "gt" in meta
+        low, high = _bound(meta, "gt" if open_low else "ge", data), _bound(meta, "le", data)
+        ok = _is_real(value) and (low is None or (value > low[0] if open_low else value >= low[0]))
+        if ok and (high is None or value <= high[0]):
+            return None
+        lower = f"{'(' if open_low else '['}{low[1]}" if low else "(-inf"
+        upper = f"{high[1]}]" if high else "inf)"
+        return f"must be a number in {lower}, {upper}, got {value!r}"
+
+    return check
+
+
+def _ints_check(meta: Mapping[str, Any]) -> Check:
+    most, ge, le = meta["max_len"], meta["ge"], meta["le"]
+
+    def check(value: Any, _data: Mapping[str, Any]) -> str | None:
+        ok = isinstance(value, (list, tuple)) and len(value) <= most and all(
+            _is_int(v) and ge <= v <= le for v in value)
+        return None if ok else (f"must be a list of at most {most} integers, each in "
+                                f"[{ge}, {le}], got {value!r}")
+
+    return check
+
+
+def _optional(check: Check) -> Check:
+    return lambda value, data: None if value is None else check(value, data)
+
+
+def _check(field: dataclasses.Field, hint: Any) -> Check:
+    """The check of one ``DQNConfig`` field from its type ``hint`` and its metadata."""
+    args = get_args(hint)
+    if get_origin(hint) in (Union, types.UnionType) and type(None) in args:
+        (inner,) = [a for a in args if a is not type(None)]
+        return _optional(_check(field, inner))
+    if get_origin(hint) is Literal:
+        return _choice_check(args)
+    if hint is bool:
+        return _bool_check
+    if hint is int:
+        return _int_check(field.metadata)
+    if hint is float:
+        return _number_check(field.metadata)
+    if get_origin(hint) is tuple and args == (int, ...):
+        return _ints_check(field.metadata)
+    raise TypeError(f"DQNConfig.{field.name}: no check for a {hint}")
+
+
+def _validator(check: Check) -> PlainValidator:
+    def validate(value: Any, info: ValidationInfo) -> Any:
+        found = check(value, info.data)
+        if found:
+            raise PydanticCustomError(_WORDED, found)
+        return value  # as written: the learner gets exactly the file's values
+
+    return PlainValidator(validate)
+
+
+def _at_the_top(value: Any, _data: Mapping[str, Any]) -> str:
+    return "set 'learner' at the top of training:, not in dqn:"
+
+
+def _dqn_model() -> type[BaseModel]:
+    """The model of ``training.dqn:``: a field per field of ``DQNConfig`` (its default, help and
+    checks), ``learner`` refused (it is set at the top of ``training:``)."""
+    hints = get_type_hints(DQNConfig)
+    fields: dict[str, Any] = {}
+    for name, f in _DQN_FIELDS.items():
+        check = _at_the_top if name == "learner" else _check(f, hints[name])
+        default = None if name == "learner" else f.default
+        fields[name] = (Annotated[Any, _validator(check)],
+                        Field(default, description=f.metadata["help"]))
+    return create_model("DQNSettings", __config__=ConfigDict(extra="forbid"),
+                        __doc__="The learner's settings: the fields of DQNConfig.", **fields)
+
+
+DQNSettings = _dqn_model()
+
+
+def _dqn_field(name: str) -> Any:
+    """A ``TrainSettings`` field that is ``DQNConfig``'s field ``name`` (default and help)."""
+    f = _DQN_FIELDS[name]
+    return Field(f.default, description=f.metadata["help"])
+
+
+# ---------------------------------------------------------------------- training and evaluation
 class TrainSettings(BaseModel):
     """How ``fleet train`` trains. A budget is ``steps`` or ``episodes`` (the first reached
     ends the run when both are set; neither = ``DEFAULT_STEPS`` steps)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True)
 
-    learner: Learner = "shared"
-    """``shared``: one Q-network for all UAVs; ``independent``: one per UAV; ``vdn`` / ``qmix``:
-    value decomposition (TorchRL's ``VDNMixer`` / ``QMixer`` and ``QMixerLoss``): the UAVs'
-    Q-network (shared, unless ``dqn.mixer_shared: false``) learns through a team value, VDN's
-    the sum of the live UAVs' values, QMIX's a monotonic mix of them conditioned on the env's
-    global state (width ``dqn.mixing_embed_dim``), from the team reward: the sum of the UAVs'
-    rewards (the same whether ``rewards.team`` is on or off, as that pays each flying UAV the
-    mean). Acting is each UAV's own greedy choice for all four. Carried into the run name and
-    plots."""
+    learner: Learner = _dqn_field("learner")
     seed: Int = Field(0, ge=0, le=MAX_SEED)
-    """Seeds networks, exploration, replay sampling and every env copy's layouts."""
+    """Seed of networks, exploration, replay sampling and every env copy's layouts."""
     steps: Int | None = Field(None, ge=1)
     """Budget in env steps, summed over the parallel env copies (one call of env.step = 1)."""
     episodes: Int | None = Field(None, ge=1)
     """Budget in finished episodes."""
-    n_envs: Int = Field(8, ge=1, le=MAX_ENVS)
+    n_envs: Int = Field(DEFAULT_ENVS, ge=1, le=MAX_ENVS)
     """Env copies stepped together; their agents share one batched forward pass."""
     device: str = "cpu"
     """Torch device of the learner (``cpu``, ``cuda``, ``cuda:1``); envs run on the CPU."""
@@ -55,9 +245,11 @@ class TrainSettings(BaseModel):
     """Episodes in the moving window of the progress bar and the logged rates."""
     validate_every: Int = Field(10_000, ge=0)
     """Env steps between greedy validations once the last curriculum stage is played
-    (0 = never). The Q-network that validates best is the run's model (model.pt) and the one
-    evaluated at the end: DQN's greedy policy swings from one update to the next, and the
-    validation seeds are a range used neither in training nor in the final evaluation."""
+    (0 = never).
+
+    The Q-network that validates best is the run's model (model.pt) and the one evaluated at
+    the end: DQN's greedy policy swings from one update to the next, and the validation seeds
+    are a range used neither in training nor in the final evaluation."""
     validate_episodes: Int = Field(50, ge=1)
     """Greedy episodes per validation."""
     eval_episodes: Int = Field(100, ge=0)
@@ -69,18 +261,25 @@ class TrainSettings(BaseModel):
     threads: Int = Field(1, ge=1, le=1_024)
     """torch CPU threads. 1 is fastest for these small networks: with 2 threads on a busy
     2-core machine one update was measured 25x slower (35 ms against 1.3 ms)."""
-    dqn: dict[str, Any] = {}
-    """Learner settings, see DQNConfig (gamma, lr, batch_size, n_step, double_dqn, ...)."""
+    dqn: DQNSettings = Field(default_factory=DQNSettings)  # type: ignore[valid-type]
+    """Learner settings: the fields of DQNConfig but ``learner`` (gamma, lr, batch_size,
+    n_step, double_dqn, ...)."""
 
-    @model_validator(mode="after")
-    def _check_dqn(self) -> TrainSettings:
-        self.dqn_config()
-        return self
+    @field_validator("dqn", mode="before")
+    @classmethod
+    def _dqn_is_a_mapping(cls, value: Any) -> Any:
+        if not isinstance(value, (dict, BaseModel)):
+            raise ValueError("Input should be a valid dictionary")
+        return value
+
+    @field_serializer("dqn")
+    def _dqn_as_written(self, dqn: BaseModel, info: FieldSerializationInfo) -> dict[str, Any]:
+        """The ``dqn:`` keys that were set (the run's config.json keeps no defaults there)."""
+        return dqn.model_dump(mode=info.mode, exclude_unset=True)
 
     def dqn_config(self) -> DQNConfig:
-        for field, problem in dqn_problems(self.dqn, self.learner):
-            raise ValueError(f"dqn.{field}: {problem}")
-        return DQNConfig(**{**self.dqn, "learner": self.learner})
+        """The learner's settings: ``dqn:`` as written, with ``learner``."""
+        return DQNConfig(**self.dqn.model_dump(exclude_unset=True), learner=self.learner)
 
     @property
     def budget_steps(self) -> int | None:
@@ -89,14 +288,20 @@ class TrainSettings(BaseModel):
         return self.steps
 
 
-def dqn_problems(dqn: dict[str, Any], learner: str) -> list[tuple[str, str]]:
-    """Every ``(field, problem)`` of the ``dqn:`` settings of a ``learner`` run."""
-    first = [("learner", "set 'learner' at the top of training:, not in dqn:")] \
-        if "learner" in dqn else []
-    values = {k: v for k, v in dqn.items() if k != "learner"}
-    return first + DQNConfig.problems({**values, "learner": learner})
+class EvalSettings(BaseModel):
+    """How ``fleet eval`` flies a run's greedy policy (and ``fleet compare`` each of its runs)."""
+
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
+
+    episodes: Int = Field(200, ge=1)
+    """Greedy episodes on unseen plants."""
+    n_envs: Int = Field(DEFAULT_ENVS, ge=1)
+    """Env copies stepped together."""
+    oracle: StrictBool = True
+    """Set the flights against the oracle's shortest collision-free ones (the ratios)."""
 
 
+# ---------------------------------------------------------------------- a scenario's training:
 def _merged(training: dict[str, Any], overrides: dict[str, Any]) -> tuple[dict, dict]:
     """``training`` with the command line's ``overrides`` (those not None) merged in, and the
     overrides that replaced a key (to say where an error came from)."""
@@ -111,6 +316,12 @@ def _merged(training: dict[str, Any], overrides: dict[str, Any]) -> tuple[dict, 
     return data, cli
 
 
+def _report_order(err: Mapping[str, Any]) -> tuple[bool, bool]:
+    """Sort key of the errors: those of ``dqn:`` last, its unknown keys first among them."""
+    inside = len(err["loc"]) > 1 and err["loc"][0] == "dqn"
+    return inside, inside and err["type"] != "extra_forbidden"
+
+
 def settings_errors(training: Any, source: str,
                     overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
     """Every error of the settings ``fleet train`` would train with: the scenario's
@@ -119,21 +330,13 @@ def settings_errors(training: Any, source: str,
     if not isinstance(training, dict):
         return []  # the scenario's own schema says that training: must be a mapping
     data, cli = _merged(training, overrides or {})
-
-    def error(key: str, problem: str) -> ScenarioError:
-        origin = "command line" if key.split(".")[0] in cli else source
-        return ScenarioError(origin, f"training.{key}", problem)
-
     try:
         TrainSettings.model_validate(data)
-        return []
-    except ValidationError as exc:  # the model's own dqn check (loc ()) is redone below
-        errors = [error(*format_error(e)) for e in exc.errors() if e["loc"] != ()]
-    learner = data.get("learner", "shared")
-    if isinstance(data.get("dqn"), dict):
-        learner = learner if learner in get_args(Learner) else "shared"
-        errors += [error(f"dqn.{f}", p) for f, p in dqn_problems(data["dqn"], learner)]
-    return errors
+    except ValidationError as exc:
+        errors = [problem(e) for e in sorted(exc.errors(), key=_report_order)]
+        return [ScenarioError("command line" if key.split(".")[0] in cli else source,
+                              f"training.{key}", text) for key, text in errors]
+    return []
 
 
 def fit_errors(scenario: Scenario,
@@ -141,7 +344,7 @@ def fit_errors(scenario: Scenario,
     """The errors of valid settings that do not fit ``scenario`` (its ``training:`` with the
     command line's ``overrides``): a teammate mask where the observation lists no teammates."""
     data, cli = _merged(scenario.training or {}, overrides or {})
-    radius = (data.get("dqn") or {}).get("mask_teammates", 0.0)
+    radius = (data.get("dqn") or {}).get("mask_teammates", DQNConfig.mask_teammates)
     listed = min(scenario.sensing.neighbors, scenario.n_agents - 1)
     if radius and listed == 0:
         origin = "command line" if "dqn" in cli else scenario.source

@@ -27,7 +27,6 @@ The run folder::
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
@@ -48,7 +47,15 @@ import torch
 from fleet.algorithms import DQNLearner, MixerLearner
 from fleet.algorithms.config import MIXER_LEARNERS
 from fleet.algorithms.mixing import mixer_needs_state
-from fleet.collect import Collector, EpisodeRecord, action_mask, describe_rates, flight_rates
+from fleet.collect import (
+    Collector,
+    EpisodeRecord,
+    Policy,
+    action_mask,
+    describe_rates,
+    flight_rates,
+    greedy_policy,
+)
 from fleet.envs import N_ACTIONS
 from fleet.envs.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.errors import RunError
@@ -111,15 +118,18 @@ def _remove_stale_temp_files(folder: Path) -> None:
             tmp.unlink(missing_ok=True)
 
 
-def load_checkpoint(path: Path) -> dict[str, Any]:
+def load_saved(path: Path, what: str, missing: str | None = None) -> dict[str, Any]:
+    """A ``checkpoint.pt`` or ``model.pt`` fleet wrote (``what``: "checkpoint" / "model"),
+    loaded weights_only onto the CPU; :class:`RunError` (one line, ``missing`` when there is no
+    such file) when it cannot be read or is no fleet file of :data:`CHECKPOINT_FORMAT`."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
-        raise RunError(f"{path}: no checkpoint in this run folder") from None
+        raise RunError(missing or f"{path}: no such file") from None
     except Exception as exc:  # a truncated or foreign file: say so in one line
-        raise RunError(f"{path}: unreadable checkpoint ({type(exc).__name__})") from None
+        raise RunError(f"{path}: unreadable {what} ({type(exc).__name__})") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise RunError(f"{path}: not a fleet checkpoint (format {CHECKPOINT_FORMAT})")
+        raise RunError(f"{path}: not a fleet {what} (format {CHECKPOINT_FORMAT})")
     return state
 
 
@@ -168,9 +178,10 @@ class MetricsLog:
 
 # ---------------------------------------------------------------------- curriculum
 @dataclass
-class Curriculum:
-    """Promote to the next stage when the success rate over ``window`` episodes (all in the
-    current stage) reaches the stage's ``promote_at``."""
+class CurriculumTracker:
+    """The run's progress through the scenario's curriculum (whose schema is
+    :class:`fleet.envs.scenario.Curriculum`): promote to the next stage when the success rate
+    over ``window`` episodes (all in the current stage) reaches the stage's ``promote_at``."""
 
     scenario: Scenario
     enabled: bool
@@ -299,7 +310,7 @@ class Trainer:
 
     def _make_envs(self) -> None:
         s = self.settings
-        self.curriculum = Curriculum(self.scenario, s.curriculum)
+        self.curriculum = CurriculumTracker(self.scenario, s.curriculum)
         seeds = [train_seed(s.seed, e) for e in range(s.n_envs)]
         with_state = s.learner in MIXER_LEARNERS and mixer_needs_state(s.learner)
         self.collector = Collector(self.scenario, seeds, stage=self.curriculum.stage,
@@ -388,7 +399,7 @@ class Trainer:
             "episodes": self.episodes,
             "elapsed": self.elapsed,
             "curriculum": self.curriculum.state(),
-            "stats": [_record_state(r) for r in self.stats.records],
+            "stats": [r.state() for r in self.stats.records],
             # big ints do not pass weights_only loading: the env copies' state as JSON text
             "collector": json.dumps(self.collector.state()),
             "best": {"score": self.best["score"], "env_steps": self.best["env_steps"],
@@ -408,7 +419,7 @@ class Trainer:
         """Restore the last checkpoint: the run then goes on exactly as the run that was not
         stopped (resume format 2). Its identity is checked before anything is changed."""
         path = self.out / "checkpoint.pt"
-        state = load_checkpoint(path)
+        state = load_saved(path, "checkpoint", missing=f"{path}: no checkpoint in this run folder")
         version = state.get("resume", 1)
         if version not in (1, RESUME_FORMAT):
             raise RunError(f"{path}: written by a newer fleet (resume format {version}, this "
@@ -443,7 +454,7 @@ class Trainer:
         self.curriculum.history.extend(cur["history"])
         self.collector.set_stage(self.curriculum.stage)
         for row in state["stats"]:
-            self.stats.add(EpisodeRecord(**row) if exact else _record_from_json(row))
+            self.stats.add(EpisodeRecord(**row) if exact else EpisodeRecord.from_json(row))
         best = state["best"]
         self.best = {**best, "rates": json.loads(best["rates"])}
         self._next_validation = int(state["next_validation"])
@@ -540,7 +551,7 @@ class Trainer:
         self._validated_at = self.learner.env_steps
         while self._next_validation <= self.learner.env_steps:
             self._next_validation += s.validate_every
-        rates = evaluate(self.greedy_policy(), self.scenario.final, s.validate_episodes, s.seed,
+        rates = evaluate(self._greedy(), self.scenario.final, s.validate_episodes, s.seed,
                          n_envs=s.n_envs, seed_of=valid_seed).rates()
         score = rates["success_rate"] - rates["crashed_rate"]  # a crash costs twice
         improved = self.best["score"] is None or score >= self.best["score"]
@@ -614,15 +625,15 @@ class Trainer:
                                     "n_agents": c.n_agents},
                            "dqn": self.settings.dqn_config().to_dict()}, self.out / "model.pt")
 
-    def greedy_policy(self) -> Callable[[np.ndarray], np.ndarray]:
-        learner = self.learner
-        return lambda obs: learner.act(torch.from_numpy(obs), explore=False).cpu().numpy()
+    def _greedy(self) -> Policy:
+        """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`)."""
+        return greedy_policy(self.learner.qnet, self.learner.device)
 
     def _evaluate(self) -> EvalResult:
         n = self.settings.eval_episodes
         if n == 0:
             return EvalResult()
-        return evaluate(self.greedy_policy(), self.scenario.final, n, self.settings.seed,
+        return evaluate(self._greedy(), self.scenario.final, n, self.settings.seed,
                         n_envs=self.settings.n_envs, keep=4)
 
     def _summary(self, result: EvalResult, last_update: dict[str, float]) -> dict[str, Any]:
@@ -653,16 +664,6 @@ class Trainer:
         flight_grid(flights, self.out / "paths.png", f"greedy flights — {title}")
 
 
-def _record_state(rec: EpisodeRecord) -> dict[str, Any]:
-    """An episode record exactly (unrounded; plain Python types, for weights_only loading)."""
-    row = dataclasses.asdict(rec)
-    for key in ("returns", "energy"):
-        row[key] = [float(x) for x in row[key]]
-    for key in ("inspected", "targets", "steps", "stage"):
-        row[key] = int(row[key])
-    return row
-
-
 def _numpy_global_state() -> dict[str, Any]:
     """numpy's global generator (``np.random.*``) as JSON-able data."""
     state = np.random.get_state(legacy=False)
@@ -677,12 +678,6 @@ def _set_numpy_global_state(state: dict[str, Any]) -> None:
 def _tuples(value: Any) -> Any:
     """JSON lists back into the nested tuples of ``random.getstate()``."""
     return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
-
-
-def _record_from_json(row: dict[str, Any]) -> EpisodeRecord:
-    return EpisodeRecord(returns=row["return"], outcomes=row["outcome"], crashes=row["crash"],
-                         energy=row["energy"], inspected=row["inspected"],
-                         targets=row["targets"], steps=row["steps"], stage=row["stage"])
 
 
 def load_run_config(run_dir: Path) -> tuple[Scenario, dict[str, Any]]:

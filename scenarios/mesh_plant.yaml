@@ -1,8 +1,8 @@
 # mesh_plant: a plant built from triangle meshes, with plain YAML only.
-# Two hyperboloid cooling towers (examples/meshes/cooling_tower.stl) and two lattice
-# transmission towers (examples/meshes/lattice_tower.obj) carrying two power lines, plus a few
-# random buildings each episode. Mesh paths are relative to this file. Needs trimesh:
-# pip install "fleet-inspect[mesh]". The meshes come from examples/meshes/make_meshes.py.
+# Two hyperboloid cooling towers (assets/cooling_tower.stl) and two lattice transmission
+# towers (assets/lattice_tower.obj) carrying two power lines, plus a few random buildings each
+# episode. Mesh paths are relative to this file. Needs trimesh: pip install "fleet-inspect[mesh]".
+# The meshes come from examples/meshes/make_meshes.py.
 # Every key is described in README.md ("Scenario format"); units: cells, degrees, km/h, steps.
 name: mesh_plant
 description: 3 UAVs inspect cooling towers and lattice towers loaded from STL/OBJ meshes.
@@ -13,11 +13,11 @@ world:
 obstacles:
   fixed:
     # cooling towers: 18 cells high, 7 cells base radius at scale 1 (origin: footprint centre)
-    - {shape: mesh, file: ../examples/meshes/cooling_tower.stl, position: [40, 30, 0], scale: 1.0, yaw: 0, kind: cooling_tower}
-    - {shape: mesh, file: ../examples/meshes/cooling_tower.stl, position: [40, 68, 0], scale: 0.85, yaw: 11.25, kind: cooling_tower}
+    - {shape: mesh, file: assets/cooling_tower.stl, position: [40, 30, 0], scale: 1.0, yaw: 0, kind: cooling_tower}
+    - {shape: mesh, file: assets/cooling_tower.stl, position: [40, 68, 0], scale: 0.85, yaw: 11.25, kind: cooling_tower}
     # lattice towers: 16 cells high, cross-arm from x = -6 to 6 at z = 14
-    - {shape: mesh, file: ../examples/meshes/lattice_tower.obj, position: [72, 20, 0], kind: tower}
-    - {shape: mesh, file: ../examples/meshes/lattice_tower.obj, position: [72, 80, 0], kind: tower}
+    - {shape: mesh, file: assets/lattice_tower.obj, position: [72, 20, 0], kind: tower}
+    - {shape: mesh, file: assets/lattice_tower.obj, position: [72, 80, 0], kind: tower}
     # the conductors hang from the cross-arm ends
     - {shape: capsule, start: [66.5, 20, 13.6], end: [66.5, 80, 13.6], radius: 0.15}
     - {shape: capsule, start: [77.5, 20, 13.6], end: [77.5, 80, 13.6], radius: 0.15}

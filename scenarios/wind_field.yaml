@@ -1,6 +1,6 @@
 # wind_field: the wind from a gridded field (a CFD export) instead of the power law.
 # One building (the block the field was computed around) and a wind that rises in front of it,
-# speeds up over its roof and rolls into a rotor in its wake (examples/wind/plant_field.npz,
+# speeds up over its roof and rolls into a rotor in its wake (assets/plant_field.npz,
 # written by examples/wind/make_field.py). Gusts are added on top of the field.
 # Every key is described in README.md ("Scenario format"); units: cells, degrees, km/h, steps.
 name: wind_field
@@ -32,7 +32,7 @@ targets:
 wind:
   model: field                    # power_law (default) | field | a plugin (fleet scenarios list)
   params:
-    file: ../examples/wind/plant_field.npz   # x (X,), y (Y,), z (Z,), u (X, Y, Z, 3) km/h; relative to this file
+    file: assets/plant_field.npz   # x (X,), y (Y,), z (Z,), u (X, Y, Z, 3) km/h; relative to this file
     scale: 1.0                    # multiplies the field's speeds
   gusts: {sigma_kmh: 3.0, tau_steps: 20.0}
   drift_gain: 0.01

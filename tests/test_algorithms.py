@@ -85,39 +85,25 @@ def test_config_defaults_are_valid_and_snapshot_is_plain():
     assert DQNConfig(**snapshot) == cfg  # a YAML/JSON list round-trips to the tuple
 
 
-@pytest.mark.parametrize(
-    ("field", "value"),
-    [
-        ("n_step", 0),
-        ("gamma", 0.0),
-        ("gamma", 1.5),
-        ("lr", -1e-3),
-        ("tau", 0.0),
-        ("batch_size", 0),
-        ("buffer_size", 8),  # smaller than batch_size
-        ("learning_starts", -1),
-        ("train_every", 0),
-        ("target_every", 0),
-        ("grad_clip", 0.0),
-        ("eps_start", 1.2),
-        ("eps_end", 0.5),  # above eps_start below
-        ("eps_anneal_steps", -5),
-        ("reward_scale", 0.0),
-        ("learner", "central"),
-        ("loss", "l1"),
-        ("target_update", "polyak"),
-        ("hidden", (64, 0)),
-        ("double_dqn", 1),
-        ("dueling", "yes"),
-        ("n_step", 2.5),
-    ],
-)
-def test_config_rejects_bad_values_naming_the_field(field, value):
-    kwargs = {field: value}
-    if field == "eps_end":
-        kwargs["eps_start"] = 0.1
-    with pytest.raises(ValueError, match=rf"DQNConfig\.{field}\b"):
-        DQNConfig(**kwargs)
+def test_config_is_the_definition_the_settings_check():
+    """``DQNConfig`` holds each setting's default, help and bounds; the checks a user meets are
+    made from them in ``fleet.settings`` (see tests/test_config.py), so this layer imports no
+    pydantic and a direct construction takes the values as given."""
+    for f in dataclasses.fields(DQNConfig):
+        assert f.metadata["help"].strip(), f.name
+    bounded = {f.name for f in dataclasses.fields(DQNConfig) if {"ge", "gt"} & set(f.metadata)}
+    assert {"gamma", "lr", "batch_size", "buffer_size", "n_step", "hidden"} <= bounded
+    assert DQNConfig(hidden=[8, 8]).hidden == (8, 8)  # YAML lists become hashable tuples
+
+
+def test_the_mixer_learner_takes_its_width_and_sharing_from_the_config():
+    from fleet.algorithms import MixerLearner
+
+    cfg = dataclasses.replace(SMALL, hidden=(8,), mixing_embed_dim=4, mixer_shared=False)
+    agent = MixerLearner(D, A, 2, 3, cfg, mixer="qmix")
+    assert (agent.mixing_embed_dim, agent.shared, agent.qnet.shared) == (4, False, False)
+    given = MixerLearner(D, A, 2, 3, cfg, mixer="qmix", mixing_embed_dim=6, shared=True)
+    assert (given.mixing_embed_dim, given.shared) == (6, True)
 
 
 def test_config_rejects_unknown_fields():

@@ -6,7 +6,9 @@ evaluation episodes, 2 worker processes) is shared by the module.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -187,3 +189,49 @@ def test_address_needs_the_ray_backend(tmp_path, capsys):
 
 def test_missing_scenario(tmp_path, capsys):
     fails_with_one_line(["compare", str(tmp_path / "nowhere.yaml")], capsys, "nowhere.yaml")
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+    return "\nState:\tZ" not in status  # a zombie has exited
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc (Linux)")
+def test_workers_stop_when_the_compare_is_killed(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "report"
+    args = [*BASE, "--steps", "1000000", "--seeds", "2", "--out", str(out)]
+    code = "import sys; from fleet.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args])
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (out / "runs").is_dir():
+            time.sleep(0.2)
+        while time.monotonic() < deadline and len(workers) < 2:
+            workers = [c for c in _children(proc.pid)
+                       if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
+            time.sleep(0.2)
+        assert len(workers) == 2, "the compare did not start its two workers"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(map(_alive, workers)):
+            time.sleep(0.2)
+        assert not any(map(_alive, workers)), "a worker outlived the compare"
+    finally:
+        proc.kill()
+        for pid in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)

@@ -14,21 +14,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 from conftest import fails_with_one_line
 
+from fleet.algorithms import DQNLearner
 from fleet.cli import main
-from fleet.envs import InspectionEnv, outcome_name
+from fleet.collect import Collector, action_mask, greedy_policy
+from fleet.envs import N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
 from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
 from fleet.envs.scenario import load_scenario
-from fleet.evaluate import METRICS, bootstrap_ratio, eval_seed
+from fleet.evaluate import METRICS, bootstrap_ratio, eval_seed, evaluate
 from fleet.oracle import Lattice, Oracle, count_turns, octile
 from fleet.runs import load_run
+from fleet.settings import resolve_settings
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "runs_tiny.yaml"
-OUTCOMES = ("reached", "crashed", "battery", "timeout")
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +95,64 @@ def test_bootstrap_interval():
     m = bootstrap_ratio(np.arange(50.0), np.ones(50))
     assert m.low < 24.5 < m.high and m.value == pytest.approx(24.5)
     assert bootstrap_ratio(np.zeros(3), np.zeros(3)).value is None
+
+
+# ---------------------------------------------------------------------- the one rollout
+def _obs_policy(obs: np.ndarray) -> np.ndarray:
+    """A deterministic policy, each UAV's action a function of its own observation row."""
+    return (np.abs(obs).sum(axis=-1) * 1000).astype(np.int64) % N_ACTIONS
+
+
+def _lone_episode(scenario, seed: int) -> tuple[list[float], list[np.ndarray], int]:
+    """``_obs_policy``'s episode on one env reset with ``seed``: returns, paths, steps."""
+    env = InspectionEnv(scenario)
+    obs, _ = env.reset(seed=seed)
+    agents = env.possible_agents
+    x = np.stack([obs[a] for a in agents]).astype(np.float32)
+    returns, steps = np.zeros(len(agents)), 0
+    while env.agents:
+        acts = _obs_policy(x[None])[0]
+        live = list(env.agents)
+        obs, rew, _, _, _ = env.step({a: int(acts[agents.index(a)]) for a in live})
+        for a in live:
+            x[agents.index(a)] = obs[a]
+            returns[agents.index(a)] += rew[a]
+        steps += 1
+    return returns.tolist(), env.paths(), steps
+
+
+def test_evaluation_episodes_are_lone_env_and_training_episodes():
+    """Evaluation's copies (5 episodes on 3: two copies play a second one, one idles) play each
+    episode as one env reset with its seed does, and as the training rollout's copy seeded
+    with it plays its first episode: the same record."""
+    scn = load_scenario(TINY).final
+    result = evaluate(_obs_policy, scn, 5, seed=2, n_envs=3, keep=5)
+    assert [ep.seed for ep in result.episodes] == [eval_seed(2, k) for k in range(5)]
+    for ep in result.episodes:
+        returns, paths, steps = _lone_episode(scn, ep.seed)
+        assert ep.record.returns == returns and ep.record.steps == steps
+        for got, want in zip(ep.paths, paths, strict=True):
+            np.testing.assert_array_equal(got, want)
+        train = Collector(scn, [ep.seed])
+        train.reset_all()
+        finished = []
+        while not finished:
+            finished = train.step(_obs_policy(train.obs))[6]
+        assert finished == [ep.record]
+
+
+def test_greedy_policy_is_the_learners_greedy_action():
+    scn = load_scenario(TINY)
+    col = Collector(scn, [0, 1])
+    col.reset_all()
+    dqn = resolve_settings(scn, {"learner": "independent"}).dqn_config()
+    learner = DQNLearner(col.obs_dim, N_ACTIONS, col.n_agents, dqn, seed=4,
+                         action_mask=action_mask(scn, col.envs[0].obs_layout))
+    policy = greedy_policy(learner.qnet, learner.device)
+    for _ in range(40):
+        greedy = policy(col.obs)
+        assert np.array_equal(greedy, learner.act(torch.from_numpy(col.obs), explore=False))
+        col.step(greedy)
 
 
 # ---------------------------------------------------------------------- export

@@ -2,7 +2,7 @@
 
 A cube written as a mesh must behave exactly like the box it is: the same signed distance, the
 same clearance grid, the same crash and the same clearance sensor reading. The shipped meshes
-(``examples/meshes/``) are checked against FCL's own distance to them.
+(``scenarios/assets/``) are checked against FCL's own distance to them.
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ from pathlib import Path
 import fcl
 import numpy as np
 import pytest
-from conftest import NO_SHAPING, ROOT, SCENARIO_DIR, box_spec, make_env, make_scenario
+from conftest import NO_SHAPING, SCENARIO_DIR, box_spec, make_env, make_scenario
 
-from fleet.envs import CRASH_CODE, OUTCOME_CODE, InspectionEnv, action_of
+from fleet.envs import CRASH_CODE, OUTCOME_CODE, InspectionEnv, action_of, shapes
 from fleet.envs import geometry as geo
 from fleet.envs.scenario import ScenarioError, load_scenario
 
-MESHES = ROOT / "examples" / "meshes"
+MESHES = SCENARIO_DIR / "assets"
 COOLING = MESHES / "cooling_tower.stl"
 LATTICE = MESHES / "lattice_tower.obj"
 EAST = action_of((1, 0, 0))
@@ -130,9 +130,9 @@ def test_mesh_grid_matches_pointwise_and_is_cached():
     want = np.clip(geo.signed_distance(ob, pts[pick]), -cap, cap)
     np.testing.assert_allclose(first.dist.reshape(-1)[pick], want, atol=1e-5)
     # a fixed mesh is rasterised once: the next episode reuses the cached block
-    key_hits = len(geo._MESH_GRIDS)
+    key_hits = len(shapes._MESH_GRIDS)
     again = geo.rasterise([ob], (24.0, 24.0, 14.0), cap)
-    assert len(geo._MESH_GRIDS) == key_hits
+    assert len(shapes._MESH_GRIDS) == key_hits
     np.testing.assert_array_equal(first.dist, again.dist)
     moved = geo.rasterise([geo.mesh(COOLING, (13.0, 12.0, 0.0), scale=0.6)], (24, 24, 14), cap)
     assert not np.array_equal(moved.dist, first.dist)  # another position is another block
@@ -266,7 +266,7 @@ def test_env__mesh_plant_layouts_certified_clear_of_the_meshes():
     req = fcl.DistanceRequest(enable_signed_distance=True)
     for seed in range(3):
         env.reset(seed=seed)
-        objs = [geo.fcl_object(o) for o in env.layout.obstacles if o.shape == "mesh"]
+        objs = [geo.fcl_object(o) for o in env.layout.obstacles if isinstance(o, geo.Mesh)]
         for p, need in [(p, u.radius + 0.5) for p in env.layout.starts] + [
             (p, t.clearance) for p in env.layout.targets
         ]:

@@ -48,8 +48,7 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 from test_bad_input import CASES
 
-from fleet.envs import InspectionEnv
-from fleet.envs.inspection_env import OUTCOME_CODE
+from fleet.envs import OUTCOME_CODE, InspectionEnv
 from fleet.envs.scenario import (
     MAX_MAGNITUDE,
     Scenario,

@@ -28,7 +28,7 @@ from conftest import fails_with_one_line
 from fleet.algorithms import NStepAccumulator, TeamNStepAccumulator
 from fleet.cli import main
 from fleet.collect import Collector
-from fleet.envs import InspectionEnv
+from fleet.envs import N_ACTIONS, InspectionEnv
 from fleet.envs.scenario import load_scenario, scenario_from_dict
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -353,7 +353,7 @@ def test_collector_state_replays_episodes_in_progress_across_a_stage_change():
     rng = np.random.default_rng(3)
     a = Collector(scn, [11, 12, 13], stage=0)
     a.reset_all()
-    moves = lambda: rng.integers(0, 27, size=(3, a.n_agents))  # noqa: E731
+    moves = lambda: rng.integers(0, N_ACTIONS, size=(3, a.n_agents))  # noqa: E731
     for t in range(14):
         a.step(moves())
         if t == 11:
@@ -383,7 +383,7 @@ def test_nstep_state_round_trip():
     def step(target, t):
         r = np.random.default_rng(t)
         done = r.random((2, 3)) < 0.2
-        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, 27, (2, 3)),
+        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, N_ACTIONS, (2, 3)),
                            r.normal(size=(2, 3)), r.normal(size=(2, 3, 4)), done,
                            np.zeros((2, 3), bool), np.ones((2, 3), bool))
 
@@ -414,7 +414,7 @@ def test_collector_global_state_is_each_copys_state_and_is_replayed_on_resume():
     rng = np.random.default_rng(5)
     a = Collector(scn, [21, 22, 23], with_state=True)
     a.reset_all()
-    moves = lambda: rng.integers(0, 27, size=(3, n))  # noqa: E731
+    moves = lambda: rng.integers(0, N_ACTIONS, size=(3, n))  # noqa: E731
     assert a.global_state.shape == (3, InspectionEnv(scn).state_space.shape[0])
     ended = 0
     for _ in range(40):
@@ -453,7 +453,7 @@ def test_team_nstep_state_round_trip(state_dim):
         r = np.random.default_rng(t)
         done = r.random((2, 3)) < 0.2
         states = (r.normal(size=(2, state_dim)), r.normal(size=(2, state_dim)))
-        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, 27, (2, 3)),
+        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, N_ACTIONS, (2, 3)),
                            r.normal(size=(2, 3)), r.normal(size=(2, 3, 4)), done,
                            np.zeros((2, 3), bool), np.ones((2, 3), bool),
                            *(states if state_dim else ()))

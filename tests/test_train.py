@@ -20,9 +20,10 @@ import pytest
 import torch
 
 from fleet.cli import main
+from fleet.envs import N_ACTIONS
 from fleet.envs.scenario import load_scenario
 from fleet.evaluate import evaluate
-from fleet.train import Curriculum, MetricsLog, RunError, atomic_torch_save
+from fleet.train import CurriculumTracker, MetricsLog, RunError, atomic_torch_save
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"
@@ -252,13 +253,13 @@ def test_atomic_save_leaves_only_the_file(tmp_path):
 
 def test_curriculum_promotes_on_a_full_window():
     scn = load_scenario(CURRICULUM)  # window 4, stage 0 promote_at 0.5
-    cur = Curriculum(scn, enabled=True)
+    cur = CurriculumTracker(scn, enabled=True)
     assert (cur.stage, cur.name) == (0, "giant-target")
     assert [cur.record(s) for s in (0.0, 1.0, 0.0)] == [False, False, False]  # window not full
     assert cur.record(1.0)  # 2 of 4 = 0.5
     assert (cur.stage, cur.name) == (1, "plant")
     assert not any(cur.record(1.0) for _ in range(10))  # the last stage is final
-    assert Curriculum(scn, enabled=False).stage is None
+    assert CurriculumTracker(scn, enabled=False).stage is None
 
 
 # ---------------------------------------------------------------------- curriculum
@@ -317,7 +318,7 @@ def test_learns_a_trivially_easy_plant(tmp_path):
     scn = load_scenario(EASY)
     episodes = 50  # training.eval_episodes, on the same unseen seeds as the run's evaluation
     rng = np.random.default_rng(0)
-    random_policy = lambda obs: rng.integers(0, 27, size=obs.shape[:2])  # noqa: E731
+    random_policy = lambda obs: rng.integers(0, N_ACTIONS, size=obs.shape[:2])  # noqa: E731
     baseline = evaluate(random_policy, scn, episodes, seed=0).rates()["reached_rate"]
 
     out = tmp_path / "run"
@@ -380,7 +381,7 @@ def test_a_tiny_fleet_learns_to_share_its_points(tmp_path, learner):
     fleet = DATA / "train_fleet.yaml"
     scn = load_scenario(fleet)
     rng = np.random.default_rng(0)
-    random_policy = lambda obs: rng.integers(0, 27, size=obs.shape[:2])  # noqa: E731
+    random_policy = lambda obs: rng.integers(0, N_ACTIONS, size=obs.shape[:2])  # noqa: E731
     baseline = evaluate(random_policy, scn, 40, seed=0).rates()
 
     out = tmp_path / "run"

@@ -8,16 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SCENARIO_DIR, make_env, make_scenario
+from conftest import SCENARIO_DIR, make_env, make_scenario
 from scipy.interpolate import RegularGridInterpolator
 
 from fleet.envs import HOVER, InspectionEnv
 from fleet.envs import wind as wnd
 from fleet.envs.plugins import resolve_wind
-from fleet.envs.scenario import ScenarioError, load_scenario
+from fleet.envs.scenario import ScenarioError, Wind, load_scenario
 from fleet.envs.sensing import WIND_SCALE_KMH
 
-FIELD = ROOT / "examples" / "wind" / "plant_field.npz"
+FIELD = SCENARIO_DIR / "assets" / "plant_field.npz"
 
 
 def _write_field(path: Path, x, y, z, fn) -> Path:
@@ -187,8 +187,45 @@ def test_shipped_wind_field_scenario():
     assert ground_wake[0] < 0 and abs(wake[0]) < 0.2 * upwind[0]
 
 
+# the paper's wind as it was first written, as plain functions: the reference of the model form
+def _reset_wind(params: Wind, rng: np.random.Generator) -> wnd.WindState:
+    speed = max(params.speed_kmh + params.speed_jitter_kmh * rng.standard_normal(), 0.0)
+    if params.direction_deg is None:
+        theta = rng.uniform(0.0, 2 * np.pi)
+    else:
+        theta = np.radians(params.direction_deg)
+    base = np.array([np.cos(theta) * speed, np.sin(theta) * speed, params.vertical_kmh])
+    gust = np.zeros(3)
+    if params.gusts.sigma_kmh > 0:
+        gust[:2] = rng.normal(0.0, params.gusts.sigma_kmh, 2)  # start in the stationary law
+    return wnd.WindState(base=base, gust=gust)
+
+
+def _step_gust(state: wnd.WindState, params: Wind, rng: np.random.Generator) -> None:
+    """Advance the OU gust by one step (exact discretisation), in place."""
+    sigma = params.gusts.sigma_kmh
+    if sigma <= 0:
+        return
+    decay = np.exp(-1.0 / params.gusts.tau_steps)
+    noise = rng.standard_normal(2) * sigma * np.sqrt(1.0 - decay**2)
+    gust = state.gust[:2]  # a view: updated in place
+    gust *= decay
+    gust += noise
+
+
+def _wind_at(positions: np.ndarray, state: wnd.WindState, params: Wind) -> np.ndarray:
+    """Wind vectors (N, 3) in km/h at ``positions`` (N, 3)."""
+    z = np.maximum(positions[:, 2], 0.5)  # the profile is held constant below half a cell
+    profile = (z / params.reference_height) ** params.shear_exponent
+    out = np.empty_like(positions)
+    out[:, :2] = profile[:, None] * state.base[:2] + state.gust[:2]
+    out[:, 2] = state.base[2] + state.gust[2]
+    return out
+
+
 def test_power_law_is_unchanged():
-    """The model form of the paper's wind draws and returns exactly what the functions did."""
+    """The model form of the paper's wind draws and returns exactly what the reference
+    functions above do."""
     scn = make_scenario(
         wind={
             "speed_kmh": 30.0,
@@ -200,13 +237,13 @@ def test_power_law_is_unchanged():
     )
     pos = np.random.default_rng(3).uniform(0, 20, size=(5, 3))
     old_rng, new_rng = np.random.default_rng(7), np.random.default_rng(7)
-    old = wnd.reset_wind(scn.wind, old_rng)
+    old = _reset_wind(scn.wind, old_rng)
     wind = resolve_wind(scn)
     new = wind.reset(new_rng)
     np.testing.assert_array_equal(new.base, old.base)
     np.testing.assert_array_equal(new.gust, old.gust)
     for t in range(5):
-        np.testing.assert_array_equal(wind(pos, t, new), wnd.wind_at(pos, old, scn.wind))
-        wnd.step_gust(old, scn.wind, old_rng)
+        np.testing.assert_array_equal(wind(pos, t, new), _wind_at(pos, old, scn.wind))
+        _step_gust(old, scn.wind, old_rng)
         wind.step(new, new_rng)
     assert old_rng.bit_generator.state == new_rng.bit_generator.state

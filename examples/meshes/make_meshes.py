@@ -2,6 +2,8 @@
 
     python examples/meshes/make_meshes.py
 
+Both go to ``scenarios/assets/`` (shipped with the package, next to the scenario files):
+
 - ``cooling_tower.stl``: a solid hyperboloid cooling tower, 18 cells high, 7 cells base radius
   (binary STL, 288 triangles);
 - ``lattice_tower.obj``: a transmission tower of square struts, 16 cells high with a cross-arm
@@ -18,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
+#: where the meshes go: the shipped scenarios' assets (paths in mesh_plant.yaml are
+#: relative to the scenario file)
+ASSETS = Path(__file__).resolve().parents[2] / "scenarios" / "assets"
 
 
 def cooling_tower(segments: int = 16, bands: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -109,10 +113,11 @@ def write_obj(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
 
 
 def main() -> None:
-    write_stl(HERE / "cooling_tower.stl", *cooling_tower())
-    write_obj(HERE / "lattice_tower.obj", *lattice_tower())
+    ASSETS.mkdir(parents=True, exist_ok=True)
+    write_stl(ASSETS / "cooling_tower.stl", *cooling_tower())
+    write_obj(ASSETS / "lattice_tower.obj", *lattice_tower())
     for name in ("cooling_tower.stl", "lattice_tower.obj"):
-        print(HERE / name)
+        print(ASSETS / name)
 
 
 if __name__ == "__main__":

@@ -2,13 +2,14 @@
 
     python examples/wind/make_field.py
 
-``plant_field.npz`` holds what the built-in wind model ``field`` reads, as a CFD export would:
-grid axes ``x`` (X,), ``y`` (Y,), ``z`` (Z,) in cells and wind vectors ``u`` (X, Y, Z, 3) in km/h
-at the grid points. The flow is a hand-made stand-in for a CFD solution around one building
-(a 16 x 16 x 12 block centred at (50, 50), the box of the scenario): a 20 km/h power-law wind
-towards +x that rises in front of the building, splits around its sides, speeds up over its
-roof and rolls into a rotor (a swirl about the cross-wind axis, reversed flow near the ground)
-in its wake; zero inside the building.
+``scenarios/assets/plant_field.npz`` (shipped with the package, next to the scenario files)
+holds what the built-in wind model ``field`` reads, as a CFD export would: grid axes ``x`` (X,),
+``y`` (Y,), ``z`` (Z,) in cells and wind vectors ``u`` (X, Y, Z, 3) in km/h at the grid points.
+The flow is a hand-made stand-in for a CFD solution around one building (a 16 x 16 x 12 block
+centred at (50, 50), the box of the scenario): a 20 km/h power-law wind towards +x that rises in
+front of the building, splits around its sides, speeds up over its roof and rolls into a rotor
+(a swirl about the cross-wind axis, reversed flow near the ground) in its wake; zero inside the
+building.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
+#: where the field goes: the shipped scenarios' assets (the path in wind_field.yaml is
+#: relative to the scenario file)
+ASSETS = Path(__file__).resolve().parents[2] / "scenarios" / "assets"
 CENTER, HALF, HEIGHT = np.array([50.0, 50.0]), 8.0, 12.0  # the building
 U10, ALPHA = 20.0, 0.2  # free stream: km/h at z = 10, power-law exponent
 
@@ -59,7 +62,8 @@ def main() -> None:
     y = np.linspace(0.0, 100.0, 21)
     z = np.linspace(0.0, 22.0, 12)
     u = flow(x[:, None, None], y[None, :, None], z[None, None, :]).astype(np.float32)
-    path = HERE / "plant_field.npz"
+    ASSETS.mkdir(parents=True, exist_ok=True)
+    path = ASSETS / "plant_field.npz"
     np.savez_compressed(path, x=x, y=y, z=z, u=u)
     print(
         f"{path}: u {u.shape}, |u| {np.linalg.norm(u, axis=-1).min():.1f}.."
