@@ -124,8 +124,14 @@ class DQNLearner:
             cuda = [torch.cuda.current_device() if index is None else index]
         with torch.random.fork_rng(devices=cuda):
             torch.manual_seed(self.seed)
-            return make_qnet(self.obs_dim, self.n_actions, self.n_agents, self.cfg, self.device,
-                             action_mask=self.action_mask)
+            return make_qnet(
+                self.obs_dim,
+                self.n_actions,
+                self.n_agents,
+                self.cfg,
+                self.device,
+                action_mask=self.action_mask,
+            )
 
     def _make_loss(self) -> DQNLoss:
         actor = QValueActor(
@@ -330,8 +336,10 @@ class DQNLearner:
 
     def _network_state(self) -> dict[str, Any]:
         """The weights in ``state_dict()``: the Q-network and its target."""
-        return {"qnet": self.qnet.state_dict(),
-                "target_qnet": flat_tensors(self.loss_module.target_value_network_params)}
+        return {
+            "qnet": self.qnet.state_dict(),
+            "target_qnet": flat_tensors(self.loss_module.target_value_network_params),
+        }
 
     def _load_network_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`_network_state` saved."""

@@ -81,6 +81,7 @@ def mixer_needs_state(mixer: str) -> bool:
     collector computes ``state()`` for it only then (``MixerLearner.needs_state``)."""
     return mixer == "qmix"
 
+
 STATE_FORMAT = "fleet.mixer/1"
 # Config fields that fix the agent network's parameter shapes.
 _STRUCTURAL_FIELDS = ("agent_id", "hidden", "dueling")
@@ -146,8 +147,9 @@ def make_mixer(
     if kind == "vdn":
         return MaskedMixer(VDNMixer(n_agents=n_agents, device=device))
     return MaskedMixer(
-        QMixer(state_shape=(state_dim,), mixing_embed_dim=embed_dim, n_agents=n_agents,
-               device=device)
+        QMixer(
+            state_shape=(state_dim,), mixing_embed_dim=embed_dim, n_agents=n_agents, device=device
+        )
     )
 
 
@@ -172,8 +174,9 @@ class TeamTransitions:
 
     def to(self, device: torch.device | str) -> TeamTransitions:
         """A copy with every tensor on ``device``."""
-        return TeamTransitions(self.agents.to(device), self.state.to(device),
-                               self.next_state.to(device))
+        return TeamTransitions(
+            self.agents.to(device), self.state.to(device), self.next_state.to(device)
+        )
 
 
 class TeamNStepAccumulator:
@@ -201,11 +204,11 @@ class TeamNStepAccumulator:
         device: torch.device | str = "cpu",
     ) -> None:
         if not isinstance(state_dim, int) or isinstance(state_dim, bool) or state_dim < 0:
-            raise ValueError("TeamNStepAccumulator: state_dim must be a non-negative integer, "
-                             f"got {state_dim!r}")
+            raise ValueError(
+                f"TeamNStepAccumulator: state_dim must be a non-negative integer, got {state_dim!r}"
+            )
         self.obs_dim, self.state_dim = obs_dim, state_dim
-        self.inner = NStepAccumulator(n_envs, n_agents, obs_dim + state_dim, n_step, gamma,
-                                      device)
+        self.inner = NStepAccumulator(n_envs, n_agents, obs_dim + state_dim, n_step, gamma, device)
         self.n_envs, self.n_agents = n_envs, n_agents
         self.n_step, self.gamma, self.device = n_step, gamma, self.inner.device
 
@@ -231,8 +234,13 @@ class TeamNStepAccumulator:
         episode ended, its final state before any reset). With ``state_dim`` 0 the two are
         not read."""
         out = self.inner.step(
-            self._with_state(obs, state, "state"), action, reward,
-            self._with_state(next_obs, next_state, "next_state"), terminated, truncated, mask,
+            self._with_state(obs, state, "state"),
+            action,
+            reward,
+            self._with_state(next_obs, next_state, "next_state"),
+            terminated,
+            truncated,
+            mask,
         )
         return self._split(out)
 
@@ -254,17 +262,24 @@ class TeamNStepAccumulator:
         if self.state_dim == 0:
             return obs  # NStepAccumulator checks its shape
         if state is None:
-            raise ValueError(f"TeamNStepAccumulator.step: {name} must have shape "
-                             f"{(self.n_envs, self.state_dim)}, got None")
+            raise ValueError(
+                f"TeamNStepAccumulator.step: {name} must have shape "
+                f"{(self.n_envs, self.state_dim)}, got None"
+            )
         state = torch.as_tensor(state, dtype=torch.float32, device=self.device)
         for what, value, shape in (
-            ("obs" if name == "state" else "next_obs", obs,
-             (self.n_envs, self.n_agents, self.obs_dim)),
+            (
+                "obs" if name == "state" else "next_obs",
+                obs,
+                (self.n_envs, self.n_agents, self.obs_dim),
+            ),
             (name, state, (self.n_envs, self.state_dim)),
         ):
             if value.shape != shape:
-                raise ValueError(f"TeamNStepAccumulator.step: {what} must have shape {shape}, "
-                                 f"got {tuple(value.shape)}")
+                raise ValueError(
+                    f"TeamNStepAccumulator.step: {what} must have shape {shape}, "
+                    f"got {tuple(value.shape)}"
+                )
         return torch.cat([obs, state.unsqueeze(1).expand(-1, self.n_agents, -1)], dim=-1)
 
     def _split(self, out: Transitions) -> TeamTransitions:
@@ -320,16 +335,18 @@ class MixerLearner(DQNLearner):
         mixing_embed_dim = cfg.mixing_embed_dim if mixing_embed_dim is None else mixing_embed_dim
         shared = cfg.mixer_shared if shared is None else shared
         if mixer not in MIXER_KINDS:
-            raise ValueError(f"MixerLearner: mixer must be one of {list(MIXER_KINDS)}, "
-                             f"got {mixer!r}")
+            raise ValueError(
+                f"MixerLearner: mixer must be one of {list(MIXER_KINDS)}, got {mixer!r}"
+            )
         _check_positive_int("MixerLearner", "state_dim", state_dim)
         _check_positive_int("MixerLearner", "mixing_embed_dim", mixing_embed_dim)
         if not isinstance(shared, bool):
             raise ValueError(f"MixerLearner: shared must be true or false, got {shared!r}")
         self.state_dim = state_dim
         self.mixer_kind, self.mixing_embed_dim, self.shared = mixer, mixing_embed_dim, shared
-        super().__init__(obs_dim, n_actions, n_agents, cfg, device=device, seed=seed,
-                         action_mask=action_mask)
+        super().__init__(
+            obs_dim, n_actions, n_agents, cfg, device=device, seed=seed, action_mask=action_mask
+        )
 
     @property
     def needs_state(self) -> bool:
@@ -342,13 +359,20 @@ class MixerLearner(DQNLearner):
             self.cfg, learner="shared" if self.shared else "independent"
         )
         with _seeded(self.device, self.seed):
-            return make_qnet(self.obs_dim, self.n_actions, self.n_agents, agent_cfg,
-                             self.device, action_mask=self.action_mask)
+            return make_qnet(
+                self.obs_dim,
+                self.n_actions,
+                self.n_agents,
+                agent_cfg,
+                self.device,
+                action_mask=self.action_mask,
+            )
 
     def _make_loss(self) -> QMixerLoss:
         with _seeded(self.device, self.seed + 3):
-            self.mixer = make_mixer(self.mixer_kind, self.n_agents, self.state_dim,
-                                    self.mixing_embed_dim, self.device)
+            self.mixer = make_mixer(
+                self.mixer_kind, self.n_agents, self.state_dim, self.mixing_embed_dim, self.device
+            )
         local = TensorDictSequential(
             TensorDictModule(self.qnet, in_keys=[OBS], out_keys=[ACTION_VALUE]),
             ChosenActionValue(),
@@ -368,9 +392,14 @@ class MixerLearner(DQNLearner):
     def make_accumulator(self, n_envs: int) -> TeamNStepAccumulator:
         """A team n-step accumulator for ``n_envs`` env copies, with this learner's n and γ;
         it carries the global state only where the mixer reads it (``needs_state``)."""
-        return TeamNStepAccumulator(n_envs, self.n_agents, self.obs_dim,
-                                    self.state_dim if self.needs_state else 0,
-                                    self.cfg.n_step, self.cfg.gamma)
+        return TeamNStepAccumulator(
+            n_envs,
+            self.n_agents,
+            self.obs_dim,
+            self.state_dim if self.needs_state else 0,
+            self.cfg.n_step,
+            self.cfg.gamma,
+        )
 
     # ---------------------------------------------------------------- replay
     def add(self, batch: TeamTransitions) -> None:
@@ -397,14 +426,15 @@ class MixerLearner(DQNLearner):
         k = len(t)
         td = TensorDict(
             {
-                "agents": {"observation": _zero_where_not(alive, t.obs), "action": t.action,
-                           "mask": alive},
+                "agents": {
+                    "observation": _zero_where_not(alive, t.obs),
+                    "action": t.action,
+                    "mask": alive,
+                },
                 "steps_to_next_obs": t.steps.max(dim=-1, keepdim=True).values,
                 "next": {
-                    "agents": {"observation": _zero_where_not(flying, t.next_obs),
-                               "mask": flying},
-                    "reward": (t.reward * alive).sum(dim=-1, keepdim=True)
-                    * self.cfg.reward_scale,
+                    "agents": {"observation": _zero_where_not(flying, t.next_obs), "mask": flying},
+                    "reward": (t.reward * alive).sum(dim=-1, keepdim=True) * self.cfg.reward_scale,
                     "done": terminated | (t.truncated & alive).any(dim=-1, keepdim=True),
                     "terminated": terminated,
                 },
@@ -420,8 +450,9 @@ class MixerLearner(DQNLearner):
     def _state_tensor(self, state: Tensor | None, keep: Tensor, k: int, name: str) -> Tensor:
         if state is None or state.shape[1:] != (self.state_dim,):
             shape = None if state is None else tuple(state.shape)
-            raise ValueError(f"MixerLearner.add: {name} must have shape (K, {self.state_dim}), "
-                             f"got {shape}")
+            raise ValueError(
+                f"MixerLearner.add: {name} must have shape (K, {self.state_dim}), got {shape}"
+            )
         return state.to(device=self.device, dtype=torch.float32)[keep].reshape(k, -1)
 
     # -------------------------------------------------------------- learning
@@ -533,8 +564,12 @@ class MixerLearner(DQNLearner):
         self.buffer.writer.load_state_dict(state["writer"])
 
     def _mixer_spec(self) -> dict[str, Any]:
-        return {"mixer": self.mixer_kind, "mixing_embed_dim": self.mixing_embed_dim,
-                "shared": self.shared, "state_dim": self.state_dim}
+        return {
+            "mixer": self.mixer_kind,
+            "mixing_embed_dim": self.mixing_embed_dim,
+            "shared": self.shared,
+            "state_dim": self.state_dim,
+        }
 
     def _check_compatible(self, state: dict[str, Any]) -> None:
         if state.get("format") != STATE_FORMAT:
@@ -545,11 +580,17 @@ class MixerLearner(DQNLearner):
             for key in ("mixing_embed_dim", "state_dim"):
                 saved.pop(key, None)
                 mine.pop(key)
-        wrong = [f"{key}={saved.get(key)!r} (this learner: {value!r})"
-                 for key, value in mine.items() if saved.get(key) != value]
+        wrong = [
+            f"{key}={saved.get(key)!r} (this learner: {value!r})"
+            for key, value in mine.items()
+            if saved.get(key) != value
+        ]
         config = self.cfg.to_dict()
-        wrong += [f"{key}={state['config'][key]!r} (this learner: {config[key]!r})"
-                  for key in _STRUCTURAL_FIELDS if state["config"][key] != config[key]]
+        wrong += [
+            f"{key}={state['config'][key]!r} (this learner: {config[key]!r})"
+            for key in _STRUCTURAL_FIELDS
+            if state["config"][key] != config[key]
+        ]
         if wrong:
             raise ValueError("checkpoint does not fit this learner: " + ", ".join(wrong))
 
@@ -597,8 +638,9 @@ def _split_team(batch: Any) -> tuple[Transitions, Tensor | None, Tensor | None]:
 
 def _rows(t: Transitions, keep: Tensor) -> Transitions:
     """The rows ``keep`` (K,) bool of every per-UAV field."""
-    return Transitions(**{f.name: getattr(t, f.name)[keep]
-                          for f in dataclasses.fields(Transitions)})
+    return Transitions(
+        **{f.name: getattr(t, f.name)[keep] for f in dataclasses.fields(Transitions)}
+    )
 
 
 def _zero_where_not(alive: Tensor, obs: Tensor) -> Tensor:

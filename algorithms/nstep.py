@@ -213,13 +213,25 @@ class NStepAccumulator:
         return out
 
     # ------------------------------------------------------------------ checkpointing
-    _STATE = ("_obs", "_next_obs", "_action", "_reward", "_steps", "_terminated", "_truncated",
-              "_mask", "_active", "_age", "_open")
+    _STATE = (
+        "_obs",
+        "_next_obs",
+        "_action",
+        "_reward",
+        "_steps",
+        "_terminated",
+        "_truncated",
+        "_mask",
+        "_active",
+        "_age",
+        "_open",
+    )
 
     def state_dict(self) -> dict[str, Tensor | int]:
         """The open windows exactly (CPU tensors and the step counter), for a checkpoint."""
-        state: dict[str, Tensor | int] = {k[1:]: getattr(self, k).cpu().clone()
-                                          for k in self._STATE}
+        state: dict[str, Tensor | int] = {
+            k[1:]: getattr(self, k).cpu().clone() for k in self._STATE
+        }
         state["t"] = self._t
         return state
 
@@ -232,8 +244,10 @@ class NStepAccumulator:
         for key in self._STATE:
             mine, saved = getattr(self, key), state[key[1:]]
             if saved.shape != mine.shape or saved.dtype != mine.dtype:
-                raise ValueError(f"n-step state {key[1:]}: {tuple(saved.shape)} {saved.dtype}, "
-                                 f"this accumulator: {tuple(mine.shape)} {mine.dtype}")
+                raise ValueError(
+                    f"n-step state {key[1:]}: {tuple(saved.shape)} {saved.dtype}, "
+                    f"this accumulator: {tuple(mine.shape)} {mine.dtype}"
+                )
         for key in self._STATE:
             setattr(self, key, state[key[1:]].to(self.device).clone())
         self._t = int(state["t"])

@@ -52,8 +52,10 @@ class TeammateMask:
 
     def __post_init__(self) -> None:
         if len(self.ends) != len(self.actions) or self.k < 1 or self.start < 0:
-            raise ValueError(f"TeammateMask: {len(self.ends)} ends for {len(self.actions)} "
-                             f"actions, k={self.k}, start={self.start}")
+            raise ValueError(
+                f"TeammateMask: {len(self.ends)} ends for {len(self.actions)} "
+                f"actions, k={self.k}, start={self.start}"
+            )
 
     @cached_property
     def _index(self) -> Tensor:
@@ -66,7 +68,8 @@ class TeammateMask:
     def blocked(self, obs: Tensor, n_actions: int) -> Tensor:
         """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out."""
         nb = obs[..., self.start : self.start + self.size * self.k].unflatten(
-            -1, (self.k, self.size))  # (..., k, size)
+            -1, (self.k, self.size)
+        )  # (..., k, size)
         here = nb[..., self.offset : self.offset + 3] * self.scale  # (..., k, 3) cells
         ahead = here + nb[..., self.move : self.move + 3] * self.step
         ends = self._ends.to(obs.device)[:, None, :]  # (M, 1, 3)
@@ -101,8 +104,9 @@ class ActionMask:
 
     def __post_init__(self) -> None:
         if self.stop - self.start != len(self.actions) or self.start < 0:
-            raise ValueError(f"ActionMask: columns {self.start}..{self.stop} for "
-                             f"{len(self.actions)} actions")
+            raise ValueError(
+                f"ActionMask: columns {self.start}..{self.stop} for {len(self.actions)} actions"
+            )
 
     def configured(self, blocked: bool, teammates: float) -> ActionMask | None:
         """This mask with the occupancy part on when ``blocked`` and the teammate part at radius
@@ -112,8 +116,10 @@ class ActionMask:
             ValueError: ``teammates > 0`` but the observation lists no teammates.
         """
         if teammates > 0 and self.teammates is None:
-            raise ValueError("mask_teammates: the observation lists no teammates "
-                             "(a single UAV, or sensing.neighbors 0)")
+            raise ValueError(
+                "mask_teammates: the observation lists no teammates "
+                "(a single UAV, or sensing.neighbors 0)"
+            )
         if not blocked and teammates <= 0:
             return None
         mates = dataclasses.replace(self.teammates, radius=teammates) if teammates > 0 else None
@@ -265,8 +271,9 @@ def make_qnet(
     """
     masked = cfg.mask_blocked or cfg.mask_teammates > 0
     if masked and action_mask is None:
-        raise ValueError("make_qnet: mask_blocked / mask_teammates need an action_mask "
-                         "(obs columns -> actions)")
+        raise ValueError(
+            "make_qnet: mask_blocked / mask_teammates need an action_mask (obs columns -> actions)"
+        )
     for name, value in (("obs_dim", obs_dim), ("n_actions", n_actions), ("n_agents", n_agents)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"make_qnet: {name} must be a positive integer, got {value!r}")
@@ -278,8 +285,11 @@ def make_qnet(
         shared=_shared(cfg),
         agent_id=cfg.agent_id,
         dueling=cfg.dueling,
-        action_mask=(action_mask.configured(cfg.mask_blocked, cfg.mask_teammates)
-                     if masked and action_mask is not None else None),
+        action_mask=(
+            action_mask.configured(cfg.mask_blocked, cfg.mask_teammates)
+            if masked and action_mask is not None
+            else None
+        ),
         device=device,
     )
 

@@ -84,25 +84,39 @@ def run(rule: str, episodes: int, keep: float) -> dict[str, float]:
         uav_crashes += sum(i["crash"] == CRASH_CODE["uav"] for i in infos)
         flights += len(infos)
         inspected += int(env.inspected.sum())
-    return {"encounters": encounters / episodes, "uav_crashes": uav_crashes / flights,
-            "inspected": inspected / episodes, "seconds": time.perf_counter() - t0}
+    return {
+        "encounters": encounters / episodes,
+        "uav_crashes": uav_crashes / flights,
+        "inspected": inspected / episodes,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--keep", type=float, default=1.5,
-                        help="cells the controller keeps from every teammate (default 1.5)")
+    parser.add_argument(
+        "--keep",
+        type=float,
+        default=1.5,
+        help="cells the controller keeps from every teammate (default 1.5)",
+    )
     args = parser.parse_args()
-    print(f"fleet_inspection, {args.episodes} plants per rule, scripted controller "
-          f"(keeps {args.keep} cells from teammates)\n")
-    print("| assignment | close encounters per episode (< 2.5 cells) | UAV–UAV crashes per "
-          "flight | points inspected (of 12) | seconds |")
+    print(
+        f"fleet_inspection, {args.episodes} plants per rule, scripted controller "
+        f"(keeps {args.keep} cells from teammates)\n"
+    )
+    print(
+        "| assignment | close encounters per episode (< 2.5 cells) | UAV–UAV crashes per "
+        "flight | points inspected (of 12) | seconds |"
+    )
     print("|---|---:|---:|---:|---:|")
     for rule in get_args(Targets.model_fields["assignment"].annotation):
         r = run(rule, args.episodes, args.keep)
-        print(f"| {rule} | {r['encounters']:.1f} | {100 * r['uav_crashes']:.1f}% | "
-              f"{r['inspected']:.1f} | {r['seconds']:.0f} |")
+        print(
+            f"| {rule} | {r['encounters']:.1f} | {100 * r['uav_crashes']:.1f}% | "
+            f"{r['inspected']:.1f} | {r['seconds']:.0f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -168,8 +168,9 @@ def time_updates(learner, count: int) -> float:
     return (time.perf_counter() - t0) / count
 
 
-def time_envs(scenario, n_envs: int, env_steps: int, warm: int, seed: int = 0,
-              with_state: bool = False) -> EnvTiming:
+def time_envs(
+    scenario, n_envs: int, env_steps: int, warm: int, seed: int = 0, with_state: bool = False
+) -> EnvTiming:
     """E copies (seeded like the trainer's) stepped alone, random actions, resets included;
     ``with_state``: and ``env.state()`` after every step and reset, as QMIX's collector does.
 
@@ -221,9 +222,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="320 measured env steps per N")
     parser.add_argument("--steps", type=int, help="measured env steps per N (default 1600)")
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
-    parser.add_argument("--learners", nargs="+", default=list(LEARNERS),
-                        choices=("shared", "independent", *MIXERS),
-                        help="learners to time (vdn and qmix only at N >= 2)")
+    parser.add_argument(
+        "--learners",
+        nargs="+",
+        default=list(LEARNERS),
+        choices=("shared", "independent", *MIXERS),
+        help="learners to time (vdn and qmix only at N >= 2)",
+    )
     parser.add_argument("--n-envs", type=int, dest="n_envs", help="env copies (default: trainer's)")
     parser.add_argument("--batch-size", type=int, dest="batch_size")
     parser.add_argument("--hidden", type=int, nargs="+")
@@ -245,8 +250,13 @@ def main(argv: list[str] | None = None) -> int:
             trainer, settings, loop = time_training(scenario, args, measure, learner)
             cfg = settings.dqn_config()
             upd_s = time_updates(trainer.learner, n_updates)
-            env = time_envs(scenario, settings.n_envs, loop.env_steps, warm=cfg.learning_starts,
-                            with_state=trainer.collector.with_state)
+            env = time_envs(
+                scenario,
+                settings.n_envs,
+                loop.env_steps,
+                warm=cfg.learning_starts,
+                with_state=trainer.collector.with_state,
+            )
             per_env_step = cfg.updates_per_step / cfg.train_every
             # the env's cost grows with the UAVs flying: charge it per agent-step, for as many
             # agent-steps per env step as the training window had
@@ -302,8 +312,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{env_ms:.2f} + {upd_ms:.2f} + {loop_ms - env_ms - upd_ms:.2f} | "
             f"{loop.agent_steps / loop.env_steps:.2f}, {env.agent_steps / env.env_steps:.2f} |"
         )
-    print("\n*env alone: its time per agent-step times the UAVs flying per env step in training; "
-          "for qmix with env.state() after each step and reset ('of it state ms').")
+    print(
+        "\n*env alone: its time per agent-step times the UAVs flying per env step in training; "
+        "for qmix with env.state() after each step and reset ('of it state ms')."
+    )
     print(
         f"target: ratio >= {TARGET_RATIO:.0%}. 'rest' is what the loop spends beyond the env "
         "and the updates (acting, n-step, replay writes, metrics); on a busy machine it "

@@ -13,8 +13,21 @@ from .outcomes import CRASH_CODE, CRASH_KINDS, OUTCOME_CODE, OUTCOMES, crash_nam
 from .registry import make, register_gym_envs
 from .sensing import ObsLayout
 
-__all__ = ["ACTION_OFFSETS", "CRASH_CODE", "CRASH_KINDS", "HOVER", "N_ACTIONS", "OUTCOMES",
-           "OUTCOME_CODE", "InspectionEnv", "InspectionGymEnv", "ObsLayout", "action_of",
-           "crash_name", "make", "outcome_name"]
+__all__ = [
+    "ACTION_OFFSETS",
+    "CRASH_CODE",
+    "CRASH_KINDS",
+    "HOVER",
+    "N_ACTIONS",
+    "OUTCOMES",
+    "OUTCOME_CODE",
+    "InspectionEnv",
+    "InspectionGymEnv",
+    "ObsLayout",
+    "action_of",
+    "crash_name",
+    "make",
+    "outcome_name",
+]
 
 register_gym_envs()

@@ -32,8 +32,9 @@ def nearest(target_d2: np.ndarray, left: np.ndarray) -> np.ndarray:
     return left[target_d2[:, left].argmin(axis=1)]
 
 
-def matching(target_d2: np.ndarray, left: np.ndarray, flying: np.ndarray,
-             previous: np.ndarray) -> np.ndarray:
+def matching(
+    target_d2: np.ndarray, left: np.ndarray, flying: np.ndarray, previous: np.ndarray
+) -> np.ndarray:
     """(N,) target index per UAV: the flying UAVs (``flying`` (N,) bool) matched to the targets
     ``left`` at minimum total straight-line distance; flying UAVs left out (more of them than
     targets) get :data:`SPARE`. UAVs that do not fly keep ``previous`` (N,)."""

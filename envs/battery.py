@@ -18,8 +18,9 @@ def step_energy(commanded: np.ndarray, wind_kmh: np.ndarray, params: Battery) ->
     horiz = np.hypot(commanded[:, 0], commanded[:, 1])
     dz = commanded[:, 2]
     length = np.linalg.norm(commanded, axis=1)
-    unit = np.divide(commanded, length[:, None], out=np.zeros_like(commanded),
-                     where=length[:, None] > 0)
+    unit = np.divide(
+        commanded, length[:, None], out=np.zeros_like(commanded), where=length[:, None] > 0
+    )
     against = np.maximum(-(unit * wind_kmh).sum(axis=1), 0.0)
     return (
         params.hover
@@ -50,8 +51,9 @@ class EnergyModel:
         self._wind_hover = np.array(params.wind_hover)
         self._still = step_energy(moves, np.zeros_like(moves), params)  # (A,)
         length = np.linalg.norm(moves, axis=1)
-        unit = np.divide(moves, length[:, None], out=np.zeros_like(moves),
-                         where=length[:, None] > 0)
+        unit = np.divide(
+            moves, length[:, None], out=np.zeros_like(moves), where=length[:, None] > 0
+        )
         self._against = -unit * (params.headwind * length)[:, None]  # (A, 3)
 
     def calm(self, wind_kmh: np.ndarray) -> np.ndarray:
@@ -59,8 +61,9 @@ class EnergyModel:
         wx, wy = wind_kmh[:, 0], wind_kmh[:, 1]
         return self._wind_hover * np.sqrt(wx * wx + wy * wy)
 
-    def __call__(self, actions: np.ndarray, wind_kmh: np.ndarray,
-                 calm: np.ndarray | None = None) -> np.ndarray:
+    def __call__(
+        self, actions: np.ndarray, wind_kmh: np.ndarray, calm: np.ndarray | None = None
+    ) -> np.ndarray:
         """Energy (N,) of ``actions`` (N,) in ``wind_kmh`` (N, 3); ``calm``: :meth:`calm` of
         that wind, when already known."""
         against = self._against.take(actions, axis=0)

@@ -88,8 +88,7 @@ class _CellLookup:
             cells = np.minimum(np.maximum(cells, _ZERO), self._top)
         return (cells @ self._strides).astype(np.intp)
 
-    def clearance(self, points: np.ndarray, inside: bool = False) -> tuple[np.ndarray,
-                                                                         np.ndarray]:
+    def clearance(self, points: np.ndarray, inside: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Flat cells (M,) of ``points`` (M, 3) and the clearance there (``-inf`` outside the
         world); ``inside``: only the points in the world matter (see the class docstring)."""
         if inside:
@@ -101,8 +100,9 @@ class _CellLookup:
         return cells, np.where(out, -np.inf, self.dist.take(cells))
 
 
-def _sensing_mask(shape: tuple[int, int, int], lo: np.ndarray, hi: np.ndarray,
-                  reach: float) -> np.ndarray:
+def _sensing_mask(
+    shape: tuple[int, int, int], lo: np.ndarray, hi: np.ndarray, reach: float
+) -> np.ndarray:
     """Flat (X·Y·Z,) bool: cells holding a point within ``reach`` of an obstacle's bounding
     box ``lo``..``hi`` (every such cell is True; some farther ones are too)."""
     mask = np.zeros(shape, dtype=bool)
@@ -120,8 +120,9 @@ class CollisionWorld:
     ``grid``: the episode's clearance grid, for the exact filter above (without it every
     active UAV's capsule is placed every step)."""
 
-    def __init__(self, obstacles: list[Obstacle], n: int, radius: float,
-                 grid: ClearanceGrid | None = None) -> None:
+    def __init__(
+        self, obstacles: list[Obstacle], n: int, radius: float, grid: ClearanceGrid | None = None
+    ) -> None:
         self.radius = radius
         self._cells = _CellLookup(grid) if grid is not None else None
         self._sensing: tuple[float, np.ndarray] | None = None  # (reach, _sensing_mask)
@@ -143,8 +144,10 @@ class CollisionWorld:
         # obstacles whose nearest point is FCL's only world one (BVH models: Obstacle.fcl_bvh)
         self._own_point_only = [o.fcl_bvh for o in obstacles]
         self._capsules = [fcl.Capsule(radius, 0.0) for _ in range(n)]
-        self._uav_objs = [fcl.CollisionObject(g, fcl.Transform(_PARKED + 10.0 * i))
-                          for i, g in enumerate(self._capsules)]
+        self._uav_objs = [
+            fcl.CollisionObject(g, fcl.Transform(_PARKED + 10.0 * i))
+            for i, g in enumerate(self._capsules)
+        ]
         self._uav_index = {id(g): i for i, g in enumerate(self._capsules)}
         self._uavs = fcl.DynamicAABBTreeCollisionManager()
         self._uavs.registerObjects(self._uav_objs)
@@ -153,12 +156,14 @@ class CollisionWorld:
         self._spheres = [fcl.CollisionObject(g, fcl.Transform()) for g in sphere_geoms]
         self._geoms = (self._capsules, sphere_geoms)  # keep the geometries alive
         self._request = fcl.CollisionRequest(num_max_contacts=100_000)
-        self._dist_request = fcl.DistanceRequest(enable_nearest_points=True,
-                                                 enable_signed_distance=True)
+        self._dist_request = fcl.DistanceRequest(
+            enable_nearest_points=True, enable_signed_distance=True
+        )
 
     # -------------------------------------------------------------- swept volumes
-    def sweep(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
-              inside: bool = False) -> bool:
+    def sweep(
+        self, start: np.ndarray, end: np.ndarray, active: np.ndarray, inside: bool = False
+    ) -> bool:
         """Place each active UAV's capsule over its move ``start`` -> ``end`` (N, 3), where
         it can touch something (see the module docstring); park the others. ``inside``: every
         active UAV's move ends in the world (the lookups skip that check). Whether any capsule
@@ -190,8 +195,9 @@ class CollisionWorld:
         self._uavs.update()
         return self._n_placed > 0
 
-    def _may_touch(self, start: np.ndarray, end: np.ndarray, active: np.ndarray,
-                   inside: bool = False) -> np.ndarray:
+    def _may_touch(
+        self, start: np.ndarray, end: np.ndarray, active: np.ndarray, inside: bool = False
+    ) -> np.ndarray:
         """(N,) bool: the move may touch an obstacle or another active UAV's move (exact
         bounds, see the module docstring; True wherever the bounds cannot tell)."""
         lookup = self._cells
@@ -251,8 +257,13 @@ class CollisionWorld:
         return hit
 
     # -------------------------------------------------------------- clearance sensor
-    def clearance(self, positions: np.ndarray, active: np.ndarray, max_range: float,
-                  live: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def clearance(
+        self,
+        positions: np.ndarray,
+        active: np.ndarray,
+        max_range: float,
+        live: list[int] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Distance (N,) from each UAV's surface to the nearest obstacle, capped at
         ``max_range``, and the unit direction (N, 3) towards it (zero when out of range);
         ``live``: the indices where ``active`` is True, when already known."""
@@ -269,8 +280,7 @@ class CollisionWorld:
         box2 = np.vecdot(gap, gap)  # squared lower bounds of the centre's distance to each box
         rows, cols = (box2 < (max_range + self.radius) ** 2).nonzero()
         candidates: dict[int, list[tuple[float, int]]] = {}  # UAV -> [(bound², obstacle)]
-        for r, j, b2 in zip(rows.tolist(), cols.tolist(), box2[rows, cols].tolist(),
-                            strict=True):
+        for r, j, b2 in zip(rows.tolist(), cols.tolist(), box2[rows, cols].tolist(), strict=True):
             candidates.setdefault(which[r], []).append((b2, j))
         pos = positions.tolist()
         seen, towards = [], []
@@ -295,8 +305,10 @@ class CollisionWorld:
         if self._cells is None:
             return which
         if self._sensing is None or self._sensing[0] != reach:
-            self._sensing = (reach, _sensing_mask(self._cells.shape, self._aabb_lo,
-                                                  self._aabb_hi, reach))
+            self._sensing = (
+                reach,
+                _sensing_mask(self._cells.shape, self._aabb_lo, self._aabb_hi, reach),
+            )
         last = self._last  # sensing where the last move ended: its cells are known
         cells = last[1] if last is not None and last[0] is positions else None
         if cells is None:
@@ -306,8 +318,9 @@ class CollisionWorld:
             return [i for i, yes in enumerate(near) if yes]
         return [i for i in which if near[i]]
 
-    def _nearest(self, i: int, position: np.ndarray,
-                 boxes: list[tuple[float, int]]) -> tuple[float, fcl.DistanceResult, int] | None:
+    def _nearest(
+        self, i: int, position: np.ndarray, boxes: list[tuple[float, int]]
+    ) -> tuple[float, fcl.DistanceResult, int] | None:
         """FCL distance from UAV ``i``'s sphere at ``position`` to the nearest obstacle, trying
         ``boxes`` (squared lower bound, obstacle) in order, nearest first."""
         found = None

@@ -40,11 +40,34 @@ from .shapes import (
     sphere,
 )
 
-__all__ = ["MESH_SUFFIXES", "SHAPES", "Box", "Capsule", "ClearanceGrid", "Cylinder", "Mesh",
-           "MeshError", "Obstacle", "Sphere", "box", "capsule", "cylinder_from_base",
-           "fcl_object", "grid_signed_distance", "load_mesh", "mesh", "mesh_triangles",
-           "obstacle_from_dict", "obstacle_from_spec", "quat_z_to", "rasterise",
-           "register_shape", "shape_class", "signed_distance", "sphere"]
+__all__ = [
+    "MESH_SUFFIXES",
+    "SHAPES",
+    "Box",
+    "Capsule",
+    "ClearanceGrid",
+    "Cylinder",
+    "Mesh",
+    "MeshError",
+    "Obstacle",
+    "Sphere",
+    "box",
+    "capsule",
+    "cylinder_from_base",
+    "fcl_object",
+    "grid_signed_distance",
+    "load_mesh",
+    "mesh",
+    "mesh_triangles",
+    "obstacle_from_dict",
+    "obstacle_from_spec",
+    "quat_z_to",
+    "rasterise",
+    "register_shape",
+    "shape_class",
+    "signed_distance",
+    "sphere",
+]
 
 
 def fcl_object(ob: Obstacle) -> fcl.CollisionObject:
@@ -57,8 +80,9 @@ def signed_distance(ob: Obstacle, p: np.ndarray) -> np.ndarray:
     return ob.signed_distance(p)
 
 
-def grid_signed_distance(ob: Obstacle, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                         cap: float | None = None) -> np.ndarray:
+def grid_signed_distance(
+    ob: Obstacle, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+) -> np.ndarray:
     """Signed distance to ``ob`` on the grid ``xs × ys × zs`` (1-D axes), shape (X, Y, Z).
 
     Same values as :func:`signed_distance`, computed by broadcasting the axes (no point list).

@@ -57,20 +57,30 @@ class InspectionGymEnv(gymnasium.Env):
         "render_fps": InspectionEnv.metadata["render_fps"],
     }
 
-    def __init__(self, scenario: Scenario | str | Path, render_mode: str | None = None,
-                 stage: int | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | str | Path,
+        render_mode: str | None = None,
+        stage: int | None = None,
+    ) -> None:
         scn = as_scenario(scenario)
         if scn.n_agents != 1:
-            raise ScenarioError(scn.source, "uavs.count", (
-                f"{scn.name} flies {scn.n_agents} UAVs and the Gymnasium face one; "
-                "fleet.envs.make gives the PettingZoo env of a fleet"))
+            raise ScenarioError(
+                scn.source,
+                "uavs.count",
+                (
+                    f"{scn.name} flies {scn.n_agents} UAVs and the Gymnasium face one; "
+                    "fleet.envs.make gives the PettingZoo env of a fleet"
+                ),
+            )
         self.parallel_env = InspectionEnv(scn, render_mode=render_mode, stage=stage)
         self.observation_space = self.parallel_env.observation_space(AGENT)
         self.action_space = self.parallel_env.action_space(AGENT)
         self.render_mode = render_mode
 
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         obs, infos = self.parallel_env.reset(seed=seed, options=options)
         return obs[AGENT], infos[AGENT]

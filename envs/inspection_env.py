@@ -133,12 +133,18 @@ class InspectionEnv(ParallelEnv):
     """
 
     metadata: ClassVar[dict[str, Any]] = {
-        "name": "fleet_inspection_v0", "render_modes": ["rgb_array", "human"], "render_fps": 10,
+        "name": "fleet_inspection_v0",
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 10,
         "is_parallelizable": True,
     }
 
-    def __init__(self, scenario: Scenario | str | Path, render_mode: str | None = None,
-                 stage: int | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | str | Path,
+        render_mode: str | None = None,
+        stage: int | None = None,
+    ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
         self.base_scenario = as_scenario(scenario)
@@ -156,10 +162,13 @@ class InspectionEnv(ParallelEnv):
         self._all_rows = np.arange(n)
         stages = range(len(self.base_scenario.curriculum.stages))
         # the most targets of any stage: fewer are padded (inspected, at the world's corner)
-        self._state_targets = max([self.base_scenario.targets.count] + [
-            self.base_scenario.at_stage(i).targets.count for i in stages])
-        self.state_space = spaces.Box(-1.0, 1.0, (11 * n + 4 * self._state_targets + 4,),
-                                      dtype=np.float32)
+        self._state_targets = max(
+            [self.base_scenario.targets.count]
+            + [self.base_scenario.at_stage(i).targets.count for i in stages]
+        )
+        self.state_space = spaces.Box(
+            -1.0, 1.0, (11 * n + 4 * self._state_targets + 4,), dtype=np.float32
+        )
         self._rng = np.random.default_rng()
         self._canvas: Canvas | None = None  # the figure of the last frame, once rendered
 
@@ -185,8 +194,9 @@ class InspectionEnv(ParallelEnv):
         self._bounds = np.asarray(scn.world.bounds, dtype=float)
         self._low, self._high = np.array(scn.uavs.radius), self._bounds - scn.uavs.radius
         self._drift_gain = np.array(scn.wind.drift_gain)  # cells of drift per km/h
-        self._head_affine = head_affine(self._bounds, scn.battery.capacity,
-                                        scn.sensing.clearance_range)
+        self._head_affine = head_affine(
+            self._bounds, scn.battery.capacity, scn.sensing.clearance_range
+        )
         self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
         self._plant = resolve_plant(scn)  # the scenario's layout generator and wind model
         self.stage, self.scenario = stage, scn
@@ -214,18 +224,34 @@ class InspectionEnv(ParallelEnv):
         st = _State(
             layout=layout,
             collisions=CollisionWorld(layout.obstacles, n, scn.uavs.radius, layout.grid),
-            wind=wind, pos=layout.starts.copy(), alive=np.ones(n, dtype=bool),
-            battery=np.full(n, scn.battery.capacity), energy=np.zeros(n),
-            last_offsets=np.zeros((n, 3)), inspected=np.zeros(len(layout.targets), dtype=bool),
-            inspected_by=np.zeros(n, dtype=np.int64), clearance=np.zeros(n),
-            clearance_dir=np.zeros((n, 3)), wind_now=np.zeros((n, 3)),
-            outcome=np.zeros(n, dtype=np.int64), crash=np.zeros(n, dtype=np.int64),
-            goal=np.zeros((n, 3)), goal_index=np.zeros(n, dtype=np.intp),
+            wind=wind,
+            pos=layout.starts.copy(),
+            alive=np.ones(n, dtype=bool),
+            battery=np.full(n, scn.battery.capacity),
+            energy=np.zeros(n),
+            last_offsets=np.zeros((n, 3)),
+            inspected=np.zeros(len(layout.targets), dtype=bool),
+            inspected_by=np.zeros(n, dtype=np.int64),
+            clearance=np.zeros(n),
+            clearance_dir=np.zeros((n, 3)),
+            wind_now=np.zeros((n, 3)),
+            outcome=np.zeros(n, dtype=np.int64),
+            crash=np.zeros(n, dtype=np.int64),
+            goal=np.zeros((n, 3)),
+            goal_index=np.zeros(n, dtype=np.intp),
             goal_code=np.zeros(n, dtype=np.intp),
-            occupancy=OccupancySensor(layout.grid, scn.uavs.radius, scn.uavs.step,
-                                      scn.sensing.ray_range, scn.sensing.occupancy_margin),
-            geodesic=(GeodesicField(layout.free, layout.targets)
-                      if scn.rewards.distance == "geodesic" else None),
+            occupancy=OccupancySensor(
+                layout.grid,
+                scn.uavs.radius,
+                scn.uavs.step,
+                scn.sensing.ray_range,
+                scn.sensing.occupancy_margin,
+            ),
+            geodesic=(
+                GeodesicField(layout.free, layout.targets)
+                if scn.rewards.distance == "geodesic"
+                else None
+            ),
         )
         st.paths = [[p] for p in st.pos.tolist()]
         self._set_live(st)
@@ -254,8 +280,16 @@ class InspectionEnv(ParallelEnv):
         st.pos = new
         st.last_offsets = kin.ACTION_OFFSETS.take(idx, axis=0)  # finished: never observed again
         st.t += 1
-        crash, c.inside = outcomes.crashes(old, new, acting, everyone, self._low, self._high,
-                                           st.collisions, scn.uavs.mutual_collisions)
+        crash, c.inside = outcomes.crashes(
+            old,
+            new,
+            acting,
+            everyone,
+            self._low,
+            self._high,
+            st.collisions,
+            scn.uavs.mutual_collisions,
+        )
         target_d2 = self._target_d2(new)
         d_old, d_new, d_start = self._goal_distances(old, new, goal, goal_index, target_d2)
         crowding = self._reward.crowding(new, rows)
@@ -265,9 +299,19 @@ class InspectionEnv(ParallelEnv):
         if crash is not None or paid is not None or empty.any() or st.t >= scn.episode.max_steps:
             ends = st.outcome * self._flights_end(acting, crash, empty)
         reward = self._reward(
-            d_old=d_old, d_new=d_new, z=new[:, 2], z_goal=goal[:, 2], actions=idx, used=used,
-            acting=acting, d_start=d_start, crowding=crowding,
-            live_factor=None if everyone else factor, paid=paid or (), ends=ends)
+            d_old=d_old,
+            d_new=d_new,
+            z=new[:, 2],
+            z_goal=goal[:, 2],
+            actions=idx,
+            used=used,
+            acting=acting,
+            d_start=d_start,
+            crowding=crowding,
+            live_factor=None if everyone else factor,
+            paid=paid or (),
+            ends=ends,
+        )
         self._plant.wind.step(st.wind, self._rng)
         points = new.tolist()
         for i in live:
@@ -281,8 +325,10 @@ class InspectionEnv(ParallelEnv):
         every step); a name that is no agent of this env is a ValueError."""
         if not actions.keys() <= self._names:
             unknown = [a for a in actions if a not in self._names]
-            raise ValueError(f"actions for {unknown!r}, which are not agents of this env (its "
-                             f"agents: {self.possible_agents[0]} … {self.possible_agents[-1]})")
+            raise ValueError(
+                f"actions for {unknown!r}, which are not agents of this env (its "
+                f"agents: {self.possible_agents[0]} … {self.possible_agents[-1]})"
+            )
         names = self.possible_agents
         chosen = [kin.HOVER] * len(names)
         for i in live:
@@ -313,8 +359,9 @@ class InspectionEnv(ParallelEnv):
         diff = points[:, None, :] - self._st.layout.targets[None]
         return np.einsum("nkc,nkc->nk", diff, diff)
 
-    def _distances(self, points: np.ndarray, goal: np.ndarray,
-                   goal_index: np.ndarray) -> np.ndarray:
+    def _distances(
+        self, points: np.ndarray, goal: np.ndarray, goal_index: np.ndarray
+    ) -> np.ndarray:
         """(N,) distance from each of ``points`` to its goal, as ``rewards.distance`` says."""
         field = self._st.geodesic
         if field is None:
@@ -326,7 +373,11 @@ class InspectionEnv(ParallelEnv):
         return field(points, goal_index)  # unit-cell moves: cells, like the straight line
 
     def _goal_distances(
-        self, old: np.ndarray, new: np.ndarray, goal: np.ndarray, goal_index: np.ndarray,
+        self,
+        old: np.ndarray,
+        new: np.ndarray,
+        goal: np.ndarray,
+        goal_index: np.ndarray,
         target_d2: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """(N,) distances to the goal before and after the step, and from the start (None
@@ -335,8 +386,11 @@ class InspectionEnv(ParallelEnv):
         st = self._st
         if st.geodesic is None:  # straight line: |goal - old| is known from the last sense
             d_old = st.cache.goal_dist
-            d_new = (_norm(goal - new) if st.cache.spares
-                     else np.sqrt(target_d2[self._all_rows, goal_index]))
+            d_new = (
+                _norm(goal - new)
+                if st.cache.spares
+                else np.sqrt(target_d2[self._all_rows, goal_index])
+            )
         else:
             d_old = self._distances(old, goal, goal_index)
             d_new = self._distances(new, goal, goal_index)
@@ -345,15 +399,24 @@ class InspectionEnv(ParallelEnv):
             d_start = self._distances(st.layout.starts, goal, goal_index)
         return d_old, d_new, d_start
 
-    def _arrivals(self, flying: np.ndarray, target_d2: np.ndarray,
-                  all_fly: bool) -> list[int] | None:
+    def _arrivals(
+        self, flying: np.ndarray, target_d2: np.ndarray, all_fly: bool
+    ) -> list[int] | None:
         """:func:`fleet.envs.outcomes.arrivals` on the episode (who is paid for each target
         reached; None: no flying UAV is within reach of any); in ``shared`` mode the caches of
         the targets left are renewed."""
         st = self._st
         common = self.scenario.targets.mode == "common"
-        paid = outcomes.arrivals(target_d2, self._reach2, flying, all_fly, common,
-                                 st.inspected, st.inspected_by, st.outcome)
+        paid = outcomes.arrivals(
+            target_d2,
+            self._reach2,
+            flying,
+            all_fly,
+            common,
+            st.inspected,
+            st.inspected_by,
+            st.outcome,
+        )
         if paid is not None and not common:
             c = st.cache
             c.left = None  # recomputed at the next sense
@@ -361,16 +424,18 @@ class InspectionEnv(ParallelEnv):
             c.targets_left = 1.0 - np.count_nonzero(st.inspected) / len(st.inspected)
         return paid
 
-    def _flights_end(self, acting: np.ndarray, crash: np.ndarray | None,
-                     empty: np.ndarray) -> np.ndarray:
+    def _flights_end(
+        self, acting: np.ndarray, crash: np.ndarray | None, empty: np.ndarray
+    ) -> np.ndarray:
         """:func:`fleet.envs.outcomes.flights_end` on the episode: (N,) bool of the UAVs whose
         flight ended this step; who flies is updated."""
         st, scn = self._st, self.scenario
         if crash is None:
             crash = np.zeros(len(acting), dtype=np.int64)
         all_inspected = scn.targets.mode == "shared" and st.inspected.all()
-        ended = outcomes.flights_end(st.outcome, st.crash, acting, crash, empty, all_inspected,
-                                     st.t >= scn.episode.max_steps)
+        ended = outcomes.flights_end(
+            st.outcome, st.crash, acting, crash, empty, all_inspected, st.t >= scn.episode.max_steps
+        )
         st.alive = acting & ~ended
         self._set_live(st)
         if not st.cache.reassign and (st.goal_index[ended] != allocation.SPARE).any():
@@ -395,12 +460,16 @@ class InspectionEnv(ParallelEnv):
         c.drift = wnd.drift(wind, c.drift_gain)  # 0 once finished
         c.calm = self._energy.calm(wind)
         st.clearance, st.clearance_dir = st.collisions.clearance(
-            st.pos, st.alive, scn.sensing.clearance_range, live=c.live)
+            st.pos, st.alive, scn.sensing.clearance_range, live=c.live
+        )
         if target_d2 is None:
             target_d2 = self._target_d2(st.pos)
         self._choose_targets(target_d2)
-        c.goal_dist = (_norm(st.goal - st.pos) if c.spares
-                       else np.sqrt(target_d2[self._all_rows, st.goal_index]))
+        c.goal_dist = (
+            _norm(st.goal - st.pos)
+            if c.spares
+            else np.sqrt(target_d2[self._all_rows, st.goal_index])
+        )
 
     def _choose_targets(self, target_d2: np.ndarray) -> None:
         """Set each UAV's current target (``goal``, ``goal_index``) by ``targets.assignment``
@@ -442,22 +511,37 @@ class InspectionEnv(ParallelEnv):
         everyone = rows is None or len(rows) == len(st.pos)
         delta = st.goal - st.pos
         # the raw values of the slices position … clearance_direction, every UAV at once
-        head = np.concatenate((st.pos, st.last_offsets, delta, delta, c.goal_dist[:, None],
-                               st.battery[:, None], st.wind_now, st.clearance[:, None],
-                               st.clearance_dir), axis=1)
+        head = np.concatenate(
+            (
+                st.pos,
+                st.last_offsets,
+                delta,
+                delta,
+                c.goal_dist[:, None],
+                st.battery[:, None],
+                st.wind_now,
+                st.clearance[:, None],
+                st.clearance_dir,
+            ),
+            axis=1,
+        )
         at = self._all_rows if everyone else np.asarray(rows)
         sensed = Sensed(
             head=head if everyone else head.take(at, axis=0),
-            positions=st.pos if everyone else st.pos.take(at, axis=0), inside=c.inside,
+            positions=st.pos if everyone else st.pos.take(at, axis=0),
+            inside=c.inside,
             # common mode: the one target stays to be reached by every UAV still flying
             targets_left=c.targets_left,
             time_frac=min(st.t / scn.episode.max_steps, 1.0),
-            fleet=st.pos, fleet_alive=st.alive, fleet_moves=st.last_offsets,
+            fleet=st.pos,
+            fleet_alive=st.alive,
+            fleet_moves=st.last_offsets,
             fleet_goals=st.goal_code,
             rows=at,
         )
-        return observe(sensed, self.obs_layout, st.occupancy, self._head_affine,
-                       scn.sensing.neighbor_range)
+        return observe(
+            sensed, self.obs_layout, st.occupancy, self._head_affine, scn.sensing.neighbor_range
+        )
 
     def _infos(self, which: list[int]) -> dict[str, dict[str, Any]]:
         st = self._st
@@ -467,11 +551,17 @@ class InspectionEnv(ParallelEnv):
         reached, crashed, empty, timeout = REACHED, CRASHED, EMPTY, TIMEOUT
         return {
             self.possible_agents[i]: {
-                "outcome": outcome[i], "crash": crash[i],
-                "reached": outcome[i] == reached, "crashed": outcome[i] == crashed,
-                "battery_empty": outcome[i] == empty, "timeout": outcome[i] == timeout,
-                "battery": battery[i], "energy": energy[i], "clearance": clearance[i],
-                "inspected": inspected[i], "step": st.t,
+                "outcome": outcome[i],
+                "crash": crash[i],
+                "reached": outcome[i] == reached,
+                "crashed": outcome[i] == crashed,
+                "battery_empty": outcome[i] == empty,
+                "timeout": outcome[i] == timeout,
+                "battery": battery[i],
+                "energy": energy[i],
+                "clearance": clearance[i],
+                "inspected": inspected[i],
+                "step": st.t,
             }
             for i in which
         }
@@ -545,14 +635,20 @@ class InspectionEnv(ParallelEnv):
         b = self._bounds
         pad = self._state_targets - len(st.layout.targets)
         if pad < 0:
-            raise RuntimeError(f"state(): {len(st.layout.targets)} targets, the state space "
-                               f"holds {self._state_targets}")
-        targets = np.pad(2.0 * st.layout.targets / b - 1.0, ((0, pad), (0, 0)),
-                         constant_values=-1.0)
+            raise RuntimeError(
+                f"state(): {len(st.layout.targets)} targets, the state space "
+                f"holds {self._state_targets}"
+            )
+        targets = np.pad(
+            2.0 * st.layout.targets / b - 1.0, ((0, pad), (0, 0)), constant_values=-1.0
+        )
         parts = (
-            (2.0 * st.pos / b - 1.0).ravel(), st.last_offsets.ravel(),
-            ((st.goal - st.pos) / b).ravel(), st.battery / scn.battery.capacity,
-            st.alive.astype(float), targets.ravel(),
+            (2.0 * st.pos / b - 1.0).ravel(),
+            st.last_offsets.ravel(),
+            ((st.goal - st.pos) / b).ravel(),
+            st.battery / scn.battery.capacity,
+            st.alive.astype(float),
+            targets.ravel(),
             np.pad(st.inspected.astype(float), (0, pad), constant_values=1.0),
             np.asarray(st.wind.base, dtype=float) / WIND_SCALE_KMH,
             [min(st.t / scn.episode.max_steps, 1.0)],
@@ -574,15 +670,20 @@ class InspectionEnv(ParallelEnv):
             "scenario": scn.name,
             "bounds": [float(b) for b in scn.world.bounds],
             "obstacles": [o.to_dict() for o in st.layout.obstacles],
-            "targets": [{"position": [float(v) for v in p], "inspected": bool(done)}
-                        for p, done in zip(st.layout.targets, st.inspected, strict=True)],
+            "targets": [
+                {"position": [float(v) for v in p], "inspected": bool(done)}
+                for p, done in zip(st.layout.targets, st.inspected, strict=True)
+            ],
             "target_radius": float(scn.targets.radius),
             "target_mode": scn.targets.mode,
             "assignment": scn.targets.assignment if scn.targets.mode == "shared" else None,
-            "uavs": {"radius": float(scn.uavs.radius),
-                     "starts": st.layout.starts.tolist(), "positions": st.pos.tolist(),
-                     "alive": st.alive.tolist(),
-                     "assigned": st.goal_index.tolist()},
+            "uavs": {
+                "radius": float(scn.uavs.radius),
+                "starts": st.layout.starts.tolist(),
+                "positions": st.pos.tolist(),
+                "alive": st.alive.tolist(),
+                "assigned": st.goal_index.tolist(),
+            },
             "wind_kmh": st.wind.base.tolist(),
             "step": st.t,
         }

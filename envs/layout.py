@@ -59,8 +59,10 @@ def _count(rng: np.random.Generator, r: tuple[int, int]) -> int:
 
 
 def _xy(rng: np.random.Generator, region) -> np.ndarray:
-    return rng.uniform(region.low, region.high) if region.high != region.low else np.array(
-        region.low, dtype=float
+    return (
+        rng.uniform(region.low, region.high)
+        if region.high != region.low
+        else np.array(region.low, dtype=float)
     )
 
 
@@ -99,8 +101,9 @@ def _power_line(gen, rng: np.random.Generator) -> list[Obstacle]:
     b = a + _uniform(rng, gen.span) * np.array([np.cos(theta), np.sin(theta)])
     b = np.clip(b, gen.region.low, gen.region.high)
     h = _uniform(rng, gen.line_height)
-    towers = [geo.cylinder_from_base((*p, 0.0), gen.tower_radius, h + 1.0, kind="tower")
-              for p in (a, b)]
+    towers = [
+        geo.cylinder_from_base((*p, 0.0), gen.tower_radius, h + 1.0, kind="tower") for p in (a, b)
+    ]
     line = geo.capsule((*a, h), (*b, h), gen.line_radius)
     return [*towers, line]
 
@@ -155,8 +158,14 @@ def _candidate_cells(points: np.ndarray, shape) -> np.ndarray:
     return np.unique(cells, axis=0)
 
 
-def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndarray, rng,
-           candidates: np.ndarray | None = None):
+def _place(
+    scn: Scenario,
+    grid: ClearanceGrid,
+    free: np.ndarray,
+    labels: np.ndarray,
+    rng,
+    candidates: np.ndarray | None = None,
+):
     u, t = scn.uavs, scn.targets
     if u.positions is not None:
         starts = np.array(u.positions, dtype=float)
@@ -194,8 +203,10 @@ def _place(scn: Scenario, grid: ClearanceGrid, free: np.ndarray, labels: np.ndar
         d = np.linalg.norm(pts[:, None, :] - starts[None, :, :], axis=2).min(axis=1)
         pts = pts[d >= t.min_start_distance]
         if not len(pts):
-            return None, ("no reachable target cell with the required clearance is "
-                          "targets.min_start_distance from the starts")
+            return None, (
+                "no reachable target cell with the required clearance is "
+                "targets.min_start_distance from the starts"
+            )
     targets = _pick_separated(pts, t.count, 2.0 * t.radius, rng)
     if targets is None:
         where = "among the layout's candidates" if candidates is not None else "in targets.region"
@@ -214,8 +225,9 @@ def grid_cap(scn: Scenario) -> float:
 LayoutFn = Callable[[np.random.Generator], LayoutResult]
 
 
-def generate_layout(scn: Scenario, rng: np.random.Generator, generator: LayoutFn | None = None,
-                    max_tries: int = 100) -> Layout:
+def generate_layout(
+    scn: Scenario, rng: np.random.Generator, generator: LayoutFn | None = None, max_tries: int = 100
+) -> Layout:
     """A solvable layout for one episode (see module docstring). ``generator(rng)`` draws the
     episode's own obstacles (and candidate targets); default: the built-in ``random`` layout
     (the env passes the scenario's resolved one, :func:`fleet.envs.plugins.resolve_layout`)."""
@@ -234,8 +246,10 @@ def generate_layout(scn: Scenario, rng: np.random.Generator, generator: LayoutFn
         if placed is not None:
             starts, targets = placed
             return Layout(obstacles, grid, starts, targets, free, labels)
-        if (scn.layout.plugin == "random" and not scn.obstacles.random
-                and scn.uavs.positions is not None):
+        if (
+            scn.layout.plugin == "random"
+            and not scn.obstacles.random
+            and scn.uavs.positions is not None
+        ):
             break  # nothing random left to redraw
-    raise LayoutError(scn.source, "obstacles",
-                      f"no solvable layout in {max_tries} tries: {reason}")
+    raise LayoutError(scn.source, "obstacles", f"no solvable layout in {max_tries} tries: {reason}")

@@ -54,9 +54,16 @@ def truncated(code: int) -> bool:
     return code == TIMEOUT
 
 
-def crashes(old: np.ndarray, new: np.ndarray, acting: np.ndarray, everyone: bool,
-            low: np.ndarray, high: np.ndarray, world: CollisionWorld,
-            mutual: bool) -> tuple[np.ndarray | None, bool]:
+def crashes(
+    old: np.ndarray,
+    new: np.ndarray,
+    acting: np.ndarray,
+    everyone: bool,
+    low: np.ndarray,
+    high: np.ndarray,
+    world: CollisionWorld,
+    mutual: bool,
+) -> tuple[np.ndarray | None, bool]:
     """(N,) crash code per UAV of the moves ``old`` -> ``new`` (N, 3) of the ``acting`` UAVs
     (None when no UAV crashed), and whether every acting UAV is still inside the world.
 
@@ -83,9 +90,16 @@ def crashes(old: np.ndarray, new: np.ndarray, acting: np.ndarray, everyone: bool
     return (kind if kind.any() else None), inside
 
 
-def arrivals(dist2: np.ndarray, reach2: np.ndarray, flying: np.ndarray, all_fly: bool,
-             common: bool, inspected: np.ndarray, inspected_by: np.ndarray,
-             outcome: np.ndarray) -> list[int] | None:
+def arrivals(
+    dist2: np.ndarray,
+    reach2: np.ndarray,
+    flying: np.ndarray,
+    all_fly: bool,
+    common: bool,
+    inspected: np.ndarray,
+    inspected_by: np.ndarray,
+    outcome: np.ndarray,
+) -> list[int] | None:
     """The targets the ``flying`` UAVs (N,) reach this step; ``dist2`` (N, K): squared distances
     to the targets, ``reach2``: ``targets.radius`` squared, ``all_fly``: every UAV flies.
 
@@ -116,9 +130,15 @@ def arrivals(dist2: np.ndarray, reach2: np.ndarray, flying: np.ndarray, all_fly:
     return paid
 
 
-def flights_end(outcome: np.ndarray, crash: np.ndarray, acting: np.ndarray,
-                crash_now: np.ndarray, empty: np.ndarray, all_inspected: bool,
-                timed_out: bool) -> np.ndarray:
+def flights_end(
+    outcome: np.ndarray,
+    crash: np.ndarray,
+    acting: np.ndarray,
+    crash_now: np.ndarray,
+    empty: np.ndarray,
+    all_inspected: bool,
+    timed_out: bool,
+) -> np.ndarray:
     """Set the ``outcome`` and ``crash`` codes (N,) of the ``acting`` UAVs whose flight ends
     this step; (N,) bool of those UAVs. ``crash_now`` (N,): crash codes of this step's moves;
     ``empty`` (N,): empty batteries; ``all_inspected``: ``shared`` mode and every target is

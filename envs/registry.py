@@ -75,7 +75,8 @@ def register_gym_envs() -> list[str]:
     for name, path in single_uav_scenarios().items():
         env_id = gym_id(name)
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=GYM_ENTRY_POINT,
-                               kwargs={"scenario": str(path)})
+            gymnasium.register(
+                id=env_id, entry_point=GYM_ENTRY_POINT, kwargs={"scenario": str(path)}
+            )
         ids.append(env_id)
     return ids

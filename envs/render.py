@@ -10,21 +10,43 @@ import numpy as np
 
 from .shapes import obstacle_from_dict
 
-_COLORS = {"building": "#8c8c8c", "chimney": "#a0522d", "tower": "#5a5a5a", "line": "#1f1f1f",
-           "sphere": "#6a8caf", "structure": "#9a9a8a"}
-UAV_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#e377c2",
-               "#bcbd22"]
+_COLORS = {
+    "building": "#8c8c8c",
+    "chimney": "#a0522d",
+    "tower": "#5a5a5a",
+    "line": "#1f1f1f",
+    "sphere": "#6a8caf",
+    "structure": "#9a9a8a",
+}
+UAV_COLORS = [
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#9467bd",
+    "#ff7f0e",
+    "#17becf",
+    "#e377c2",
+    "#bcbd22",
+]
 
 
-def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
-               title: str | None = None) -> None:
+def draw_scene(
+    ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (), title: str | None = None
+) -> None:
     """Draw ``scene`` (``env.scene()``) and optional UAV ``paths`` [(T, 3)] on 3D axes."""
     for ob in scene["obstacles"]:  # each drawn by its shape class
         obstacle_from_dict(ob).draw(ax, _COLORS.get(ob.get("kind", ""), "#8c8c8c"))
     for tgt in scene["targets"]:
         p = tgt["position"]
-        ax.scatter(*p, marker="*", s=120, color="#999999" if tgt["inspected"] else "#ffbf00",
-                   edgecolors="k", depthshade=False, zorder=5)
+        ax.scatter(
+            *p,
+            marker="*",
+            s=120,
+            color="#999999" if tgt["inspected"] else "#ffbf00",
+            edgecolors="k",
+            depthshade=False,
+            zorder=5,
+        )
     starts = np.asarray(scene["uavs"]["starts"])
     for i, path in enumerate(paths):
         color = UAV_COLORS[i % len(UAV_COLORS)]
@@ -32,8 +54,7 @@ def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
         ax.plot(*path.T, color=color, linewidth=1.6)
         ax.scatter(*path[-1], color=color, s=18, depthshade=False)
     if len(starts):
-        ax.scatter(*starts.T, marker="o", s=20, color="#2ca02c", edgecolors="k",
-                   depthshade=False)
+        ax.scatter(*starts.T, marker="o", s=20, color="#2ca02c", edgecolors="k", depthshade=False)
     bx, by, bz = scene["bounds"]
     ax.set_xlim(0, bx)
     ax.set_ylim(0, by)
@@ -47,8 +68,12 @@ def draw_scene(ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
         ax.set_title(title, fontsize=9)
 
 
-def figure_of_scene(scene: dict[str, Any], paths: Sequence[np.ndarray] = (),
-                    title: str | None = None, size=(7.0, 5.5)):
+def figure_of_scene(
+    scene: dict[str, Any],
+    paths: Sequence[np.ndarray] = (),
+    title: str | None = None,
+    size=(7.0, 5.5),
+):
     """A new matplotlib Figure with the scene drawn."""
     import matplotlib
 

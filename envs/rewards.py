@@ -43,11 +43,22 @@ class StepReward:
         self._sep_r2 = rw.separation_radius**2
         self._sep_inv = 1.0 / rw.separation_radius
 
-    def __call__(self, *, d_old: np.ndarray, d_new: np.ndarray, z: np.ndarray,
-                 z_goal: np.ndarray, actions: np.ndarray, used: np.ndarray, acting: np.ndarray,
-                 d_start: np.ndarray | None = None, crowding: np.ndarray | None = None,
-                 live_factor: np.ndarray | None = None, paid: Sequence[int] = (),
-                 ends: np.ndarray | None = None) -> np.ndarray:
+    def __call__(
+        self,
+        *,
+        d_old: np.ndarray,
+        d_new: np.ndarray,
+        z: np.ndarray,
+        z_goal: np.ndarray,
+        actions: np.ndarray,
+        used: np.ndarray,
+        acting: np.ndarray,
+        d_start: np.ndarray | None = None,
+        crowding: np.ndarray | None = None,
+        live_factor: np.ndarray | None = None,
+        paid: Sequence[int] = (),
+        ends: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(N,) rewards of one step. ``d_old``, ``d_new``, ``d_start`` (N,): distances to the
         goal before and after the step and from the start (``d_start``: needed with
         ``proximity_scaling``); ``z``, ``z_goal`` (N,): heights after the step and of the goal;

@@ -128,8 +128,10 @@ def _is_path_key(key: str) -> bool:
 
 def _resolve_params(value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
     """Plugin params: a ``file`` or ``*_file`` string value is a path relative to the file."""
-    return {k: _absolute(v, info) if _is_path_key(k) and isinstance(v, str) else v
-            for k, v in value.items()}
+    return {
+        k: _absolute(v, info) if _is_path_key(k) and isinstance(v, str) else v
+        for k, v in value.items()
+    }
 
 
 def _ordered(value: tuple[float, float], what: str = "range") -> tuple[float, float]:
@@ -170,8 +172,10 @@ class World(_Strict):
         shape = [math.ceil(b) for b in v]
         cells = math.prod(shape)
         if cells > MAX_GRID_CELLS:
-            raise ValueError(f"the {' x '.join(map(str, shape))} grid has {cells:,} cells: "
-                             f"at most {MAX_GRID_CELLS:,} (2**24) are allowed")
+            raise ValueError(
+                f"the {' x '.join(map(str, shape))} grid has {cells:,} cells: "
+                f"at most {MAX_GRID_CELLS:,} (2**24) are allowed"
+            )
         return v
 
 
@@ -239,8 +243,10 @@ ObstacleSpec = Annotated[
 ]
 #: the ``shape:`` names of :data:`ObstacleSpec`, each that of a shape class
 #: (:data:`fleet.envs.shapes.SHAPES`, which builds the obstacle from its spec)
-SHAPE_NAMES: tuple[str, ...] = tuple(get_args(spec.model_fields["shape"].annotation)[0]
-                                     for spec in get_args(get_args(ObstacleSpec)[0]))
+SHAPE_NAMES: tuple[str, ...] = tuple(
+    get_args(spec.model_fields["shape"].annotation)[0]
+    for spec in get_args(get_args(ObstacleSpec)[0])
+)
 
 
 class Region2D(_Strict):
@@ -256,8 +262,10 @@ class Region2D(_Strict):
         return self
 
 
-ObstacleCount = tuple[Annotated[Int, Field(ge=0, le=MAX_RANDOM_OBSTACLES)],
-                      Annotated[Int, Field(ge=0, le=MAX_RANDOM_OBSTACLES)]]
+ObstacleCount = tuple[
+    Annotated[Int, Field(ge=0, le=MAX_RANDOM_OBSTACLES)],
+    Annotated[Int, Field(ge=0, le=MAX_RANDOM_OBSTACLES)],
+]
 Sizes = tuple[Positive, Positive]
 
 
@@ -302,9 +310,7 @@ class PowerLinesGen(_Strict):
     _r = field_validator("count", "span", "line_height")(_ordered)
 
 
-GeneratorSpec = Annotated[
-    BuildingsGen | ChimneysGen | PowerLinesGen, Field(discriminator="kind")
-]
+GeneratorSpec = Annotated[BuildingsGen | ChimneysGen | PowerLinesGen, Field(discriminator="kind")]
 
 
 class Obstacles(_Strict):
@@ -571,11 +577,16 @@ def format_error(err: dict[str, Any]) -> tuple[str, str]:
     if kind == "missing":
         return key, "required key is missing"
     if kind == "union_tag_invalid":
-        return key, msg.replace("Input tag", "unknown value").split(" found using")[0] + \
-            f" (expected one of {err.get('ctx', {}).get('expected_tags', '?')})"
+        return key, msg.replace("Input tag", "unknown value").split(" found using")[
+            0
+        ] + f" (expected one of {err.get('ctx', {}).get('expected_tags', '?')})"
     msg = msg.removeprefix("Value error, ")
-    if "input" in err and kind != "model_type" and "got " not in msg \
-            and not isinstance(err["input"], dict):  # a dict: a model's own check names it
+    if (
+        "input" in err
+        and kind != "model_type"
+        and "got " not in msg
+        and not isinstance(err["input"], dict)
+    ):  # a dict: a model's own check names it
         msg = f"{msg} (got {_short_repr(err['input'])})"
     return key, msg
 
@@ -635,15 +646,23 @@ def _stage_errors(scn: Scenario, i: int) -> list[ScenarioError]:
     stage, source = scn.curriculum.stages[i], scn.source
     merged = _deep_merge(scn.model_dump(exclude={"source", "curriculum"}), stage.overrides)
     key = f"curriculum.stages[{i}].overrides"
-    errors = [ScenarioError(source, f"{key}.{e.key}", e.problem)
-              for e in scenario_errors(merged, source)]
+    errors = [
+        ScenarioError(source, f"{key}.{e.key}", e.problem) for e in scenario_errors(merged, source)
+    ]
     if errors:
         return errors
     count = merged["uavs"]["count"]  # valid as merged: a mapping with a count
     if count != scn.uavs.count:
-        errors.append(ScenarioError(source, f"{key}.uavs.count", (
-            f"stage '{stage.name}' flies {count} UAVs, the scenario {scn.uavs.count}: a stage "
-            f"cannot change the number of UAVs")))
+        errors.append(
+            ScenarioError(
+                source,
+                f"{key}.uavs.count",
+                (
+                    f"stage '{stage.name}' flies {count} UAVs, the scenario {scn.uavs.count}: "
+                    f"a stage cannot change the number of UAVs"
+                ),
+            )
+        )
     return errors
 
 
@@ -655,10 +674,12 @@ def shipped_scenarios() -> dict[str, Path]:
     """The shipped scenario files by name (the file's stem), sorted by name: the ``*.yaml``
     package data of :data:`SCENARIO_PACKAGE`, found with :mod:`importlib.resources` (from a
     wheel too; the package is installed unpacked, as pip does)."""
-    files = [f for f in resources.files(SCENARIO_PACKAGE).iterdir()
-             if f.name.endswith(".yaml") and f.is_file()]
-    return {f.name.removesuffix(".yaml"): Path(str(f))
-            for f in sorted(files, key=lambda f: f.name)}
+    files = [
+        f
+        for f in resources.files(SCENARIO_PACKAGE).iterdir()
+        if f.name.endswith(".yaml") and f.is_file()
+    ]
+    return {f.name.removesuffix(".yaml"): Path(str(f)) for f in sorted(files, key=lambda f: f.name)}
 
 
 def scenario_path(scenario: str | Path) -> str | Path:
@@ -673,8 +694,11 @@ def scenario_path(scenario: str | Path) -> str | Path:
     shipped = shipped_scenarios()
     name = text.removesuffix(".yaml")
     if name not in shipped:
-        raise ScenarioError(text, "", "no such file, and no shipped scenario of that name "
-                                      f"(shipped: {', '.join(shipped)})")
+        raise ScenarioError(
+            text,
+            "",
+            f"no such file, and no shipped scenario of that name (shipped: {', '.join(shipped)})",
+        )
     return shipped[name]
 
 
@@ -717,8 +741,9 @@ def read_yaml(path: Path) -> Any:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise YamlError("", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line})") \
-            from None
+        raise YamlError(
+            "", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line})"
+        ) from None
     try:
         return load_yaml(text)
     except yaml.YAMLError as exc:
@@ -749,8 +774,11 @@ def _cross_errors(scn: Scenario) -> Iterator[ScenarioError]:
     u, t = scn.uavs, scn.targets
     for name, region in (("uavs.start", u.start), ("targets.region", t.region)):
         if not (_inside_world(scn, region.low) and _inside_world(scn, region.high)):
-            yield fail(name, f"region {list(region.low)}..{list(region.high)} is outside the "
-                             f"world {list(bounds)}")
+            yield fail(
+                name,
+                f"region {list(region.low)}..{list(region.high)} is outside the "
+                f"world {list(bounds)}",
+            )
     if u.positions is not None:
         if len(u.positions) != u.count:
             yield fail("uavs.positions", f"{len(u.positions)} positions for {u.count} UAVs")
@@ -777,8 +805,12 @@ def _cross_errors(scn: Scenario) -> Iterator[ScenarioError]:
             key = sorted(bad)[0] if bad else fixed[0]
             yield fail(f"curriculum.stages[{i}].overrides.{key}", "unknown or not overridable key")
     yield from _mesh_errors(scn)
-    if scn.layout.plugin != "random" or scn.wind.model != "power_law" or scn.layout.params \
-            or scn.wind.params:
+    if (
+        scn.layout.plugin != "random"
+        or scn.wind.model != "power_law"
+        or scn.layout.params
+        or scn.wind.params
+    ):
         from .plugins import plugin_errors  # imports only what the file names
 
         yield from plugin_errors(scn)
@@ -790,19 +822,27 @@ def _start_distance_errors(scn: Scenario) -> Iterator[ScenarioError]:
     t, u = scn.targets, scn.uavs
     if t.points is not None or scn.layout.plugin != "random" or t.min_start_distance == 0:
         return  # fixed targets ignore the distance; a plugin may propose targets of its own
-    starts = [(p, p) for p in u.positions] if u.positions is not None else [(u.start.low,
-                                                                               u.start.high)]
+    starts = (
+        [(p, p) for p in u.positions] if u.positions is not None else [(u.start.low, u.start.high)]
+    )
     farthest = max(_farthest(lo, hi, t.region.low, t.region.high) for lo, hi in starts)
     if t.min_start_distance > farthest:
-        yield ScenarioError(scn.source, "targets.min_start_distance", (
-            f"{t.min_start_distance:g} is more than any point of targets.region can be from the "
-            f"UAVs' starts (at most {farthest:.1f})"))
+        yield ScenarioError(
+            scn.source,
+            "targets.min_start_distance",
+            (
+                f"{t.min_start_distance:g} is more than any point of targets.region can be from "
+                f"the UAVs' starts (at most {farthest:.1f})"
+            ),
+        )
 
 
 def _farthest(lo_a: Vec3, hi_a: Vec3, lo_b: Vec3, hi_b: Vec3) -> float:
     """The largest distance between a point of box a and a point of box b."""
-    return math.dist((0.0, 0.0, 0.0), [max(hb - la, ha - lb) for la, ha, lb, hb in
-                                       zip(lo_a, hi_a, lo_b, hi_b, strict=True)])
+    return math.dist(
+        (0.0, 0.0, 0.0),
+        [max(hb - la, ha - lb) for la, ha, lb, hb in zip(lo_a, hi_a, lo_b, hi_b, strict=True)],
+    )
 
 
 def _mesh_errors(scn: Scenario) -> Iterator[ScenarioError]:

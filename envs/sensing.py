@@ -110,8 +110,14 @@ class OccupancySensor:
     gathers the flat cell indices from them.
     """
 
-    def __init__(self, grid: ClearanceGrid, radius: float, step: float,
-                 ray_range: int = 8, margin: float = 0.0) -> None:
+    def __init__(
+        self,
+        grid: ClearanceGrid,
+        radius: float,
+        step: float,
+        ray_range: int = 8,
+        margin: float = 0.0,
+    ) -> None:
         # wide enough that every sample of a UAV inside the world falls in the array
         pad = int(np.ceil(step)) + ray_range + 2
         blocked = np.pad(grid.dist < radius + 0.5 + margin, pad, constant_values=True)
@@ -129,21 +135,21 @@ class OccupancySensor:
         # padded corner (one such "always blocked" sample ends each ray)
         self._values = np.append(values + pad, -_FAR)
         col = np.searchsorted(values, points)  # (P, 3) columns into the per-axis table
-        ray_cols = np.concatenate((col[: 26 * ray_range].reshape(26, ray_range, 3),
-                                   np.full((26, 1, 3), m)), axis=1).reshape(-1, 3)
+        ray_cols = np.concatenate(
+            (col[: 26 * ray_range].reshape(26, ray_range, 3), np.full((26, 1, 3), m)), axis=1
+        ).reshape(-1, 3)
         cols = np.concatenate((ray_cols, col[26 * ray_range :]))  # (P, 3), P = 26 (R + 2)
         # columns into a UAV's table (3, M + 1) raveled: x columns, then y, then z
         self._cols = (cols + np.arange(3) * (m + 1)).T.ravel()  # (3 P,)
         self._n_samples = len(cols)
-        self._strides = np.array([[blocked.shape[1] * blocked.shape[2]], [blocked.shape[2]],
-                                  [1.0]])
+        self._strides = np.array([[blocked.shape[1] * blocked.shape[2]], [blocked.shape[2]], [1.0]])
         # clamping (UAVs outside the world) keeps column M far below
         self._low = np.append(np.zeros(m), -np.inf)
         self._high = (np.asarray(blocked.shape, dtype=float) - 1)[:, None] + np.append(
-            np.zeros(m), np.inf)  # (3, M + 1)
+            np.zeros(m), np.inf
+        )  # (3, M + 1)
 
-    def sense(self, positions: np.ndarray,
-              inside: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def sense(self, positions: np.ndarray, inside: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Rays (N, 26) and occupancy (N, 26) at ``positions`` (N, 3), see :meth:`rays` and
         :meth:`__call__`; ``inside``: every position lies in the world."""
         n, r = len(positions), self._ray_range
@@ -172,10 +178,15 @@ class OccupancySensor:
         return self._flat.take(flat, mode="clip")
 
 
-def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
-                      scale: float, rows: np.ndarray | None = None,
-                      moves: np.ndarray | None = None,
-                      goals: np.ndarray | None = None) -> np.ndarray:
+def neighbor_features(
+    positions: np.ndarray,
+    alive: np.ndarray,
+    k: int,
+    scale: float,
+    rows: np.ndarray | None = None,
+    moves: np.ndarray | None = None,
+    goals: np.ndarray | None = None,
+) -> np.ndarray:
     """(M, 8k): for the UAVs ``rows`` (M,) (default: all N), the k nearest other alive UAVs of
     ``positions`` (N, 3) (ties: lower index first), each as :data:`NEIGHBOR_FIELDS`: offset
     (scaled, clipped), last move (``moves`` (N, 3), zeros when None), same target (``goals``
@@ -208,22 +219,36 @@ def neighbor_features(positions: np.ndarray, alive: np.ndarray, k: int,
     return out.reshape(n, NEIGHBOR_SIZE * k)
 
 
-def head_affine(bounds: np.ndarray, capacity: float,
-                clearance_range: float) -> tuple[np.ndarray, np.ndarray]:
+def head_affine(
+    bounds: np.ndarray, capacity: float, clearance_range: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Scale and offset (21,) that turn the raw head of :class:`Sensed` into the slices
     position … clearance_direction (before clipping to [-1, 1])."""
     b = np.asarray(bounds, dtype=float)
-    scale = np.concatenate((
-        2.0 / b, np.ones(3), 1.0 / b, np.full(3, 1.0 / LOCAL_SCALE),
-        [1.0 / np.sqrt(b @ b), 1.0 / capacity], np.full(3, 1.0 / WIND_SCALE_KMH),
-        [1.0 / clearance_range], np.ones(3)))
+    scale = np.concatenate(
+        (
+            2.0 / b,
+            np.ones(3),
+            1.0 / b,
+            np.full(3, 1.0 / LOCAL_SCALE),
+            [1.0 / np.sqrt(b @ b), 1.0 / capacity],
+            np.full(3, 1.0 / WIND_SCALE_KMH),
+            [1.0 / clearance_range],
+            np.ones(3),
+        )
+    )
     offset = np.zeros(21)
     offset[:3] = -1.0
     return scale, offset
 
 
-def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor,
-            affine: tuple[np.ndarray, np.ndarray], neighbor_range: float) -> np.ndarray:
+def observe(
+    s: Sensed,
+    layout: ObsLayout,
+    occupancy: OccupancySensor,
+    affine: tuple[np.ndarray, np.ndarray],
+    neighbor_range: float,
+) -> np.ndarray:
     """Observation matrix (M, layout.dim) float32; ``affine``: :func:`head_affine`.
 
     Adjacent slices are written together (one affine map, one clip) to keep the per-step cost
@@ -233,11 +258,12 @@ def observe(s: Sensed, layout: ObsLayout, occupancy: OccupancySensor,
     sl = layout.slices
     scale, offset = affine
     obs[:, : sl["clearance_direction"].stop] = np.minimum(
-        np.maximum(s.head * scale + offset, _MINUS_ONE), _ONE)
+        np.maximum(s.head * scale + offset, _MINUS_ONE), _ONE
+    )
     obs[:, sl["rays"]], obs[:, sl["occupancy"]] = occupancy.sense(s.positions, s.inside)
     if layout.k:
-        obs[:, sl["neighbors"]] = neighbor_features(s.fleet, s.fleet_alive, layout.k,
-                                                    neighbor_range, s.rows, s.fleet_moves,
-                                                    s.fleet_goals)
+        obs[:, sl["neighbors"]] = neighbor_features(
+            s.fleet, s.fleet_alive, layout.k, neighbor_range, s.rows, s.fleet_moves, s.fleet_goals
+        )
     obs[:, sl["targets_left"].start :] = (s.targets_left, s.time_frac)  # the last two slices
     return obs

@@ -80,8 +80,9 @@ class Obstacle(ABC):
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """Signed distance (negative inside) from points ``p`` (M, 3); shape (M,)."""
 
-    def grid_signed_distance(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                             cap: float | None = None) -> np.ndarray:
+    def grid_signed_distance(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         """Signed distance on the grid ``xs × ys × zs`` (1-D axes), shape (X, Y, Z): the same
         values as :meth:`signed_distance`; values beyond ``±cap`` may hold ``±cap``. This
         default asks :meth:`signed_distance` at every grid point."""
@@ -143,8 +144,9 @@ def shape_class(name: str) -> type[Obstacle]:
     try:
         return SHAPES[name]
     except KeyError:
-        raise ValueError(f"unknown obstacle shape {name!r} (known: "
-                         f"{', '.join(sorted(SHAPES))})") from None
+        raise ValueError(
+            f"unknown obstacle shape {name!r} (known: {', '.join(sorted(SHAPES))})"
+        ) from None
 
 
 def obstacle_from_spec(spec: Any) -> Obstacle:
@@ -174,14 +176,19 @@ def _grid_offsets(center, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray):
 def _poly(faces: list[np.ndarray], color: str, edge: str, width: float, alpha: float):
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    return Poly3DCollection(faces, facecolor=color, edgecolor=edge, linewidths=width,
-                            alpha=alpha)
+    return Poly3DCollection(faces, facecolor=color, edgecolor=edge, linewidths=width, alpha=alpha)
 
 
 def _box_faces(center, sizes, yaw: float) -> list[np.ndarray]:
     c, (lx, ly, lz), th = np.asarray(center), sizes, np.radians(yaw)
-    corners = np.array([[sx * lx / 2, sy * ly / 2, sz * lz / 2]
-                        for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = np.array(
+        [
+            [sx * lx / 2, sy * ly / 2, sz * lz / 2]
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+            for sz in (-1, 1)
+        ]
+    )
     rot = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
     v = corners @ rot.T + c
     quads = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
@@ -202,8 +209,9 @@ class Box(Obstacle):
 
     def fcl_object(self) -> fcl.CollisionObject:
         th = np.radians(self.yaw) / 2
-        return _placed(fcl.Box(*self.sizes), np.array([np.cos(th), 0.0, 0.0, np.sin(th)]),
-                       self.center)
+        return _placed(
+            fcl.Box(*self.sizes), np.array([np.cos(th), 0.0, 0.0, np.sin(th)]), self.center
+        )
 
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
         c = np.asarray(self.center, dtype=float)
@@ -223,8 +231,9 @@ class Box(Obstacle):
         outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
         return outside + np.minimum(q.max(axis=1), 0.0)
 
-    def grid_signed_distance(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                             cap: float | None = None) -> np.ndarray:
+    def grid_signed_distance(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         dx, dy, dz = _grid_offsets(self.center, xs, ys, zs)
         hx, hy, hz = (s / 2 for s in self.sizes)
         if self.yaw % 180.0 == 0.0:
@@ -239,8 +248,9 @@ class Box(Obstacle):
         return out + np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0)
 
     def draw(self, ax: Any, color: str) -> None:
-        ax.add_collection3d(_poly(_box_faces(self.center, self.sizes, self.yaw), color,
-                                  "#444444", 0.3, 0.85))
+        ax.add_collection3d(
+            _poly(_box_faces(self.center, self.sizes, self.yaw), color, "#444444", 0.3, 0.85)
+        )
 
 
 def box(center, size, yaw: float = 0.0, kind: str = "building") -> Box:
@@ -274,8 +284,9 @@ class Cylinder(Obstacle):
         q = np.stack([np.hypot(d[:, 0], d[:, 1]) - r, np.abs(d[:, 2]) - h / 2], axis=1)
         return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
 
-    def grid_signed_distance(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                             cap: float | None = None) -> np.ndarray:
+    def grid_signed_distance(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         dx, dy, dz = _grid_offsets(self.center, xs, ys, zs)
         r, h = self.sizes
         qr = np.sqrt(dx**2 + dy**2) - r
@@ -286,8 +297,15 @@ class Cylinder(Obstacle):
     def draw(self, ax: Any, color: str) -> None:
         c, (r, h) = np.asarray(self.center), self.sizes
         theta, z = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.array([-h / 2, h / 2]))
-        ax.plot_surface(c[0] + r * np.cos(theta), c[1] + r * np.sin(theta), c[2] + z,
-                        color=color, alpha=0.9, linewidth=0, shade=True)
+        ax.plot_surface(
+            c[0] + r * np.cos(theta),
+            c[1] + r * np.sin(theta),
+            c[2] + z,
+            color=color,
+            alpha=0.9,
+            linewidth=0,
+            shade=True,
+        )
 
 
 def cylinder_from_base(base, radius: float, height: float, kind: str = "chimney") -> Cylinder:
@@ -333,8 +351,9 @@ class Capsule(Obstacle):
         s = np.clip(d @ a, -length / 2, length / 2)
         return np.linalg.norm(d - s[:, None] * a, axis=1) - r
 
-    def grid_signed_distance(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                             cap: float | None = None) -> np.ndarray:
+    def grid_signed_distance(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         dx, dy, dz = _grid_offsets(self.center, xs, ys, zs)
         r, length = self.sizes
         ax, ay, az = self.axis
@@ -388,16 +407,23 @@ class Sphere(Obstacle):
         d = p - np.asarray(self.center, dtype=float)
         return np.linalg.norm(d, axis=1) - self.sizes[0]
 
-    def grid_signed_distance(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                             cap: float | None = None) -> np.ndarray:
+    def grid_signed_distance(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         dx, dy, dz = _grid_offsets(self.center, xs, ys, zs)
         return np.sqrt(dx**2 + dy**2 + dz**2) - self.sizes[0]
 
     def draw(self, ax: Any, color: str) -> None:
         c, r = np.asarray(self.center), self.sizes[0]
         u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 10))
-        ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
-                        c[2] + r * np.cos(v), color=color, alpha=0.8, linewidth=0)
+        ax.plot_surface(
+            c[0] + r * np.cos(u) * np.sin(v),
+            c[1] + r * np.sin(u) * np.sin(v),
+            c[2] + r * np.cos(v),
+            color=color,
+            alpha=0.8,
+            linewidth=0,
+        )
 
 
 def sphere(center, radius: float, kind: str = "sphere") -> Sphere:
@@ -432,8 +458,9 @@ class Mesh(Obstacle):
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         return _mesh_signed_distance(self, np.asarray(p, dtype=float))
 
-    def grid_signed_distance(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                             cap: float | None = None) -> np.ndarray:
+    def grid_signed_distance(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         """Capped at ``cap`` (``±cap``; the work is limited to what can be below it)."""
         return _mesh_grid_signed_distance(self, xs, ys, zs, np.inf if cap is None else cap)
 
@@ -446,15 +473,27 @@ class Mesh(Obstacle):
         ax.add_collection3d(_poly(faces, color, "#555555", 0.1, 0.8))
 
 
-def mesh(file: str | Path, position=(0.0, 0.0, 0.0), scale: float = 1.0, yaw: float = 0.0,
-         kind: str = "structure") -> Mesh:
+def mesh(
+    file: str | Path,
+    position=(0.0, 0.0, 0.0),
+    scale: float = 1.0,
+    yaw: float = 0.0,
+    kind: str = "structure",
+) -> Mesh:
     """A triangle-mesh obstacle from ``file`` (see the module docstring); raises
     :class:`MeshError` when the file cannot be read."""
     path, position = str(Path(file).resolve()), _t(position)
     verts = _mesh_vertices(path, float(scale), float(yaw), position)
     lo, hi = verts.min(axis=0), verts.max(axis=0)
-    return Mesh(_t((lo + hi) / 2), _t(hi - lo), float(yaw), kind=kind, file=path,
-                scale=float(scale), position=position)
+    return Mesh(
+        _t((lo + hi) / 2),
+        _t(hi - lo),
+        float(yaw),
+        kind=kind,
+        file=path,
+        scale=float(scale),
+        position=position,
+    )
 
 
 class MeshError(ValueError):
@@ -480,8 +519,10 @@ def load_mesh(file: str) -> tuple[np.ndarray, np.ndarray]:
         verts = np.array(loaded.vertices, dtype=float)
         faces = np.array(loaded.faces, dtype=np.int64).reshape(-1, 3)
     except Exception as exc:  # trimesh raises many kinds for a bad file: one line for all
-        raise MeshError(f"cannot read mesh {file} ({type(exc).__name__}: "
-                        f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise MeshError(
+            f"cannot read mesh {file} ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     if len(faces) == 0 or not np.isfinite(verts).all():
         raise MeshError(f"{file}: no triangles (or non-finite vertices)")
     tri = verts[faces]
@@ -496,8 +537,9 @@ def load_mesh(file: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _rot_z(yaw_deg: float) -> np.ndarray:
     th = np.radians(yaw_deg)
-    return np.array([[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
-                     [0.0, 0.0, 1.0]])
+    return np.array(
+        [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0], [0.0, 0.0, 1.0]]
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -575,8 +617,12 @@ def _winding_inside(p: np.ndarray, tri: np.ndarray, chunk: int = 1 << 19) -> np.
         la = np.sqrt(ax * ax + ay * ay + az * az)
         lb = np.sqrt(bx * bx + by * by + bz * bz)
         lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-        den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
-               + (ax * cx + ay * cy + az * cz) * lb + (bx * cx + by * cy + bz * cz) * la)
+        den = (
+            la * lb * lc
+            + (ax * bx + ay * by + az * bz) * lc
+            + (ax * cx + ay * cy + az * cz) * lb
+            + (bx * cx + by * cy + bz * cz) * la
+        )
         w = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
         out[s : s + step] = np.abs(w) > 0.5
     return out
@@ -588,8 +634,9 @@ def _mesh_signed_distance(ob: Mesh, p: np.ndarray, chunk: int = 1 << 20) -> np.n
     step = max(1, chunk // len(tri))
     for s in range(0, len(p), step):
         q = p[s : s + step, None, :]
-        d2[s : s + step] = _triangle_d2(q, tri[None, :, 0], tri[None, :, 1],
-                                        tri[None, :, 2]).min(axis=1)
+        d2[s : s + step] = _triangle_d2(q, tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]).min(
+            axis=1
+        )
     d = np.sqrt(d2)
     lo, hi = ob.aabb()
     box = np.all((p >= lo) & (p <= hi), axis=1)
@@ -602,8 +649,9 @@ _MESH_GRIDS: OrderedDict[tuple, np.ndarray] = OrderedDict()
 _MESH_GRIDS_MAX = 64
 
 
-def _mesh_grid_signed_distance(ob: Mesh, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray,
-                               cap: float) -> np.ndarray:
+def _mesh_grid_signed_distance(
+    ob: Mesh, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, cap: float
+) -> np.ndarray:
     """Signed distance to a mesh on the grid ``xs × ys × zs``, capped at ``cap`` (outside
     values beyond it hold ``cap``, inside ones below ``-cap`` hold ``-cap``). Each triangle only
     touches the grid points within ``cap`` of its bounding box; containment (winding number)
@@ -619,8 +667,10 @@ def _mesh_grid_signed_distance(ob: Mesh, xs: np.ndarray, ys: np.ndarray, zs: np.
     axes = (xs, ys, zs)
     for t in tri:
         lo, hi = t.min(axis=0) - cap, t.max(axis=0) + cap
-        sl = tuple(slice(int(np.searchsorted(ax, lo[k], "left")),
-                         int(np.searchsorted(ax, hi[k], "right"))) for k, ax in enumerate(axes))
+        sl = tuple(
+            slice(int(np.searchsorted(ax, lo[k], "left")), int(np.searchsorted(ax, hi[k], "right")))
+            for k, ax in enumerate(axes)
+        )
         if any(s.stop <= s.start for s in sl):
             continue
         pts = np.stack(np.meshgrid(xs[sl[0]], ys[sl[1]], zs[sl[2]], indexing="ij"), axis=-1)
@@ -628,8 +678,10 @@ def _mesh_grid_signed_distance(ob: Mesh, xs: np.ndarray, ys: np.ndarray, zs: np.
         np.minimum(view, _triangle_d2(pts, t[0], t[1], t[2]), out=view)
     dist = np.sqrt(d2)
     lo, hi = ob.aabb()
-    sl = tuple(slice(int(np.searchsorted(ax, lo[k], "left")),
-                     int(np.searchsorted(ax, hi[k], "right"))) for k, ax in enumerate(axes))
+    sl = tuple(
+        slice(int(np.searchsorted(ax, lo[k], "left")), int(np.searchsorted(ax, hi[k], "right")))
+        for k, ax in enumerate(axes)
+    )
     if all(s.stop > s.start for s in sl):
         pts = np.stack(np.meshgrid(xs[sl[0]], ys[sl[1]], zs[sl[2]], indexing="ij"), axis=-1)
         inside = _winding_inside(pts.reshape(-1, 3), tri).reshape(pts.shape[:3])

@@ -73,8 +73,7 @@ class PowerLawWind:
     def __call__(self, positions: np.ndarray, t: int, state: np.ndarray) -> np.ndarray:
         return self.with_gust(positions, state, _NO_GUST)
 
-    def with_gust(self, positions: np.ndarray, state: np.ndarray,
-                  gust: np.ndarray) -> np.ndarray:
+    def with_gust(self, positions: np.ndarray, state: np.ndarray, gust: np.ndarray) -> np.ndarray:
         """The wind (N, 3) at ``positions`` plus ``gust`` (3,), in one expression."""
         if self._split is None or self._split[0] is not state:
             self._split = (state, state * _HORIZONTAL, state * _VERTICAL)

@@ -115,12 +115,17 @@ class _Walk:
         if self.total > MAX_VALUES:
             self._too_many(key, node)
         if depth + known[1] - 1 > MAX_DEPTH:
-            raise YamlError(key.split("[")[0], f"nested deeper than {MAX_DEPTH} levels once "
-                                               f"the alias at line {_line(node)} is expanded")
+            raise YamlError(
+                key.split("[")[0],
+                f"nested deeper than {MAX_DEPTH} levels once "
+                f"the alias at line {_line(node)} is expanded",
+            )
 
     def _too_many(self, key: str, node: Node) -> None:
-        raise YamlError(key.split("[")[0], f"more than {MAX_VALUES:,} values once aliases are "
-                                           f"expanded, near line {_line(node)}")
+        raise YamlError(
+            key.split("[")[0],
+            f"more than {MAX_VALUES:,} values once aliases are expanded, near line {_line(node)}",
+        )
 
     def _children(self, node: Node, key: str) -> list[tuple[Node, str]]:
         if isinstance(node, SequenceNode):
@@ -133,8 +138,11 @@ class _Walk:
             path = f"{key}.{name}" if key else str(name)
             if isinstance(k, ScalarNode) and k.tag != _MERGE:
                 if (k.tag, k.value) in seen:
-                    raise YamlError(path, f"duplicate key at line {_line(k)} (first at line "
-                                          f"{seen[(k.tag, k.value)]})")
+                    raise YamlError(
+                        path,
+                        f"duplicate key at line {_line(k)} (first at line "
+                        f"{seen[(k.tag, k.value)]})",
+                    )
                 seen[(k.tag, k.value)] = _line(k)
             out += [(k, path), (v, path)]
         return out

@@ -61,20 +61,32 @@ class _Frames:
     seed: int
     flight: Flight = field(init=False)
 
-    def started(self, e: int, k: int, env: InspectionEnv, obs: np.ndarray,
-                infos: dict[str, dict]) -> None:
+    def started(
+        self, e: int, k: int, env: InspectionEnv, obs: np.ndarray, infos: dict[str, dict]
+    ) -> None:
         self.flight = Flight(seed=self.seed, scene=env.scene())
         self._add(env, obs, infos, np.ones(len(env.possible_agents), dtype=bool))
 
-    def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: np.ndarray,
-                infos: dict[str, dict]) -> None:
+    def stepped(
+        self,
+        e: int,
+        env: InspectionEnv,
+        actions: list[int],
+        obs: np.ndarray,
+        infos: dict[str, dict],
+    ) -> None:
         self._add(env, obs, infos, np.array([a in env.agents for a in env.possible_agents]))
 
     def ended(self, e: int, env: InspectionEnv, record: EpisodeRecord) -> None:
         self.flight.outcomes = list(record.outcomes)
 
-    def _add(self, env: InspectionEnv, obs: np.ndarray, infos: dict[str, dict[str, Any]],
-             alive: np.ndarray) -> None:
+    def _add(
+        self,
+        env: InspectionEnv,
+        obs: np.ndarray,
+        infos: dict[str, dict[str, Any]],
+        alive: np.ndarray,
+    ) -> None:
         """One frame: ``obs`` the UAVs' observation rows (finished ones: their last), ``infos``
         those of the UAVs that just reset or acted (the others keep their last battery)."""
         flight, agents = self.flight, env.possible_agents
@@ -149,8 +161,7 @@ def animate(
     shared = flight.scene.get("target_mode") == "shared"
     links = [ax.plot([], [], [], color=c, linewidth=0.8, linestyle="--")[0] for c in colors]
     targets = np.array([t["position"] for t in flight.scene["targets"]]).reshape(-1, 3)
-    marks = ax.scatter(*targets.T, marker="*", s=120, color=_TODO, edgecolors="k",
-                       depthshade=False)
+    marks = ax.scatter(*targets.T, marker="*", s=120, color=_TODO, edgecolors="k", depthshade=False)
     caption = fig.text(0.02, 0.02, "", fontsize=8, family="monospace")
     track = np.stack(flight.positions)  # (T + 1, N, 3)
 

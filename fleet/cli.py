@@ -115,9 +115,14 @@ def _help(info: FieldInfo, key: str | None) -> str:
     return f"{_summary(info)}{off}" + (f" (default: {default})" if default else "")
 
 
-def add_setting_options(parser: argparse.ArgumentParser, model: type[BaseModel],
-                        names: Sequence[str], *, scenario_key: str | None = None,
-                        rename: Mapping[str, str] | None = None) -> None:
+def add_setting_options(
+    parser: argparse.ArgumentParser,
+    model: type[BaseModel],
+    names: Sequence[str],
+    *,
+    scenario_key: str | None = None,
+    rename: Mapping[str, str] | None = None,
+) -> None:
     """Add to ``parser`` an option per field of ``model`` in ``names`` (see
     :func:`option_name`): type, choices, check, default and help all from the field.
 
@@ -133,8 +138,9 @@ def add_setting_options(parser: argparse.ArgumentParser, model: type[BaseModel],
             "help": _help(info, f"{scenario_key}.{name}" if scenario_key else None),
         }
         if _is_switch(info):
-            parser.add_argument(option, action="store_false" if info.default else "store_true",
-                                **kwargs)
+            parser.add_argument(
+                option, action="store_false" if info.default else "store_true", **kwargs
+            )
             continue
         base = _base(info.annotation)
         choices = get_args(base) if get_origin(base) is Literal else None
@@ -147,24 +153,39 @@ seed_int = setting_type(TrainSettings, "seed")
 #: every learner, in the order of ``LearnerKind``
 LEARNERS: tuple[str, ...] = get_args(LearnerKind)
 #: the settings that ``fleet train`` options set (fields of ``TrainSettings``)
-TRAIN_OPTIONS = ("learner", "seed", "steps", "episodes", "n_envs", "device", "eval_episodes",
-                 "curriculum")
+TRAIN_OPTIONS = (
+    "learner",
+    "seed",
+    "steps",
+    "episodes",
+    "n_envs",
+    "device",
+    "eval_episodes",
+    "curriculum",
+)
 #: those a resumed run keeps as it began (a budget, the device and the evaluation may change)
 FIXED_ON_RESUME = ("learner", "seed", "n_envs", "curriculum")
 
 
 def _add_train(sub) -> None:
     p = sub.add_parser(
-        "train", help="train DQN UAVs on a scenario",
+        "train",
+        help="train DQN UAVs on a scenario",
         description="Train a fleet with DQN (shared or independent Q-networks) or VDN / QMIX "
-                    "on SCENARIO. Settings come from the scenario's training: section; "
-                    "options given here win.")
+        "on SCENARIO. Settings come from the scenario's training: section; "
+        "options given here win.",
+    )
     p.add_argument("scenario", nargs="?", help="scenario YAML file (not needed with --resume)")
     add_setting_options(p, TrainSettings, TRAIN_OPTIONS, scenario_key="training")
-    p.add_argument("--out", type=Path, help="run folder (default runs/<scenario>__<learner>__"
-                                            "<seed>__<time>)")
-    p.add_argument("--resume", type=Path, metavar="RUN_DIR",
-                   help="continue a run from its last checkpoint (a budget given here extends it)")
+    p.add_argument(
+        "--out", type=Path, help="run folder (default runs/<scenario>__<learner>__<seed>__<time>)"
+    )
+    p.add_argument(
+        "--resume",
+        type=Path,
+        metavar="RUN_DIR",
+        help="continue a run from its last checkpoint (a budget given here extends it)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_train)
 
@@ -178,8 +199,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.scenario:
             raise CliError("give either SCENARIO or --resume RUN_DIR, not both")
         scenario, saved = load_run_config(args.resume)
-        changed = [k for k in FIXED_ON_RESUME
-                   if overrides[k] is not None and overrides[k] != saved.get(k)]
+        changed = [
+            k for k in FIXED_ON_RESUME if overrides[k] is not None and overrides[k] != saved.get(k)
+        ]
         if changed:
             raise CliError(f"{option_name(TrainSettings, changed[0])} cannot change when resuming")
         budget = {k: v for k, v in overrides.items() if k not in FIXED_ON_RESUME}
@@ -192,9 +214,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         settings = resolve_settings(scenario, overrides)
         out = args.out or default_run_dir(scenario, settings)
     if not args.quiet:
-        print(f"fleet train: {scenario.name} ({scenario.n_agents} UAV"
-              f"{'s' if scenario.n_agents > 1 else ''}), learner {settings.learner}, "
-              f"seed {settings.seed} -> {out}", flush=True)
+        print(
+            f"fleet train: {scenario.name} ({scenario.n_agents} UAV"
+            f"{'s' if scenario.n_agents > 1 else ''}), learner {settings.learner}, "
+            f"seed {settings.seed} -> {out}",
+            flush=True,
+        )
     trainer = Trainer(scenario, settings, out, resume=bool(args.resume), quiet=args.quiet)
     summary = trainer.run()
     if not args.quiet:
@@ -204,8 +229,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
     ev = summary["eval"]
-    print(f"done: {summary['episodes']} episodes, {summary['env_steps']} env steps in "
-          f"{summary['wall_seconds']:.0f} s")
+    print(
+        f"done: {summary['episodes']} episodes, {summary['env_steps']} env steps in "
+        f"{summary['wall_seconds']:.0f} s"
+    )
     if ev.get("episodes"):
         print(f"greedy evaluation on {ev['episodes']} unseen plants: {eval_line(ev, scenario)}")
     print(f"run folder: {out}  (summary.json, metrics.jsonl, learning_curve.png, paths.png)")
@@ -222,8 +249,11 @@ def eval_line(ev: dict, scenario: Scenario) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fleet", description="Teach fleets of inspection drones to fly power "
-                                               "plants by reinforcement learning.")
+    parser = _Parser(
+        prog="fleet",
+        description="Teach fleets of inspection drones to fly power "
+        "plants by reinforcement learning.",
+    )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_train(sub)
@@ -252,8 +282,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"fleet {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("fleet: interrupted (the last checkpoint is kept; continue with --resume)",
-              file=sys.stderr)
+        print(
+            "fleet: interrupted (the last checkpoint is kept; continue with --resume)",
+            file=sys.stderr,
+        )
         return 130
 
 

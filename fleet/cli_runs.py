@@ -157,8 +157,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         try:
             export_trajectories(args.export, result, meta)
         except OSError as exc:
-            raise CliError(f"--export {args.export}: cannot write there "
-                           f"({exc.strerror or exc})") from None
+            raise CliError(
+                f"--export {args.export}: cannot write there ({exc.strerror or exc})"
+            ) from None
     if not args.quiet:
         print(f"fleet eval: {title} ({time.monotonic() - t0:.0f} s)")
         print(table)
@@ -350,10 +351,10 @@ def _add_render(sub) -> None:
         dest="max_frames",
         help="at most this many frames (default %(default)s; longer flights are sampled)",
     )
-    p.add_argument("--fps", type=positive_int, default=10,
-                   help="frames per second (default %(default)s)")
-    p.add_argument("--dpi", type=positive_int, default=80,
-                   help="resolution (default %(default)s)")
+    p.add_argument(
+        "--fps", type=positive_int, default=10, help="frames per second (default %(default)s)"
+    )
+    p.add_argument("--dpi", type=positive_int, default=80, help="resolution (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=cmd_render)
 

@@ -66,8 +66,9 @@ def add_scenarios_parser(subparsers: Any) -> None:
         "builds a trial episode of each stage.",
     )
     val.add_argument("file", type=Path, help="scenario YAML file or shipped scenario name")
-    val.add_argument("--seed", type=seed_int, default=0,
-                     help="seed of the trial episode (default 0)")
+    val.add_argument(
+        "--seed", type=seed_int, default=0, help="seed of the trial episode (default 0)"
+    )
     val.set_defaults(func=cmd_validate)
 
     show = sub.add_parser(

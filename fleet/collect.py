@@ -56,11 +56,17 @@ def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:
     if layout.k:
         ends = ACTION_OFFSETS[list(moves)] * scenario.uavs.step
         teammates = TeammateMask(
-            start=layout.slices["neighbors"].start, k=layout.k, size=NEIGHBOR_SIZE,
-            offset=NEIGHBOR_FIELDS["offset"].start, move=NEIGHBOR_FIELDS["move"].start,
-            present=NEIGHBOR_FIELDS["present"], scale=scenario.sensing.neighbor_range,
-            step=scenario.uavs.step, actions=moves,
-            ends=tuple(tuple(float(c) for c in e) for e in ends))
+            start=layout.slices["neighbors"].start,
+            k=layout.k,
+            size=NEIGHBOR_SIZE,
+            offset=NEIGHBOR_FIELDS["offset"].start,
+            move=NEIGHBOR_FIELDS["move"].start,
+            present=NEIGHBOR_FIELDS["present"],
+            scale=scenario.sensing.neighbor_range,
+            step=scenario.uavs.step,
+            actions=moves,
+            ends=tuple(tuple(float(c) for c in e) for e in ends),
+        )
     return ActionMask(occupancy.start, occupancy.stop, moves, teammates)
 
 
@@ -115,9 +121,16 @@ class EpisodeRecord:
     @classmethod
     def from_json(cls, row: dict[str, Any]) -> EpisodeRecord:
         """A record back from its :meth:`to_json` row (rounded; checkpoints of resume format 1)."""
-        return cls(returns=row["return"], outcomes=row["outcome"], crashes=row["crash"],
-                   energy=row["energy"], inspected=row["inspected"], targets=row["targets"],
-                   steps=row["steps"], stage=row["stage"])
+        return cls(
+            returns=row["return"],
+            outcomes=row["outcome"],
+            crashes=row["crash"],
+            energy=row["energy"],
+            inspected=row["inspected"],
+            targets=row["targets"],
+            steps=row["steps"],
+            stage=row["stage"],
+        )
 
     def state(self) -> dict[str, Any]:
         """The record exactly (unrounded; plain Python types, for weights_only loading):
@@ -180,13 +193,17 @@ def describe_rates(rates: dict[str, float], scenario: Scenario, decimals: int = 
         causes.append(f"UAV–UAV {pct(rates['crash_uav_rate'])}")
     out = rates["crash_ground_rate"] + rates["crash_out_of_bounds_rate"]
     causes.append(f"ground/out {pct(out)}")
-    line = (f"{'UAV flights' if scn.n_agents > 1 else 'flights'}: "
-            f"reached {pct(rates['reached_rate'])}, crashed {pct(rates['crashed_rate'])} "
-            f"({', '.join(causes)}), battery {pct(rates['battery_rate'])}, "
-            f"timeout {pct(rates['timeout_rate'])}")
+    line = (
+        f"{'UAV flights' if scn.n_agents > 1 else 'flights'}: "
+        f"reached {pct(rates['reached_rate'])}, crashed {pct(rates['crashed_rate'])} "
+        f"({', '.join(causes)}), battery {pct(rates['battery_rate'])}, "
+        f"timeout {pct(rates['timeout_rate'])}"
+    )
     if scn.targets.mode == "shared":
-        line = (f"points inspected {rates['targets_inspected']:.1f}/{scn.targets.count} "
-                f"({pct(rates['inspected_rate'])}); {line}")
+        line = (
+            f"points inspected {rates['targets_inspected']:.1f}/{scn.targets.count} "
+            f"({pct(rates['inspected_rate'])}); {line}"
+        )
     return line
 
 
@@ -197,12 +214,19 @@ class Watcher(Protocol):
     observation rows then (finished UAVs keep their last ones) and ``infos`` what the env
     returned (after a step: the UAVs that acted in it)."""
 
-    def started(self, e: int, k: int, env: InspectionEnv, obs: np.ndarray,
-                infos: dict[str, dict]) -> None:
+    def started(
+        self, e: int, k: int, env: InspectionEnv, obs: np.ndarray, infos: dict[str, dict]
+    ) -> None:
         """Copy ``e`` was reset for episode ``k`` (the index into ``episode_seeds``)."""
 
-    def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: np.ndarray,
-                infos: dict[str, dict]) -> None:
+    def stepped(
+        self,
+        e: int,
+        env: InspectionEnv,
+        actions: list[int],
+        obs: np.ndarray,
+        infos: dict[str, dict],
+    ) -> None:
         """Copy ``e`` took one step; ``actions``: its row of actions (per UAV, in agent order;
         only those of the UAVs in ``infos`` were flown)."""
 
@@ -239,13 +263,19 @@ class Collector:
     envs: list[InspectionEnv] = field(init=False)
 
     @classmethod
-    def for_episodes(cls, scenario: Scenario, episode_seeds: Sequence[int], n_envs: int,
-                     watcher: Watcher | None = None) -> Collector:
+    def for_episodes(
+        cls,
+        scenario: Scenario,
+        episode_seeds: Sequence[int],
+        n_envs: int,
+        watcher: Watcher | None = None,
+    ) -> Collector:
         """Copies (at most ``n_envs``, one per episode) that play the episodes reset with
         ``episode_seeds``, episode ``k`` from ``episode_seeds[k]``, at the scenario's own stage."""
         n = max(1, min(n_envs, len(episode_seeds)))
-        return cls(scenario, list(episode_seeds[:n]), episode_seeds=list(episode_seeds),
-                   watcher=watcher)
+        return cls(
+            scenario, list(episode_seeds[:n]), episode_seeds=list(episode_seeds), watcher=watcher
+        )
 
     def __post_init__(self) -> None:
         self.envs = [InspectionEnv(self.scenario, stage=self.stage) for _ in self.seeds]
@@ -371,8 +401,9 @@ class Collector:
             self._reset(e)
         return obs, reward, next_obs, term, trunc, mask, finished
 
-    def _step_copy(self, e: int, act: list[int], reward: np.ndarray, term: np.ndarray,
-                   trunc: np.ndarray) -> dict[str, dict]:
+    def _step_copy(
+        self, e: int, act: list[int], reward: np.ndarray, term: np.ndarray, trunc: np.ndarray
+    ) -> dict[str, dict]:
         """Step copy ``e`` with its row of actions ``act``; fill its rows of ``reward``,
         ``term``, ``trunc``, ``self.obs``, ``self.mask``, ``self.global_state`` (``with_state``)
         and its running totals; return the env's infos. :meth:`step` and the replay of
@@ -409,10 +440,13 @@ class Collector:
         state and curriculum stage at the start of its episode in progress and the actions it
         took since (an env is a function of these), the stage it plays next, and whether it
         was seeded yet."""
-        return {"rng": [dict(s) for s in self._rng_at_reset],
-                "stage": list(self._stage_at_reset),
-                "actions": [list(a) for a in self._actions],
-                "next_stage": self.stage, "seeded": list(self._seeded)}
+        return {
+            "rng": [dict(s) for s in self._rng_at_reset],
+            "stage": list(self._stage_at_reset),
+            "actions": [list(a) for a in self._actions],
+            "next_stage": self.stage,
+            "seeded": list(self._seeded),
+        }
 
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state` output into fresh copies: each copy's episode in progress is
@@ -420,8 +454,9 @@ class Collector:
         ``obs``, ``mask``, ``global_state`` and the running returns are bitwise what they were
         (``step_states`` is not restored: :meth:`step` sets it before anything reads it)."""
         if len(state["rng"]) != self.n_envs:
-            raise ValueError(f"collector state of {len(state['rng'])} env copies, this run has "
-                             f"{self.n_envs}")
+            raise ValueError(
+                f"collector state of {len(state['rng'])} env copies, this run has {self.n_envs}"
+            )
         self.stage = state["next_stage"]
         shape = (self.n_agents,)
         for e, env in enumerate(self.envs):
@@ -435,13 +470,18 @@ class Collector:
             self._reset(e)
             for act in state["actions"][e]:
                 if not env.agents:
-                    raise ValueError(f"env copy {e}: its saved episode ends before its actions "
-                                     "do (another scenario or env version?)")
-                self._step_copy(e, act, np.zeros(shape), np.zeros(shape, bool),
-                                np.zeros(shape, bool))
+                    raise ValueError(
+                        f"env copy {e}: its saved episode ends before its actions "
+                        "do (another scenario or env version?)"
+                    )
+                self._step_copy(
+                    e, act, np.zeros(shape), np.zeros(shape, bool), np.zeros(shape, bool)
+                )
             if not env.agents:
-                raise ValueError(f"env copy {e}: its saved episode in progress has ended "
-                                 "(another scenario or env version?)")
+                raise ValueError(
+                    f"env copy {e}: its saved episode in progress has ended "
+                    "(another scenario or env version?)"
+                )
             if self.stage != env.stage:
                 env.set_stage(self.stage)  # from its next episode on, as when it was saved
 

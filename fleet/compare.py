@@ -166,7 +166,9 @@ def run_local(jobs: Sequence[RunJob], n_jobs: int, on_done: Done) -> None:
 
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(
-        max_workers=min(n_jobs, len(jobs)), mp_context=ctx, initializer=_init_worker,
+        max_workers=min(n_jobs, len(jobs)),
+        mp_context=ctx,
+        initializer=_init_worker,
         initargs=(os.getpid(),),
     ) as pool:
         futures = {pool.submit(run_job, job): job for job in jobs}

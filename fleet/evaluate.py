@@ -260,16 +260,23 @@ class _FlightLog:
     _flying: dict[int, _Flying] = field(default_factory=dict)
     _row: dict[str, int] = field(default_factory=dict)  # agent name -> UAV index
 
-    def started(self, e: int, k: int, env: InspectionEnv, obs: np.ndarray,
-                infos: dict[str, dict]) -> None:
+    def started(
+        self, e: int, k: int, env: InspectionEnv, obs: np.ndarray, infos: dict[str, dict]
+    ) -> None:
         self._row = {a: i for i, a in enumerate(env.possible_agents)}
         n = len(self._row)
         # who flies to which point, kept (like paths) for the first ``keep`` episodes only
         assigned = [[g] for g in env.assignment.tolist()] if k < self.keep else []
         self._flying[e] = _Flying(k, [[] for _ in range(n)], [None] * n, assigned)
 
-    def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: np.ndarray,
-                infos: dict[str, dict]) -> None:
+    def stepped(
+        self,
+        e: int,
+        env: InspectionEnv,
+        actions: list[int],
+        obs: np.ndarray,
+        infos: dict[str, dict],
+    ) -> None:
         fl = self._flying[e]
         fl.steps += 1
         assigned = env.assignment.tolist() if fl.assigned else None
@@ -283,16 +290,24 @@ class _FlightLog:
 
     def ended(self, e: int, env: InspectionEnv, record: EpisodeRecord) -> None:
         fl = self._flying.pop(e)
-        self.episodes[fl.k] = _finish(env, fl, record, self.seeds[fl.k], fl.k < self.keep,
-                                      self.oracle)
+        self.episodes[fl.k] = _finish(
+            env, fl, record, self.seeds[fl.k], fl.k < self.keep, self.oracle
+        )
 
 
-def _finish(env: InspectionEnv, fl: _Flying, record: EpisodeRecord, seed: int,
-            keep_paths: bool, oracle: bool) -> EvalEpisode:
+def _finish(
+    env: InspectionEnv,
+    fl: _Flying,
+    record: EpisodeRecord,
+    seed: int,
+    keep_paths: bool,
+    oracle: bool,
+) -> EvalEpisode:
     """The :class:`EvalEpisode` of the episode ``env`` has just finished."""
     paths = env.paths()
-    flights = [flight_stats(p, a, f)
-               for p, a, f in zip(paths, fl.actions, fl.first_leg, strict=True)]
+    flights = [
+        flight_stats(p, a, f) for p, a, f in zip(paths, fl.actions, fl.first_leg, strict=True)
+    ]
     if oracle:
         _add_oracle(env, flights)
     return EvalEpisode(

@@ -36,15 +36,30 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
     what = "points inspected" if shared else "flights reached"
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(ep, score, color="#9ecae1", linewidth=0.6, label="score (episode)")
-    ax.plot(ep, moving_average(score, window), color="#08519c", linewidth=1.8,
-            label=f"score, mean of last {window}")
+    ax.plot(
+        ep,
+        moving_average(score, window),
+        color="#08519c",
+        linewidth=1.8,
+        label=f"score, mean of last {window}",
+    )
     ax.set_xlabel("episode")
     ax.set_ylabel("score (sum of UAV returns)")
     ax2 = ax.twinx()
-    ax2.plot(ep, moving_average(success, window), color="#31a354", linewidth=1.6,
-             label=f"{what}, fraction (last {window})")
-    ax2.plot(ep, moving_average(crashed, window), color="#cb181d", linewidth=1.2,
-             label=f"flights crashed, fraction (last {window})")
+    ax2.plot(
+        ep,
+        moving_average(success, window),
+        color="#31a354",
+        linewidth=1.6,
+        label=f"{what}, fraction (last {window})",
+    )
+    ax2.plot(
+        ep,
+        moving_average(crashed, window),
+        color="#cb181d",
+        linewidth=1.2,
+        label=f"flights crashed, fraction (last {window})",
+    )
     ax2.set_ylim(0, 1.02)
     ax2.set_ylabel(f"fraction: {what} / flights crashed")
     reached = 0  # mark where each stage is first played (copies still finish older ones)
@@ -64,8 +79,9 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
     plt.close(fig)
 
 
-def flight_grid(flights: list[tuple[dict[str, Any], list[np.ndarray], str]], out: Path,
-                title: str) -> None:
+def flight_grid(
+    flights: list[tuple[dict[str, Any], list[np.ndarray], str]], out: Path, title: str
+) -> None:
     """Up to four greedy flights (scene, paths, caption) in 3D, side by side."""
     flights = flights[:4]
     if not flights:

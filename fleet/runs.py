@@ -85,8 +85,9 @@ def load_run(run_dir: Path | str) -> LoadedRun:
         cfg = DQNConfig(**state["dqn"])
         with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
             mask = action_mask(scenario, InspectionEnv(scenario).obs_layout)
-            qnet = make_qnet(dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg,
-                             action_mask=mask)
+            qnet = make_qnet(
+                dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg, action_mask=mask
+            )
         qnet.load_state_dict(state["qnet"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None

@@ -150,10 +150,16 @@ def _ints_check(meta: Mapping[str, Any]) -> Check:
     most, ge, le = meta["max_len"], meta["ge"], meta["le"]
 
     def check(value: Any, _data: Mapping[str, Any]) -> str | None:
-        ok = isinstance(value, (list, tuple)) and len(value) <= most and all(
-            _is_int(v) and ge <= v <= le for v in value)
-        return None if ok else (f"must be a list of at most {most} integers, each in "
-                                f"[{ge}, {le}], got {value!r}")
+        ok = (
+            isinstance(value, (list, tuple))
+            and len(value) <= most
+            and all(_is_int(v) and ge <= v <= le for v in value)
+        )
+        return (
+            None
+            if ok
+            else (f"must be a list of at most {most} integers, each in [{ge}, {le}], got {value!r}")
+        )
 
     return check
 
@@ -203,10 +209,16 @@ def _dqn_model() -> type[BaseModel]:
     for name, f in _DQN_FIELDS.items():
         check = _at_the_top if name == "learner" else _check(f, hints[name])
         default = None if name == "learner" else f.default
-        fields[name] = (Annotated[Any, _validator(check)],
-                        Field(default, description=f.metadata["help"]))
-    return create_model("DQNSettings", __config__=ConfigDict(extra="forbid"),
-                        __doc__="The learner's settings: the fields of DQNConfig.", **fields)
+        fields[name] = (
+            Annotated[Any, _validator(check)],
+            Field(default, description=f.metadata["help"]),
+        )
+    return create_model(
+        "DQNSettings",
+        __config__=ConfigDict(extra="forbid"),
+        __doc__="The learner's settings: the fields of DQNConfig.",
+        **fields,
+    )
 
 
 DQNSettings = _dqn_model()
@@ -322,8 +334,9 @@ def _report_order(err: Mapping[str, Any]) -> tuple[bool, bool]:
     return inside, inside and err["type"] != "extra_forbidden"
 
 
-def settings_errors(training: Any, source: str,
-                    overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
+def settings_errors(
+    training: Any, source: str, overrides: dict[str, Any] | None = None
+) -> list[ScenarioError]:
     """Every error of the settings ``fleet train`` would train with: the scenario's
     ``training:`` section (from the file ``source``) with the command line's ``overrides``.
     ``fleet scenarios validate`` prints them all; :func:`resolve_settings` raises the first."""
@@ -334,13 +347,16 @@ def settings_errors(training: Any, source: str,
         TrainSettings.model_validate(data)
     except ValidationError as exc:
         errors = [problem(e) for e in sorted(exc.errors(), key=_report_order)]
-        return [ScenarioError("command line" if key.split(".")[0] in cli else source,
-                              f"training.{key}", text) for key, text in errors]
+        return [
+            ScenarioError(
+                "command line" if key.split(".")[0] in cli else source, f"training.{key}", text
+            )
+            for key, text in errors
+        ]
     return []
 
 
-def fit_errors(scenario: Scenario,
-               overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
+def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
     """The errors of valid settings that do not fit ``scenario`` (its ``training:`` with the
     command line's ``overrides``): a teammate mask where the observation lists no teammates."""
     data, cli = _merged(scenario.training or {}, overrides or {})
@@ -348,9 +364,14 @@ def fit_errors(scenario: Scenario,
     listed = min(scenario.sensing.neighbors, scenario.n_agents - 1)
     if radius and listed == 0:
         origin = "command line" if "dqn" in cli else scenario.source
-        return [ScenarioError(origin, "training.dqn.mask_teammates",
-                              "the observation lists no teammates (a single UAV, or "
-                              "sensing.neighbors 0): set it to 0")]
+        return [
+            ScenarioError(
+                origin,
+                "training.dqn.mask_teammates",
+                "the observation lists no teammates (a single UAV, or "
+                "sensing.neighbors 0): set it to 0",
+            )
+        ]
     return []
 
 

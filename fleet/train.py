@@ -143,8 +143,9 @@ class MetricsLog:
         """Keep exactly the first ``episodes`` complete lines (after a resume)."""
         lines = self.read()[:episodes]
         if len(lines) < episodes:
-            raise RunError(f"{self.path}: holds {len(lines)} episodes, checkpoint expects "
-                           f"{episodes}")
+            raise RunError(
+                f"{self.path}: holds {len(lines)} episodes, checkpoint expects {episodes}"
+            )
         atomic_write_bytes(self.path, "".join(json.dumps(m) + "\n" for m in lines).encode())
 
     def read(self) -> list[dict[str, Any]]:
@@ -215,8 +216,10 @@ class CurriculumTracker:
         return False
 
     def state(self) -> dict[str, Any]:
-        return {"stage": -1 if self.stage is None else self.stage,
-                "history": [float(x) for x in self.history]}
+        return {
+            "stage": -1 if self.stage is None else self.stage,
+            "history": [float(x) for x in self.history],
+        }
 
 
 # ---------------------------------------------------------------------- stats
@@ -249,9 +252,14 @@ class Progress:
             from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
             from rich.progress import Progress as RichProgress
 
-            self._bar = RichProgress(TextColumn("[bold]train"), BarColumn(),
-                                     TextColumn("{task.percentage:>3.0f}%"), TimeElapsedColumn(),
-                                     TextColumn("{task.fields[info]}"), refresh_per_second=4)
+            self._bar = RichProgress(
+                TextColumn("[bold]train"),
+                BarColumn(),
+                TextColumn("{task.percentage:>3.0f}%"),
+                TimeElapsedColumn(),
+                TextColumn("{task.fields[info]}"),
+                refresh_per_second=4,
+            )
             self._task = self._bar.add_task("train", total=total, info="")
             self._bar.start()
 
@@ -275,8 +283,14 @@ class Progress:
 class Trainer:
     """One training run of one (scenario, learner, seed)."""
 
-    def __init__(self, scenario: Scenario, settings: TrainSettings, out: Path,
-                 resume: bool = False, quiet: bool = False) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        settings: TrainSettings,
+        out: Path,
+        resume: bool = False,
+        quiet: bool = False,
+    ) -> None:
         self.scenario, self.settings, self.out = scenario, settings, Path(out)
         self.quiet = quiet
         self._validate(resume)
@@ -295,8 +309,9 @@ class Trainer:
         try:
             dev = torch.device(self.settings.device)
         except RuntimeError:
-            raise RunError(f"--device {self.settings.device}: not a torch device (cpu, cuda, "
-                           "cuda:1)") from None
+            raise RunError(
+                f"--device {self.settings.device}: not a torch device (cpu, cuda, cuda:1)"
+            ) from None
         if dev.type == "cuda" and not torch.cuda.is_available():
             raise RunError(f"--device {self.settings.device}: CUDA is not available here")
 
@@ -313,23 +328,33 @@ class Trainer:
         self.curriculum = CurriculumTracker(self.scenario, s.curriculum)
         seeds = [train_seed(s.seed, e) for e in range(s.n_envs)]
         with_state = s.learner in MIXER_LEARNERS and mixer_needs_state(s.learner)
-        self.collector = Collector(self.scenario, seeds, stage=self.curriculum.stage,
-                                   with_state=with_state)
+        self.collector = Collector(
+            self.scenario, seeds, stage=self.curriculum.stage, with_state=with_state
+        )
 
     def _make_learner(self) -> None:
         c, cfg = self.collector, self.settings.dqn_config()
         mask = action_mask(self.scenario, c.envs[0].obs_layout)
-        common = {"device": self.settings.device, "seed": self.settings.seed,
-                  "action_mask": mask}
+        common = {"device": self.settings.device, "seed": self.settings.seed, "action_mask": mask}
         if cfg.learner in MIXER_LEARNERS:
-            self.learner = MixerLearner(c.obs_dim, N_ACTIONS, c.n_agents, c.state_dim, cfg,
-                                        mixer=cfg.learner, mixing_embed_dim=cfg.mixing_embed_dim,
-                                        shared=cfg.mixer_shared, **common)
+            self.learner = MixerLearner(
+                c.obs_dim,
+                N_ACTIONS,
+                c.n_agents,
+                c.state_dim,
+                cfg,
+                mixer=cfg.learner,
+                mixing_embed_dim=cfg.mixing_embed_dim,
+                shared=cfg.mixer_shared,
+                **common,
+            )
         else:
             self.learner = DQNLearner(c.obs_dim, N_ACTIONS, c.n_agents, cfg, **common)
         if getattr(self.learner, "needs_state", False) != c.with_state:
-            raise RuntimeError(f"learner {cfg.learner}: the env copies keep the global state "
-                               f"({c.with_state}) where the learner reads it")
+            raise RuntimeError(
+                f"learner {cfg.learner}: the env copies keep the global state "
+                f"({c.with_state}) where the learner reads it"
+            )
         self.accumulator = self.learner.make_accumulator(c.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:
@@ -341,8 +366,7 @@ class Trainer:
         self.metrics = MetricsLog(self.out / "metrics.jsonl")
         self.episodes = 0
         self.elapsed_before = 0.0
-        self.best: dict[str, Any] = {"score": None, "env_steps": None, "rates": None,
-                                     "qnet": None}
+        self.best: dict[str, Any] = {"score": None, "env_steps": None, "rates": None, "qnet": None}
         self._next_validation = self.settings.validate_every
         self._validated_at: int | None = None  # env steps of the last validation
         self._last_update: dict[str, float] = {}  # metrics of the last gradient step
@@ -378,8 +402,12 @@ class Trainer:
             "settings": self.settings.model_dump(mode="json"),
             "dqn": self.settings.dqn_config().to_dict(),
             "learner": self.settings.learner,
-            "versions": {"fleet": fleet.__version__, "torch": torch.__version__,
-                         "numpy": np.__version__, "python": sys.version.split()[0]},
+            "versions": {
+                "fleet": fleet.__version__,
+                "torch": torch.__version__,
+                "numpy": np.__version__,
+                "python": sys.version.split()[0],
+            },
         }
         atomic_write_bytes(self.out / "config.json", json.dumps(config, indent=2).encode())
 
@@ -402,8 +430,12 @@ class Trainer:
             "stats": [r.state() for r in self.stats.records],
             # big ints do not pass weights_only loading: the env copies' state as JSON text
             "collector": json.dumps(self.collector.state()),
-            "best": {"score": self.best["score"], "env_steps": self.best["env_steps"],
-                     "rates": json.dumps(self.best["rates"]), "qnet": self.best["qnet"]},
+            "best": {
+                "score": self.best["score"],
+                "env_steps": self.best["env_steps"],
+                "rates": json.dumps(self.best["rates"]),
+                "qnet": self.best["qnet"],
+            },
             "next_validation": self._next_validation,
             "validated_at": -1 if self._validated_at is None else self._validated_at,
             "last_update": dict(self._last_update),
@@ -422,26 +454,35 @@ class Trainer:
         state = load_saved(path, "checkpoint", missing=f"{path}: no checkpoint in this run folder")
         version = state.get("resume", 1)
         if version not in (1, RESUME_FORMAT):
-            raise RunError(f"{path}: written by a newer fleet (resume format {version}, this "
-                           f"one reads {RESUME_FORMAT})")
+            raise RunError(
+                f"{path}: written by a newer fleet (resume format {version}, this "
+                f"one reads {RESUME_FORMAT})"
+            )
         self.run_id = self._config_run_id()
         if state.get("run_id") != self.run_id:
-            raise RunError(f"{path}: belongs to another run (run id {state.get('run_id')}, "
-                           f"this folder's config.json: {self.run_id}); resume the folder it "
-                           "came from, or move it away")
+            raise RunError(
+                f"{path}: belongs to another run (run id {state.get('run_id')}, "
+                f"this folder's config.json: {self.run_id}); resume the folder it "
+                "came from, or move it away"
+            )
         try:
             self._restore(state, exact=version == RESUME_FORMAT)
         except (KeyError, ValueError, TypeError, RuntimeError) as exc:
-            raise RunError(f"{path}: does not fit this run ({type(exc).__name__}: {exc})") \
-                from None
+            raise RunError(f"{path}: does not fit this run ({type(exc).__name__}: {exc})") from None
         # the rows after the checkpoint go: the resumed run writes them again, the same
         self.metrics.truncate(self.episodes)
         if version != RESUME_FORMAT and not self.quiet:
-            print(f"{path}: written by an older fleet; the episodes in progress restart (the "
-                  "run goes on, not exactly as it would have)", flush=True)
+            print(
+                f"{path}: written by an older fleet; the episodes in progress restart (the "
+                "run goes on, not exactly as it would have)",
+                flush=True,
+            )
         elif "buffer" not in state["learner"] and not self.quiet:
-            print(f"{path}: holds no replay buffer (checkpoint_buffer: false); it fills again "
-                  "(the run goes on, not exactly as it would have)", flush=True)
+            print(
+                f"{path}: holds no replay buffer (checkpoint_buffer: false); it fills again "
+                "(the run goes on, not exactly as it would have)",
+                flush=True,
+            )
 
     def _restore(self, state: dict[str, Any], exact: bool) -> None:
         self.learner.load_state_dict(state["learner"])
@@ -529,8 +570,7 @@ class Trainer:
         actions = learner.act(torch.from_numpy(col.obs), explore=True).cpu().numpy()
         obs, rew, next_obs, term, trunc, mask, self._finished = col.step(actions)
         states = col.step_states or ()  # (state, next_state) where the learner reads them
-        learner.add(self.accumulator.step(obs, actions, rew, next_obs, term, trunc, mask,
-                                          *states))
+        learner.add(self.accumulator.step(obs, actions, rew, next_obs, term, trunc, mask, *states))
         due = learner.record_env_steps(col.n_envs)
         if self.settings.epsilon_unit == "episodes":
             learner.exploration.set_frames(self.episodes + len(self._finished))
@@ -551,32 +591,52 @@ class Trainer:
         self._validated_at = self.learner.env_steps
         while self._next_validation <= self.learner.env_steps:
             self._next_validation += s.validate_every
-        rates = evaluate(self._greedy(), self.scenario.final, s.validate_episodes, s.seed,
-                         n_envs=s.n_envs, seed_of=valid_seed).rates()
+        rates = evaluate(
+            self._greedy(),
+            self.scenario.final,
+            s.validate_episodes,
+            s.seed,
+            n_envs=s.n_envs,
+            seed_of=valid_seed,
+        ).rates()
         score = rates["success_rate"] - rates["crashed_rate"]  # a crash costs twice
         improved = self.best["score"] is None or score >= self.best["score"]
         if improved:
             state = self.learner.qnet.state_dict()
             weights = {k: v.detach().cpu().clone() for k, v in state.items()}
-            self.best = {"score": score, "env_steps": self.learner.env_steps, "rates": rates,
-                         "qnet": weights}
+            self.best = {
+                "score": score,
+                "env_steps": self.learner.env_steps,
+                "rates": rates,
+                "qnet": weights,
+            }
         if self.tb is not None:
             self.tb.add_scalar("validation/success", rates["success_rate"], self.learner.env_steps)
             self.tb.add_scalar("validation/crashed", rates["crashed_rate"], self.learner.env_steps)
         if not self.quiet:
             mark = "  (best so far)" if improved else ""
-            what = ("points inspected" if self.scenario.final.targets.mode == "shared"
-                    else "flights reached")
-            print(f"validation at {self.learner.env_steps} steps: {what} "
-                  f"{rates['success_rate']:.0%}, flights crashed {rates['crashed_rate']:.0%}"
-                  f"{mark}", flush=True)
+            what = (
+                "points inspected"
+                if self.scenario.final.targets.mode == "shared"
+                else "flights reached"
+            )
+            print(
+                f"validation at {self.learner.env_steps} steps: {what} "
+                f"{rates['success_rate']:.0%}, flights crashed {rates['crashed_rate']:.0%}"
+                f"{mark}",
+                flush=True,
+            )
 
     def _on_episode(self, rec: EpisodeRecord) -> None:
         self.episodes += 1
         self.stats.add(rec)
-        row = {"episode": self.episodes, "env_steps": self.learner.env_steps,
-               "epsilon": round(self.learner.epsilon, 5), "time": round(self.elapsed, 2),
-               **rec.to_json()}
+        row = {
+            "episode": self.episodes,
+            "env_steps": self.learner.env_steps,
+            "epsilon": round(self.learner.epsilon, 5),
+            "time": round(self.elapsed, 2),
+            **rec.to_json(),
+        }
         self.metrics.write(row)
         if self.tb is not None:
             self.tb.add_scalar("episode/return_sum", row["return_sum"], self.episodes)
@@ -587,16 +647,21 @@ class Trainer:
         if playing and self.curriculum.record(rec.success):
             self.collector.set_stage(self.curriculum.stage)
             if not self.quiet:
-                print(f"curriculum: episode {self.episodes} -> stage {self.curriculum.stage} "
-                      f"({self.curriculum.name})", flush=True)
+                print(
+                    f"curriculum: episode {self.episodes} -> stage {self.curriculum.stage} "
+                    f"({self.curriculum.name})",
+                    flush=True,
+                )
 
     def _status(self, rate: float) -> str:
         r = self.stats.rates()
         stages = self.scenario.n_stages if self.curriculum.stage is not None else 0
         stage = f"{self.curriculum.stage + 1}/{stages} {self.curriculum.name}" if stages else "-"
-        return (f"ep {self.episodes}  {rate:,.0f} agent-steps/s  ε {self.learner.epsilon:.3f}  "
-                f"{describe_rates(r, self.scenario, decimals=0)}  "
-                f"score {r['mean_return_sum']:.1f}  stage {stage}")
+        return (
+            f"ep {self.episodes}  {rate:,.0f} agent-steps/s  ε {self.learner.epsilon:.3f}  "
+            f"{describe_rates(r, self.scenario, decimals=0)}  "
+            f"score {r['mean_return_sum']:.1f}  stage {stage}"
+        )
 
     # ------------------------------------------------------------------ end
     def _finish(self, last_update: dict[str, float]) -> dict[str, Any]:
@@ -620,10 +685,15 @@ class Trainer:
 
     def _save_model(self) -> None:
         c = self.collector
-        atomic_torch_save({"format": CHECKPOINT_FORMAT, "qnet": self.learner.qnet.state_dict(),
-                           "dims": {"obs_dim": c.obs_dim, "n_actions": N_ACTIONS,
-                                    "n_agents": c.n_agents},
-                           "dqn": self.settings.dqn_config().to_dict()}, self.out / "model.pt")
+        atomic_torch_save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "qnet": self.learner.qnet.state_dict(),
+                "dims": {"obs_dim": c.obs_dim, "n_actions": N_ACTIONS, "n_agents": c.n_agents},
+                "dqn": self.settings.dqn_config().to_dict(),
+            },
+            self.out / "model.pt",
+        )
 
     def _greedy(self) -> Policy:
         """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`)."""
@@ -633,20 +703,36 @@ class Trainer:
         n = self.settings.eval_episodes
         if n == 0:
             return EvalResult()
-        return evaluate(self._greedy(), self.scenario.final, n, self.settings.seed,
-                        n_envs=self.settings.n_envs, keep=4)
+        return evaluate(
+            self._greedy(),
+            self.scenario.final,
+            n,
+            self.settings.seed,
+            n_envs=self.settings.n_envs,
+            keep=4,
+        )
 
     def _summary(self, result: EvalResult, last_update: dict[str, float]) -> dict[str, Any]:
         s = self.settings
         return {
-            "scenario": self.scenario.name, "learner": s.learner, "seed": s.seed,
-            "episodes": self.episodes, "env_steps": self.learner.env_steps,
-            "gradient_steps": self.learner.grad_steps, "wall_seconds": round(self.elapsed, 1),
-            "final_stage": self.curriculum.stage, "epsilon": self.learner.epsilon,
-            "model": {"env_steps": self.best["env_steps"], "validation": self.best["rates"],
-                      "chosen_by": "best greedy validation (success - crashes)"
-                      if self.best["env_steps"] is not None else "last weights"},
-            "train_window": self.stats.rates(), "last_update": last_update,
+            "scenario": self.scenario.name,
+            "learner": s.learner,
+            "seed": s.seed,
+            "episodes": self.episodes,
+            "env_steps": self.learner.env_steps,
+            "gradient_steps": self.learner.grad_steps,
+            "wall_seconds": round(self.elapsed, 1),
+            "final_stage": self.curriculum.stage,
+            "epsilon": self.learner.epsilon,
+            "model": {
+                "env_steps": self.best["env_steps"],
+                "validation": self.best["rates"],
+                "chosen_by": "best greedy validation (success - crashes)"
+                if self.best["env_steps"] is not None
+                else "last weights",
+            },
+            "train_window": self.stats.rates(),
+            "last_update": last_update,
             "eval": {"scenario_stage": "final", **result.rates()},
             "definitions": RATE_DEFINITIONS,
         }
@@ -659,8 +745,11 @@ class Trainer:
         rows = self.metrics.read()
         if rows:
             learning_curve(rows, self.out / "learning_curve.png", title, window=s.window)
-        flights = [(ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
-                   for ep in result.episodes if ep.paths]
+        flights = [
+            (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
+            for ep in result.episodes
+            if ep.paths
+        ]
         flight_grid(flights, self.out / "paths.png", f"greedy flights — {title}")
 
 

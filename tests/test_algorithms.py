@@ -679,8 +679,7 @@ def _masked_obs(k: int, n: int, blocked: list[int]) -> torch.Tensor:
 def test_action_mask_rules_out_blocked_moves_everywhere(learner):
     """The greedy choice, the network's forward (what TorchRL's loss bootstraps from) and ε's
     random actions never take an action the observation marks blocked."""
-    cfg = dataclasses.replace(SMALL, learner=learner, mask_blocked=True, eps_start=1.0,
-                              eps_end=1.0)
+    cfg = dataclasses.replace(SMALL, learner=learner, mask_blocked=True, eps_start=1.0, eps_end=1.0)
     agent = DQNLearner(D, A, 3, cfg, seed=0, action_mask=MASK)
     obs = _masked_obs(200, 3, blocked=[0, 2])  # actions 0 and 20 blocked, 5 and 26 allowed
     for q in (agent.qnet(obs), agent.qnet.q_values(obs)):
@@ -689,8 +688,9 @@ def test_action_mask_rules_out_blocked_moves_everywhere(learner):
     taken = agent.act(obs, explore=True)  # ε = 1: every action random
     assert not torch.isin(taken, torch.tensor([0, 20])).any()
     assert len(taken.unique()) == A - 2  # every other action is drawn
-    unmasked = DQNLearner(D, A, 3, dataclasses.replace(cfg, mask_blocked=False), seed=0,
-                          action_mask=MASK)
+    unmasked = DQNLearner(
+        D, A, 3, dataclasses.replace(cfg, mask_blocked=False), seed=0, action_mask=MASK
+    )
     assert torch.isin(unmasked.act(obs, explore=True), torch.tensor([0, 20])).any()
 
 
@@ -712,8 +712,9 @@ def test_action_mask_changes_the_bootstrap_action():
     allowed = [a for a in range(A) if a not in MASK.actions]
     assert raw[..., 0].item() > raw[..., allowed].max().item() + 50
     target = item.reward + 0.9 * raw[..., allowed].max(-1).values
-    assert agent.update()["loss"] == pytest.approx((q_taken - target).pow(2).mean().item(),
-                                                   rel=1e-5)
+    assert agent.update()["loss"] == pytest.approx(
+        (q_taken - target).pow(2).mean().item(), rel=1e-5
+    )
 
 
 def test_mask_blocked_needs_a_mask():

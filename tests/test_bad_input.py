@@ -40,83 +40,125 @@ STAGE = "curriculum: {stages: [{name: easy, overrides: %s}, {name: full}]}\n"
 #: case -> (file text, words the one line must hold: the key first)
 CASES: dict[str, tuple[str, tuple[str, ...]]] = {
     # numbers: finite, in range, integers that are integers
-    "wind_speed_inf": (_sub("speed_kmh: 5.0", "speed_kmh: .inf"),
-                       ("wind.speed_kmh", "finite")),
+    "wind_speed_inf": (_sub("speed_kmh: 5.0", "speed_kmh: .inf"), ("wind.speed_kmh", "finite")),
     "wind_speed_bool": (_sub("speed_kmh: 5.0", "speed_kmh: true"), ("wind.speed_kmh",)),
-    "wind_speed_beyond_any_gale": (_sub("speed_kmh: 5.0", "speed_kmh: 5000"),
-                                   ("wind.speed_kmh", "500")),
-    "bounds_inf": (_sub("bounds: [30, 30, 12]", "bounds: [30, .inf, 12]"),
-                   ("world.bounds[1]", "finite")),
-    "bounds_nan": (_sub("bounds: [30, 30, 12]", "bounds: [30, .nan, 12]"),
-                   ("world.bounds[1]", "finite")),
-    "bounds_too_many_cells": (_sub("bounds: [30, 30, 12]", "bounds: [100000, 100000, 1000]"),
-                              ("world.bounds", f"{MAX_GRID_CELLS:,}")),
+    "wind_speed_beyond_any_gale": (
+        _sub("speed_kmh: 5.0", "speed_kmh: 5000"),
+        ("wind.speed_kmh", "500"),
+    ),
+    "bounds_inf": (
+        _sub("bounds: [30, 30, 12]", "bounds: [30, .inf, 12]"),
+        ("world.bounds[1]", "finite"),
+    ),
+    "bounds_nan": (
+        _sub("bounds: [30, 30, 12]", "bounds: [30, .nan, 12]"),
+        ("world.bounds[1]", "finite"),
+    ),
+    "bounds_too_many_cells": (
+        _sub("bounds: [30, 30, 12]", "bounds: [100000, 100000, 1000]"),
+        ("world.bounds", f"{MAX_GRID_CELLS:,}"),
+    ),
     "reward_inf": (TINY_TEXT + "rewards: {reach: .inf}\n", ("rewards.reach", "finite")),
     "reward_huge": (TINY_TEXT + "rewards: {crash: -1.0e+300}\n", ("rewards.crash",)),
-    "max_steps_1e30": (_sub("max_steps: 30", "max_steps: 1e30"),
-                       ("episode.max_steps", "integer")),
-    "max_steps_1e15_float": (_sub("max_steps: 30", "max_steps: 1.0e+15"),
-                             ("episode.max_steps", "integer")),
-    "max_steps_float": (_sub("max_steps: 30", "max_steps: 30.0"),
-                        ("episode.max_steps", "integer")),
-    "max_steps_too_many": (_sub("max_steps: 30", "max_steps: 2000000"),
-                           ("episode.max_steps", "1000000")),
-    "footprint_negative": (_sub("footprint: [2, 4]", "footprint: [-4, 2]"),
-                           ("obstacles.random[0].footprint[0]", "greater than 0")),
-    "building_count_huge": (_sub("count: [1, 2]", "count: [1, 1000000000]"),
-                            ("obstacles.random[0].count[1]",)),
+    "max_steps_1e30": (_sub("max_steps: 30", "max_steps: 1e30"), ("episode.max_steps", "integer")),
+    "max_steps_1e15_float": (
+        _sub("max_steps: 30", "max_steps: 1.0e+15"),
+        ("episode.max_steps", "integer"),
+    ),
+    "max_steps_float": (_sub("max_steps: 30", "max_steps: 30.0"), ("episode.max_steps", "integer")),
+    "max_steps_too_many": (
+        _sub("max_steps: 30", "max_steps: 2000000"),
+        ("episode.max_steps", "1000000"),
+    ),
+    "footprint_negative": (
+        _sub("footprint: [2, 4]", "footprint: [-4, 2]"),
+        ("obstacles.random[0].footprint[0]", "greater than 0"),
+    ),
+    "building_count_huge": (
+        _sub("count: [1, 2]", "count: [1, 1000000000]"),
+        ("obstacles.random[0].count[1]",),
+    ),
     "box_negative_size": (
-        _sub("obstacles:\n", "obstacles:\n  fixed: [{shape: box, center: [15, 15, 2], "
-                              "size: [-1, 2, 2]}]\n"),
+        _sub(
+            "obstacles:\n",
+            "obstacles:\n  fixed: [{shape: box, center: [15, 15, 2], size: [-1, 2, 2]}]\n",
+        ),
         ("obstacles.fixed[0].size[0]", "greater than 0"),
     ),
     "obstacle_beyond_any_plant": (
-        _sub("obstacles:\n", "obstacles:\n  fixed: [{shape: box, center: [1.0e+300, 15, 2], "
-                              "size: [1, 2, 2]}]\n"),
+        _sub(
+            "obstacles:\n",
+            "obstacles:\n  fixed: [{shape: box, center: [1.0e+300, 15, 2], size: [1, 2, 2]}]\n",
+        ),
         ("obstacles.fixed[0].center[0]", "within"),
     ),
     "uav_count_true": (_sub("count: 1\n", "count: true\n"), ("uavs.count", "true or false")),
     "uav_count_float": (_sub("count: 1\n", "count: 1.0\n"), ("uavs.count", "integer")),
-    "collisions_not_a_bool": (_sub("count: 1\n", "count: 1\n  mutual_collisions: 1\n"),
-                              ("uavs.mutual_collisions",)),
+    "collisions_not_a_bool": (
+        _sub("count: 1\n", "count: 1\n  mutual_collisions: 1\n"),
+        ("uavs.mutual_collisions",),
+    ),
     # the training: section, checked by validate as train checks it
     "steps_negative": (_sub("n_envs: 2", "n_envs: 2\n  steps: -5"), ("training.steps",)),
     "n_envs_zero": (_sub("n_envs: 2", "n_envs: 0"), ("training.n_envs",)),
-    "checkpoint_seconds_negative": (_sub("checkpoint_seconds: 0.5", "checkpoint_seconds: -1"),
-                                    ("training.checkpoint_seconds",)),
-    "checkpoint_seconds_inf": (_sub("checkpoint_seconds: 0.5", "checkpoint_seconds: .inf"),
-                               ("training.checkpoint_seconds", "finite")),
-    "dqn_unknown_key": (_sub("learning_starts: 64", "learning_startz: 64"),
-                        ("training.dqn.learning_startz", "unknown key")),
-    "dqn_hidden_too_wide": (_sub("hidden: [32, 32]", "hidden: [1000000000]"),
-                            ("training.dqn.hidden",)),
+    "checkpoint_seconds_negative": (
+        _sub("checkpoint_seconds: 0.5", "checkpoint_seconds: -1"),
+        ("training.checkpoint_seconds",),
+    ),
+    "checkpoint_seconds_inf": (
+        _sub("checkpoint_seconds: 0.5", "checkpoint_seconds: .inf"),
+        ("training.checkpoint_seconds", "finite"),
+    ),
+    "dqn_unknown_key": (
+        _sub("learning_starts: 64", "learning_startz: 64"),
+        ("training.dqn.learning_startz", "unknown key"),
+    ),
+    "dqn_hidden_too_wide": (
+        _sub("hidden: [32, 32]", "hidden: [1000000000]"),
+        ("training.dqn.hidden",),
+    ),
     "dqn_mixing_embed_dim_zero": (
         _sub("learning_starts: 64", "learning_starts: 64, mixing_embed_dim: 0"),
-        ("training.dqn.mixing_embed_dim", "must be an integer >= 1, got 0")),
+        ("training.dqn.mixing_embed_dim", "must be an integer >= 1, got 0"),
+    ),
     "dqn_mixing_embed_dim_huge": (
         _sub("learning_starts: 64", "learning_starts: 64, mixing_embed_dim: 1000000000"),
-        ("training.dqn.mixing_embed_dim", "<= 1024")),
-    "training_seed_beyond_32_bits": (_sub("n_envs: 2", "n_envs: 2\n  seed: 18446744073709551616"),
-                                     ("training.seed", "4294967295")),
+        ("training.dqn.mixing_embed_dim", "<= 1024"),
+    ),
+    "training_seed_beyond_32_bits": (
+        _sub("n_envs: 2", "n_envs: 2\n  seed: 18446744073709551616"),
+        ("training.seed", "4294967295"),
+    ),
     "training_bool_as_int": (_sub("n_envs: 2", "n_envs: true"), ("training.n_envs",)),
     # YAML: duplicate keys, aliases, nesting, encoding
-    "duplicate_top_key": (TINY_TEXT + "episode: {max_steps: 40}\n",
-                          ("episode", "duplicate key", "line 36", "line 28")),
-    "duplicate_nested_key": (_sub("speed_kmh: 5.0", "speed_kmh: 5.0\n  speed_kmh: 9.0"),
-                             ("wind.speed_kmh", "duplicate key", "line 25")),
+    "duplicate_top_key": (
+        TINY_TEXT + "episode: {max_steps: 40}\n",
+        ("episode", "duplicate key", "line 36", "line 28"),
+    ),
+    "duplicate_nested_key": (
+        _sub("speed_kmh: 5.0", "speed_kmh: 5.0\n  speed_kmh: 9.0"),
+        ("wind.speed_kmh", "duplicate key", "line 25"),
+    ),
     "alias_bomb_under_name": (_bomb("name: *l9"), ("aliases are expanded",)),
     "alias_bomb_under_bounds": (_bomb("world: {bounds: *l9}"), ("aliases are expanded",)),
     "recursive_alias": (TINY_TEXT + "rewards: &r {idle: [*r]}\n", ("rewards.idle", "alias")),
-    "deep_brackets": (TINY_TEXT + "layout: {params: {x: " + "[" * 5000 + "]" * 5000 + "}}\n",
-                      (f"nested deeper than {MAX_DEPTH}",)),
+    "deep_brackets": (
+        TINY_TEXT + "layout: {params: {x: " + "[" * 5000 + "]" * 5000 + "}}\n",
+        (f"nested deeper than {MAX_DEPTH}",),
+    ),
     # curriculum stages
-    "stage_changes_uav_count": (TINY_TEXT + STAGE % "{uavs: {count: 3}}",
-                                ("curriculum.stages[0].overrides.uavs.count", "easy",
-                                 "number of UAVs")),
-    "stage_overrides_training": (TINY_TEXT + STAGE % "{training: {n_envs: 4}}",
-                                 ("curriculum.stages[0].overrides.training", "not overridable")),
-    "stage_with_bad_number": (TINY_TEXT + STAGE % "{wind: {speed_kmh: .nan}}",
-                              ("curriculum.stages[0].overrides.wind.speed_kmh", "finite")),
+    "stage_changes_uav_count": (
+        TINY_TEXT + STAGE % "{uavs: {count: 3}}",
+        ("curriculum.stages[0].overrides.uavs.count", "easy", "number of UAVs"),
+    ),
+    "stage_overrides_training": (
+        TINY_TEXT + STAGE % "{training: {n_envs: 4}}",
+        ("curriculum.stages[0].overrides.training", "not overridable"),
+    ),
+    "stage_with_bad_number": (
+        TINY_TEXT + STAGE % "{wind: {speed_kmh: .nan}}",
+        ("curriculum.stages[0].overrides.wind.speed_kmh", "finite"),
+    ),
     # messages that used to mislead
     "min_start_distance_impossible": (
         _sub("min_start_distance: 8.0", "min_start_distance: 80.0"),
@@ -177,8 +219,9 @@ def test_bad_file_is_one_line_from_validate_and_train(tmp_path, capsys, case):
 
 
 def test_non_utf8_file(tmp_path, capsys):
-    path = _write(tmp_path, "latin1", TINY_TEXT.replace("light wind", "vent léger").encode(
-        "latin-1"))
+    path = _write(
+        tmp_path, "latin1", TINY_TEXT.replace("light wind", "vent léger").encode("latin-1")
+    )
     validate_fails_with_one_line(path, capsys, "not UTF-8", "0xe9", "line 3")
     fails_with_one_line(_train_argv(path, tmp_path), capsys, str(path), "not UTF-8")
 
@@ -189,7 +232,10 @@ def test_nan_bounds_are_not_blamed_on_the_start_region(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "outside the world" not in out
     assert {line.split(": ")[1] for line in out.splitlines()} == {
-        "world.bounds[0]", "world.bounds[1]", "world.bounds[2]"}
+        "world.bounds[0]",
+        "world.bounds[1]",
+        "world.bounds[2]",
+    }
 
 
 def test_got_is_printed_once(tmp_path, capsys):
@@ -205,14 +251,21 @@ def test_impossible_min_start_distance_is_not_blamed_on_clearance(tmp_path, caps
 
 
 def test_validate_prints_every_error_of_scenario_and_training_at_once(tmp_path, capsys):
-    text = (_sub("max_steps: 30", "max_steps: 0")
-            .replace("n_envs: 2", "n_envs: 0")
-            .replace("learning_starts: 64", "learning_startz: 64, gamma: 2, lr: -1"))
+    text = (
+        _sub("max_steps: 30", "max_steps: 0")
+        .replace("n_envs: 2", "n_envs: 0")
+        .replace("learning_starts: 64", "learning_startz: 64, gamma: 2, lr: -1")
+    )
     path = _write(tmp_path, "many", text)
     assert main(["scenarios", "validate", str(path)]) == 2
     keys = [line.split(": ")[1] for line in capsys.readouterr().out.splitlines()]
-    assert keys == ["episode.max_steps", "training.n_envs", "training.dqn.learning_startz",
-                    "training.dqn.gamma", "training.dqn.lr"]
+    assert keys == [
+        "episode.max_steps",
+        "training.n_envs",
+        "training.dqn.learning_startz",
+        "training.dqn.gamma",
+        "training.dqn.lr",
+    ]
     fails_with_one_line(_train_argv(path, tmp_path), capsys, "episode.max_steps")
 
 
@@ -220,10 +273,14 @@ def test_validate_prints_every_error_of_scenario_and_training_at_once(tmp_path, 
 def test_legal_edge_cases_are_accepted(tmp_path, capsys):
     """A linear Q-network (``hidden: []``, documented), exponents without a dot (YAML 1.2
     floats), a merge key overriding what it brought in, anchors used a few times."""
-    text = (_sub("hidden: [32, 32]", "hidden: []")
-            .replace("checkpoint_seconds: 0.5", "checkpoint_seconds: 5e-1")
-            .replace("start: {low: [2, 2, 2], high: [8, 28, 6]}",
-                     "start: &box {low: [2, 2, 2], high: [8, 28, 6]}"))
+    text = (
+        _sub("hidden: [32, 32]", "hidden: []")
+        .replace("checkpoint_seconds: 0.5", "checkpoint_seconds: 5e-1")
+        .replace(
+            "start: {low: [2, 2, 2], high: [8, 28, 6]}",
+            "start: &box {low: [2, 2, 2], high: [8, 28, 6]}",
+        )
+    )
     text += "rewards: {<<: &r {reach: 400, crash: -400}, reach: 450}\nsensing: {neighbors: 0}\n"
     path = _write(tmp_path, "legal", text)
     assert main(["scenarios", "validate", str(path)]) == 0, capsys.readouterr().out
@@ -252,8 +309,7 @@ def test_yaml_loader_limits_directly():
     [
         (["train", str(DATA / "train_tiny.yaml"), "--seed", str(2**64)], ("--seed", "at most")),
         (["scenarios", "validate", str(DATA / "train_tiny.yaml"), "--seed", "-1"], ("--seed",)),
-        (["scenarios", "show", str(DATA / "train_tiny.yaml"), "--seed", str(2**70)],
-         ("--seed",)),
+        (["scenarios", "show", str(DATA / "train_tiny.yaml"), "--seed", str(2**70)], ("--seed",)),
     ],
     ids=["train-seed-beyond-64-bits", "validate-negative-seed", "show-huge-seed"],
 )
@@ -266,13 +322,17 @@ def test_eval_export_to_a_place_that_cannot_be_written(tmp_path, capsys):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     run = str(tmp_path / "no_run")
-    fails_with_one_line(["eval", run, "--export", str(a_file / "traj.json")], capsys,
-                        "--export", "is a file, not a folder")
-    fails_with_one_line(["eval", run, "--export", str(tmp_path)], capsys, "--export",
-                        "is a folder")
+    fails_with_one_line(
+        ["eval", run, "--export", str(a_file / "traj.json")],
+        capsys,
+        "--export",
+        "is a file, not a folder",
+    )
+    fails_with_one_line(["eval", run, "--export", str(tmp_path)], capsys, "--export", "is a folder")
     fails_with_one_line(["eval", run, "--out", str(a_file)], capsys, "--out", "is a file")
-    fails_with_one_line(["eval", run, "--export", str(tmp_path / "new" / "traj.json")], capsys,
-                        "not a run")  # a missing folder is legal: it is made
+    fails_with_one_line(
+        ["eval", run, "--export", str(tmp_path / "new" / "traj.json")], capsys, "not a run"
+    )  # a missing folder is legal: it is made
 
 
 # ---------------------------------------------------------------- env API misuse

@@ -192,8 +192,9 @@ def test_top_level_help_in_process(capsys):
 
 # ---------------------------------------------------------------------- bad input
 def test_unknown_learner(tmp_path, capsys):
-    line = fails_with_one_line(_argv(TINY, "--learner foo", tmp_path / "r"), capsys,
-                               "--learner", "foo")
+    line = fails_with_one_line(
+        _argv(TINY, "--learner foo", tmp_path / "r"), capsys, "--learner", "foo"
+    )
     assert all(name in line for name in ("shared", "independent", "vdn", "qmix"))
     assert not (tmp_path / "r").exists()
 
@@ -211,8 +212,9 @@ def test_learner_names_come_from_one_place():
     assert LEARNERS == ("shared", "independent", "vdn", "qmix")
     assert {TrainSettings(learner=name).learner for name in LEARNERS} == set(LEARNERS)
     code = "import sys, fleet.cli; print('torch' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=_env(), check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=_env(), check=True
+    ).stdout
     assert out.strip() == "False"
 
 
@@ -246,19 +248,37 @@ def test_scenario_with_bad_value(tmp_path, capsys):
         ({"n_envz": 2}, "training.n_envz"),
         ({"n_envs": 0}, "training.n_envs"),
         ({"dqn": {"mask_blocked": "yes"}}, "training.dqn.mask_blocked: must be true or false"),
-        ({"learner": "qmix", "dqn": {"mixing_embed_dim": 0}},
-         "training.dqn.mixing_embed_dim: must be an integer >= 1, got 0"),
-        ({"dqn": {"mixing_embed_dim": 4096}},
-         "training.dqn.mixing_embed_dim: must be an integer <= 1024, got 4096"),
-        ({"dqn": {"mixing_embed_dim": 8.5}},
-         "training.dqn.mixing_embed_dim: must be an integer >= 1, got 8.5"),
-        ({"learner": "vdn", "dqn": {"mixer_shared": "no"}},
-         "training.dqn.mixer_shared: must be true or false"),
+        (
+            {"learner": "qmix", "dqn": {"mixing_embed_dim": 0}},
+            "training.dqn.mixing_embed_dim: must be an integer >= 1, got 0",
+        ),
+        (
+            {"dqn": {"mixing_embed_dim": 4096}},
+            "training.dqn.mixing_embed_dim: must be an integer <= 1024, got 4096",
+        ),
+        (
+            {"dqn": {"mixing_embed_dim": 8.5}},
+            "training.dqn.mixing_embed_dim: must be an integer >= 1, got 8.5",
+        ),
+        (
+            {"learner": "vdn", "dqn": {"mixer_shared": "no"}},
+            "training.dqn.mixer_shared: must be true or false",
+        ),
         ({"learner": "qmx"}, "training.learner"),
     ],
-    ids=["unknown-dqn-key", "dqn-out-of-range", "dqn-learner", "unknown-key", "bad-value",
-         "dqn-not-a-bool", "mixing-embed-dim-zero", "mixing-embed-dim-too-wide",
-         "mixing-embed-dim-float", "mixer-shared-not-a-bool", "unknown-learner-in-file"],
+    ids=[
+        "unknown-dqn-key",
+        "dqn-out-of-range",
+        "dqn-learner",
+        "unknown-key",
+        "bad-value",
+        "dqn-not-a-bool",
+        "mixing-embed-dim-zero",
+        "mixing-embed-dim-too-wide",
+        "mixing-embed-dim-float",
+        "mixer-shared-not-a-bool",
+        "unknown-learner-in-file",
+    ],
 )
 def test_scenario_with_bad_training_key(tmp_path, capsys, training, key):
     path = _write_scenario(tmp_path / "bad.yaml", training=training)
@@ -354,16 +374,27 @@ def test_bad_input_in_a_subprocess_has_no_traceback(tmp_path):
 def test_final_line_says_what_each_rate_is_a_rate_of():
     from fleet.cli import eval_line
 
-    ev = {"reached_rate": 0.9, "crashed_rate": 0.08, "crash_obstacle_rate": 0.05,
-          "crash_uav_rate": 0.02, "crash_ground_rate": 0.005, "crash_out_of_bounds_rate": 0.005,
-          "battery_rate": 0.02, "timeout_rate": 0.0, "mean_return": 1900.0,
-          "mean_return_sum": 7600.0, "targets_inspected": 11.0, "inspected_rate": 11 / 12}
+    ev = {
+        "reached_rate": 0.9,
+        "crashed_rate": 0.08,
+        "crash_obstacle_rate": 0.05,
+        "crash_uav_rate": 0.02,
+        "crash_ground_rate": 0.005,
+        "crash_out_of_bounds_rate": 0.005,
+        "battery_rate": 0.02,
+        "timeout_rate": 0.0,
+        "mean_return": 1900.0,
+        "mean_return_sum": 7600.0,
+        "targets_inspected": 11.0,
+        "inspected_rate": 11 / 12,
+    }
     fleet = load_scenario(SCENARIO_DIR / "fleet_inspection.yaml")
     line = eval_line(ev, fleet)
     assert line.startswith("points inspected 11.0/12 (91.7%); UAV flights: reached 90.0%")
     assert "crashed 8.0% (obstacle 5.0%, UAV–UAV 2.0%, ground/out 1.0%)" in line
     assert "score (fleet sum) 7600.0" in line
     single = eval_line(ev, load_scenario(SCENARIO_DIR / "single_uav.yaml"))
-    assert single.startswith("flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, "
-                             "ground/out 1.0%)")
+    assert single.startswith(
+        "flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, ground/out 1.0%)"
+    )
     assert "points" not in single and "UAV–UAV" not in single

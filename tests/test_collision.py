@@ -32,8 +32,7 @@ def _moves(rng: np.random.Generator, layout, bounds: np.ndarray, n: int, steps: 
         p = np.where(jump, rng.uniform(0.0, 1.0, (n, 3)) * bounds, q)
 
 
-def _around_obstacles(rng: np.random.Generator, layout, bounds: np.ndarray, n: int,
-                      steps: int):
+def _around_obstacles(rng: np.random.Generator, layout, bounds: np.ndarray, n: int, steps: int):
     """Points from right beside the obstacles to beyond the sensor's range of them (and a
     move ending at each, for the sweep)."""
     near = np.argwhere((layout.grid.dist > 0.0) & (layout.grid.dist < 1.5)) + 0.5
@@ -46,8 +45,7 @@ def _around_obstacles(rng: np.random.Generator, layout, bounds: np.ndarray, n: i
 
 @pytest.mark.parametrize("n", [1, 8])
 @pytest.mark.parametrize("name", ["fleet_inspection", "substation", "mesh_plant"])
-def test_filtered_sweep_finds_exactly_the_contacts_fcl_finds_for_every_capsule(name: str,
-                                                                             n: int):
+def test_filtered_sweep_finds_exactly_the_contacts_fcl_finds_for_every_capsule(name: str, n: int):
     layout, bounds = _plant(name, seed=3)
     filtered = CollisionWorld(layout.obstacles, n, RADIUS, layout.grid)
     plain = CollisionWorld(layout.obstacles, n, RADIUS)  # every active capsule placed
@@ -65,8 +63,7 @@ def test_filtered_sweep_finds_exactly_the_contacts_fcl_finds_for_every_capsule(n
 
 @pytest.mark.parametrize("after_sweep", [False, True])
 @pytest.mark.parametrize("name", ["fleet_inspection", "mesh_plant"])
-def test_clearance_equals_fcl_distance_to_the_whole_obstacle_manager(name: str,
-                                                                    after_sweep: bool):
+def test_clearance_equals_fcl_distance_to_the_whole_obstacle_manager(name: str, after_sweep: bool):
     """Also right after a sweep that ended where the UAVs sense (the env's order: the
     sensor then reuses the sweep's cell lookups)."""
     layout, bounds = _plant(name, seed=5)

@@ -90,8 +90,23 @@ def test_compare_writes_the_report(report):
 def test_compare_takes_the_value_decomposition_learners(tmp_path):
     """``--learners vdn,qmix``: each trains, is evaluated and has its column."""
     out = tmp_path / "report"
-    argv = ["compare", str(TINY), "--learners", "vdn,qmix", "--steps", "300", "--eval-episodes",
-            "4", "--jobs", "1", "--seeds", "1", "--quiet", "--out", str(out)]  # in this process
+    argv = [
+        "compare",
+        str(TINY),
+        "--learners",
+        "vdn,qmix",
+        "--steps",
+        "300",
+        "--eval-episodes",
+        "4",
+        "--jobs",
+        "1",
+        "--seeds",
+        "1",
+        "--quiet",
+        "--out",
+        str(out),
+    ]  # in this process
     assert main(argv) == 0
     table = (out / "table.md").read_text()
     assert "| metric | vdn | qmix |" in table
@@ -220,8 +235,11 @@ def test_workers_stop_when_the_compare_is_killed(tmp_path):
         while time.monotonic() < deadline and not (out / "runs").is_dir():
             time.sleep(0.2)
         while time.monotonic() < deadline and len(workers) < 2:
-            workers = [c for c in _children(proc.pid)
-                       if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
+            workers = [
+                c
+                for c in _children(proc.pid)
+                if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()
+            ]
             time.sleep(0.2)
         assert len(workers) == 2, "the compare did not start its two workers"
         proc.send_signal(signal.SIGKILL)

@@ -39,8 +39,12 @@ def _subparser(command: str) -> argparse.ArgumentParser:
 
 def _options(command: str) -> dict[str, argparse.Action]:
     """``fleet command``'s options by their flag (``--n-envs``)."""
-    return {flag: a for a in _subparser(command)._actions for flag in a.option_strings
-            if flag.startswith("--") and flag != "--help"}
+    return {
+        flag: a
+        for a in _subparser(command)._actions
+        for flag in a.option_strings
+        if flag.startswith("--") and flag != "--help"
+    }
 
 
 def _dqn_problems(dqn: dict) -> list[tuple[str, str]]:
@@ -82,8 +86,11 @@ EXPOSED = [
 ]
 
 
-@pytest.mark.parametrize(("command", "model", "names", "rename"), EXPOSED,
-                         ids=["train", "compare-budget", "compare-eval", "eval"])
+@pytest.mark.parametrize(
+    ("command", "model", "names", "rename"),
+    EXPOSED,
+    ids=["train", "compare-budget", "compare-eval", "eval"],
+)
 def test_every_setting_has_one_option_with_the_fields_default(command, model, names, rename):
     """Each field a command exposes has exactly one option there; its default (None where the
     scenario's value stands, else the field's) and its help come from the field."""
@@ -136,7 +143,8 @@ def test_help_shows_the_defaults_of_the_definitions(capsys):
     ],
 )
 def test_a_bad_value_is_worded_the_same_from_the_file_and_the_command_line(
-        tmp_path, capsys, option, key, value, words):
+    tmp_path, capsys, option, key, value, words
+):
     cli = fails_with_one_line(["train", str(TINY), option, str(value)], capsys, option, words)
     data = yaml.safe_load(TINY.read_text())
     data["training"][key] = value
@@ -158,14 +166,24 @@ def main_validate(path: Path, capsys) -> str:
 
 
 def test_compare_and_eval_check_their_settings_as_train_does(capsys):
-    fails_with_one_line(["compare", str(TINY), "--n-envs", "2000"], capsys,
-                        "--n-envs", "must be at most 1024, got 2000")
-    fails_with_one_line(["compare", str(TINY), "--eval-episodes", "0"], capsys,
-                        "--eval-episodes", "must be at least 1, got 0")
-    fails_with_one_line(["eval", "nowhere", "--episodes", "0"], capsys,
-                        "--episodes", "must be at least 1, got 0")
-    fails_with_one_line(["eval", "nowhere", "--seed", "-1"], capsys,
-                        "--seed", "must be at least 0, got -1")
+    fails_with_one_line(
+        ["compare", str(TINY), "--n-envs", "2000"],
+        capsys,
+        "--n-envs",
+        "must be at most 1024, got 2000",
+    )
+    fails_with_one_line(
+        ["compare", str(TINY), "--eval-episodes", "0"],
+        capsys,
+        "--eval-episodes",
+        "must be at least 1, got 0",
+    )
+    fails_with_one_line(
+        ["eval", "nowhere", "--episodes", "0"], capsys, "--episodes", "must be at least 1, got 0"
+    )
+    fails_with_one_line(
+        ["eval", "nowhere", "--seed", "-1"], capsys, "--seed", "must be at least 0, got -1"
+    )
 
 
 # ---------------------------------------------------------------------- the dqn: checks
@@ -233,21 +251,35 @@ def test_dqn_problems_in_words(dqn, expected):
 
 
 def test_legal_dqn_edges_are_accepted():
-    for dqn in ({"hidden": []}, {"grad_clip": None}, {"eps_start": 0.2, "eps_end": 0.2},
-                {"buffer_size": 256, "batch_size": 256}, {"gamma": 1}, {"eps_anneal_steps": 0},
-                {"mixing_embed_dim": 1024}, {"hidden": [16_384] * 16}):
+    for dqn in (
+        {"hidden": []},
+        {"grad_clip": None},
+        {"eps_start": 0.2, "eps_end": 0.2},
+        {"buffer_size": 256, "batch_size": 256},
+        {"gamma": 1},
+        {"eps_anneal_steps": 0},
+        {"mixing_embed_dim": 1024},
+        {"hidden": [16_384] * 16},
+    ):
         TrainSettings(dqn=dqn).dqn_config()
 
 
 def test_a_bad_batch_size_does_not_also_blame_buffer_size():
     assert [key for key, _ in _dqn_problems({"batch_size": 0, "buffer_size": 8})] == [
-        "dqn.batch_size"]
+        "dqn.batch_size"
+    ]
 
 
 def test_validate_lists_the_dqn_errors_after_the_others_unknown_keys_first():
     training = {"n_envs": 0, "n_envz": 1, "dqn": {"gamma": 2, "learning_startz": 1, "lr": -1}}
     keys = [err.key for err in settings_errors(training, "f.yaml")]
-    assert keys == ["training.n_envs", "training.n_envz", "training.dqn.learning_startz",
-                    "training.dqn.gamma", "training.dqn.lr"]
+    assert keys == [
+        "training.n_envs",
+        "training.n_envz",
+        "training.dqn.learning_startz",
+        "training.dqn.gamma",
+        "training.dqn.lr",
+    ]
     assert str(settings_errors({"dqn": 5}, "f.yaml")[0]) == (
-        "f.yaml: training.dqn: Input should be a valid dictionary (got 5)")
+        "f.yaml: training.dqn: Input should be a valid dictionary (got 5)"
+    )

@@ -290,8 +290,12 @@ def test_env__common_mode_every_uav_must_arrive():
 def test_env__shared_targets_count_once_for_the_fleet():
     env, obs, _ = make_env(
         uavs={"count": 2, "positions": [[10.5, 10.5, 5.5], [10.5, 30.5, 5.5]]},
-        targets={"mode": "shared", "count": 2, "points": [[13.5, 10.5, 5.5], [10.5, 33.5, 5.5]],
-                 "assignment": "nearest"},  # matching makes uav_0 a spare (tests/test_fleet.py)
+        targets={
+            "mode": "shared",
+            "count": 2,
+            "points": [[13.5, 10.5, 5.5], [10.5, 33.5, 5.5]],
+            "assignment": "nearest",
+        },  # matching makes uav_0 a spare (tests/test_fleet.py)
     )
     rw = env.scenario.rewards
     assert _slice(env, obs["uav_1"], "targets_left") == pytest.approx(1.0)

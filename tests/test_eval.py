@@ -146,8 +146,14 @@ def test_greedy_policy_is_the_learners_greedy_action():
     col = Collector(scn, [0, 1])
     col.reset_all()
     dqn = resolve_settings(scn, {"learner": "independent"}).dqn_config()
-    learner = DQNLearner(col.obs_dim, N_ACTIONS, col.n_agents, dqn, seed=4,
-                         action_mask=action_mask(scn, col.envs[0].obs_layout))
+    learner = DQNLearner(
+        col.obs_dim,
+        N_ACTIONS,
+        col.n_agents,
+        dqn,
+        seed=4,
+        action_mask=action_mask(scn, col.envs[0].obs_layout),
+    )
     policy = greedy_policy(learner.qnet, learner.device)
     for _ in range(40):
         greedy = policy(col.obs)

@@ -34,8 +34,7 @@ _POINTS = [[30.5, 5.5 + 10 * i, 5.5] for i in range(4)]
 def _fleet(assignment: str = "matching", **over):
     kw = {
         "uavs": {"count": 4, "positions": _STARTS},
-        "targets": {"mode": "shared", "count": 4, "points": _POINTS,
-                    "assignment": assignment},
+        "targets": {"mode": "shared", "count": 4, "points": _POINTS, "assignment": assignment},
         "sensing": {"neighbors": 3},
     }
     kw.update(over)
@@ -46,9 +45,10 @@ def _bunched(assignment: str):
     """Four UAVs within 3 cells of each other, all nearest to point 0."""
     starts = [[20.5, 2.5, 5.5], [20.5, 5.5, 5.5], [23.5, 2.5, 5.5], [23.5, 5.5, 5.5]]
     points = [[30.5, 4.5, 5.5], [30.5, 14.5, 5.5], [30.5, 24.5, 5.5], [30.5, 34.5, 5.5]]
-    return make_env(uavs={"count": 4, "positions": starts},
-                    targets={"mode": "shared", "count": 4, "points": points,
-                             "assignment": assignment})
+    return make_env(
+        uavs={"count": 4, "positions": starts},
+        targets={"mode": "shared", "count": 4, "points": points, "assignment": assignment},
+    )
 
 
 # ---------------------------------------------------------------- allocation rules
@@ -97,8 +97,7 @@ def test_matching_holds_while_nothing_changes_and_reallocates_on_inspection():
     np.testing.assert_array_equal(env.assignment, [0, 1, 2, 3])
     # uav_3 flies east to its point: inspected, and the fleet is matched again
     for _ in range(24):
-        _, _, _, _, info = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": HOVER,
-                                     "uav_3": EAST})
+        _, _, _, _, info = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": HOVER, "uav_3": EAST})
         if info["uav_3"]["inspected"]:
             break
     assert env.inspected.tolist() == [False, False, False, True]
@@ -126,8 +125,10 @@ def test_spares_hold_their_position_and_take_over_a_crashed_uavs_point():
     no neighbour shares its point); when the UAV flying to a point crashes, the spare takes it."""
     starts = [[10.5, 5.5, 1.0], [10.5, 30.5, 5.5], [5.5, 20.5, 5.5]]
     points = [[30.5, 5.5, 1.0], [30.5, 30.5, 5.5]]
-    env, obs, _ = make_env(uavs={"count": 3, "positions": starts},
-                           targets={"mode": "shared", "count": 2, "points": points})
+    env, obs, _ = make_env(
+        uavs={"count": 3, "positions": starts},
+        targets={"mode": "shared", "count": 2, "points": points},
+    )
     np.testing.assert_array_equal(env.assignment, [0, 1, SPARE])
     vec = env.obs_layout.slices["target_vector"]
     np.testing.assert_array_equal(obs["uav_2"][vec], 0.0)  # it holds where it is
@@ -138,8 +139,7 @@ def test_spares_hold_their_position_and_take_over_a_crashed_uavs_point():
     bounds = np.array(env.scenario.world.bounds)
     np.testing.assert_allclose(obs["uav_2"][vec] * bounds, [-1.0, 0.0, 0.0], atol=1e-6)
     # uav_0 crashes into the ground: the spare is matched to its point
-    _, _, term, _, _ = env.step({"uav_0": action_of((0, 0, -1)), "uav_1": HOVER,
-                                 "uav_2": HOVER})
+    _, _, term, _, _ = env.step({"uav_0": action_of((0, 0, -1)), "uav_1": HOVER, "uav_2": HOVER})
     assert term["uav_0"]
     np.testing.assert_array_equal(env.assignment[1:], [1, 0])
     assert env.scene()["uavs"]["assigned"][1:] == [1, 0]
@@ -199,8 +199,10 @@ def test_separation_penalises_flying_close_to_a_teammate():
     """Two UAVs 2 cells apart hover: each pays separation x (1 - 2 / radius) a step; a third
     UAV far away pays nothing."""
     positions = [[10.5, 10.5, 5.5], [12.5, 10.5, 5.5], [30.5, 30.5, 5.5]]
-    env, _, _ = make_env(uavs={"count": 3, "positions": positions},
-                         rewards={**NO_SHAPING, "separation": -4.0, "separation_radius": 4.0})
+    env, _, _ = make_env(
+        uavs={"count": 3, "positions": positions},
+        rewards={**NO_SHAPING, "separation": -4.0, "separation_radius": 4.0},
+    )
     _, rew, *_ = env.step(dict.fromkeys(env.agents, HOVER))
     assert rew["uav_0"] == pytest.approx(-4.0 * (1 - 2 / 4))
     assert rew["uav_1"] == pytest.approx(-4.0 * (1 - 2 / 4))
@@ -267,9 +269,11 @@ def test_geodesic_progress_of_a_spare_is_measured_to_its_hold_point():
     line to where it holds, and the UAVs with a point keep the geodesic one."""
     starts = [[10.5, 5.5, 5.5], [10.5, 30.5, 5.5], [5.5, 20.5, 5.5]]
     points = [[30.5, 5.5, 5.5], [30.5, 30.5, 5.5]]
-    env, _, _ = make_env(uavs={"count": 3, "positions": starts},
-                         targets={"mode": "shared", "count": 2, "points": points},
-                         rewards={**NO_SHAPING, "target_weight": 1.0, "distance": "geodesic"})
+    env, _, _ = make_env(
+        uavs={"count": 3, "positions": starts},
+        targets={"mode": "shared", "count": 2, "points": points},
+        rewards={**NO_SHAPING, "target_weight": 1.0, "distance": "geodesic"},
+    )
     np.testing.assert_array_equal(env.assignment, [0, 1, SPARE])
     _, rew, *_ = env.step({"uav_0": EAST, "uav_1": EAST, "uav_2": EAST})
     assert rew["uav_0"] == pytest.approx(1.0) and rew["uav_1"] == pytest.approx(1.0)
@@ -291,8 +295,9 @@ def test_teammate_mask_equals_its_definition():
     teammate, on random fleets)."""
     rng = np.random.default_rng(3)
     for trial in range(6):
-        starts = [[20.5 + rng.integers(-3, 4), 20.5 + rng.integers(-3, 4), 5.5 + i]
-                  for i in range(4)]
+        starts = [
+            [20.5 + rng.integers(-3, 4), 20.5 + rng.integers(-3, 4), 5.5 + i] for i in range(4)
+        ]
         env, obs, _ = _fleet(uavs={"count": 4, "positions": starts})
         for _ in range(int(rng.integers(0, 3))):  # give them last moves
             obs, *_ = env.step(random_actions(env, rng))
@@ -307,19 +312,25 @@ def test_teammate_mask_equals_its_definition():
             for a in range(N_ACTIONS):
                 end = ACTION_OFFSETS[a] * env.scenario.uavs.step
                 want = a != HOVER and any(
-                    min(np.linalg.norm(end - (pos[j] - pos[i])),
-                        np.linalg.norm(end - (pos[j] - pos[i] + env._st.last_offsets[j])))
-                    < radius for j in others[: env.obs_layout.k])
+                    min(
+                        np.linalg.norm(end - (pos[j] - pos[i])),
+                        np.linalg.norm(end - (pos[j] - pos[i] + env._st.last_offsets[j])),
+                    )
+                    < radius
+                    for j in others[: env.obs_layout.k]
+                )
                 assert got[row, a] == want, (trial, agent, a)
 
 
 def test_teammate_mask_keeps_two_uavs_flown_head_on_apart():
     """Flown straight at each other, two UAVs collide; with the teammate mask (each takes its
     straight move only when the mask allows it, else hovers) neither crashes."""
+
     def fly(radius: float | None) -> set:
         env, obs, _ = make_env(
             uavs={"count": 2, "positions": [[10.5, 20.5, 5.5], [20.5, 20.5, 5.5]]},
-            sensing={"neighbors": 1})
+            sensing={"neighbors": 1},
+        )
         want = {"uav_0": EAST, "uav_1": WEST}
         crashes = set()
         for _ in range(12):
@@ -340,8 +351,10 @@ def test_teammate_mask_keeps_two_uavs_flown_head_on_apart():
 
 
 def test_teammate_mask_needs_listed_teammates():
-    env, _, _ = make_env(uavs={"count": 2, "positions": [[10.5, 20.5, 5.5], [20.5, 20.5, 5.5]]},
-                         sensing={"neighbors": 0})
+    env, _, _ = make_env(
+        uavs={"count": 2, "positions": [[10.5, 20.5, 5.5], [20.5, 20.5, 5.5]]},
+        sensing={"neighbors": 0},
+    )
     with pytest.raises(ValueError, match="lists no teammates"):
         action_mask(env.scenario, env.obs_layout).configured(False, 1.5)
 
@@ -356,6 +369,11 @@ def test_a_teammate_mask_without_teammates_is_one_line_in_validate_and_train(tmp
     assert main(["scenarios", "validate", str(path)]) == 2
     out = capsys.readouterr().out
     assert "training.dqn.mask_teammates" in out and "lists no teammates" in out
-    fails_with_one_line(["train", str(path), "--out", str(tmp_path / "run")], capsys,
-                        str(path), "training.dqn.mask_teammates", "lists no teammates")
+    fails_with_one_line(
+        ["train", str(path), "--out", str(tmp_path / "run")],
+        capsys,
+        str(path),
+        "training.dqn.mask_teammates",
+        "lists no teammates",
+    )
     assert not (tmp_path / "run").exists()  # refused before anything is written

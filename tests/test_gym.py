@@ -95,8 +95,9 @@ def test_gymnasium_make_passes_the_env_arguments_and_imports_fleet_itself():
 
 
 def test_every_shipped_one_uav_scenario_has_an_id_and_no_fleet_has():
-    ones = {name for name, path in shipped_scenarios().items()
-            if load_scenario(path).n_agents == 1}  # the fast count agrees with the schema
+    ones = {
+        name for name, path in shipped_scenarios().items() if load_scenario(path).n_agents == 1
+    }  # the fast count agrees with the schema
     assert set(single_uav_scenarios()) == ones and "single_uav" in ones
     ours = {k for k in gymnasium.registry if k.startswith("fleet/")}
     assert ours == {gym_id(name) for name in ones}

@@ -38,8 +38,18 @@ MAY_IMPORT = {
 #: third-party distributions each layer may import; None: any
 THIRD_PARTY: dict[str, set[str] | None] = {
     "fleet.algorithms": {"torch", "tensordict", "torchrl", "numpy"},
-    "fleet.envs": {"numpy", "scipy", "fcl", "pydantic", "yaml", "pettingzoo", "gymnasium",
-                   "matplotlib", "mpl_toolkits", "trimesh"},
+    "fleet.envs": {
+        "numpy",
+        "scipy",
+        "fcl",
+        "pydantic",
+        "yaml",
+        "pettingzoo",
+        "gymnasium",
+        "matplotlib",
+        "mpl_toolkits",
+        "trimesh",
+    },
     "fleet": None,
 }
 
@@ -112,9 +122,12 @@ def _graph(root: Path, layers: dict[str, str]) -> tuple[dict[str, Path], list[Im
     return mods, found
 
 
-def violations(root: Path, layers: dict[str, str] = LAYERS,
-               may_import: dict[str, set[str]] = MAY_IMPORT,
-               third_party: dict[str, set[str] | None] = THIRD_PARTY) -> list[str]:
+def violations(
+    root: Path,
+    layers: dict[str, str] = LAYERS,
+    may_import: dict[str, set[str]] = MAY_IMPORT,
+    third_party: dict[str, set[str] | None] = THIRD_PARTY,
+) -> list[str]:
     """Every import that breaks a contract, one line each (``file:line: what``)."""
     mods, found = _graph(root, layers)
     out: dict[str, str] = {}  # file:line -> the most specific breach on that line
@@ -147,7 +160,7 @@ def module_cycles(mods: dict[str, Path], found: list[Import]) -> list[list[str]]
         state[node] = 1
         for nxt in sorted(edges[node]):
             if state[nxt] == 1:
-                cycles.append([*stack[stack.index(nxt):], nxt])
+                cycles.append([*stack[stack.index(nxt) :], nxt])
             elif state[nxt] == 0:
                 visit(nxt, [*stack, nxt])
         state[node] = 2
@@ -166,42 +179,69 @@ def test_the_checker_sees_the_whole_tree():
     mods, found = _graph(ROOT, LAYERS)
     assert {"fleet.envs.inspection_env", "fleet.algorithms.dqn", "fleet.train"} <= set(mods)
     # a lazy import inside a function counts: render is imported by the env only in render()
-    assert any(i.source == "fleet.envs.inspection_env" and i.target == "fleet.envs.render"
-               and not i.module_level for i in found)
+    assert any(
+        i.source == "fleet.envs.inspection_env"
+        and i.target == "fleet.envs.render"
+        and not i.module_level
+        for i in found
+    )
 
 
 def _plant(tmp_path: Path, files: dict[str, str]) -> Path:
-    tree = {"fleet/__init__.py": "", "fleet/settings.py": "", "envs/__init__.py": "",
-            "envs/kinematics.py": "", "algorithms/__init__.py": ""}
+    tree = {
+        "fleet/__init__.py": "",
+        "fleet/settings.py": "",
+        "envs/__init__.py": "",
+        "envs/kinematics.py": "",
+        "algorithms/__init__.py": "",
+    }
     for name, text in {**tree, **files}.items():
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text(text)
     return tmp_path
 
 
-@pytest.mark.parametrize(("files", "expected"), [
-    ({"envs/layout.py": "from fleet.train import Trainer\n"},
-     "envs/layout.py:1: fleet.envs imports fleet.train (layer fleet)"),
-    ({"envs/layout.py": "def f():\n    from fleet import settings\n"},
-     "envs/layout.py:2: fleet.envs imports fleet.settings (layer fleet)"),
-    ({"algorithms/dqn.py": "from ..envs import kinematics\n"},
-     "algorithms/dqn.py:1: fleet.algorithms imports fleet.envs.kinematics (layer fleet.envs)"),
-    ({"algorithms/dqn.py": "import pydantic\n"},
-     "algorithms/dqn.py:1: fleet.algorithms imports pydantic, not among"),
-    ({"envs/a.py": "from . import b\n", "envs/b.py": "from .a import x\n"},
-     "import cycle: fleet.envs.a -> fleet.envs.b -> fleet.envs.a"),
-], ids=["upward", "upward-lazy", "sideways", "foreign-package", "cycle"])
+@pytest.mark.parametrize(
+    ("files", "expected"),
+    [
+        (
+            {"envs/layout.py": "from fleet.train import Trainer\n"},
+            "envs/layout.py:1: fleet.envs imports fleet.train (layer fleet)",
+        ),
+        (
+            {"envs/layout.py": "def f():\n    from fleet import settings\n"},
+            "envs/layout.py:2: fleet.envs imports fleet.settings (layer fleet)",
+        ),
+        (
+            {"algorithms/dqn.py": "from ..envs import kinematics\n"},
+            "algorithms/dqn.py:1: fleet.algorithms imports fleet.envs.kinematics "
+            "(layer fleet.envs)",
+        ),
+        (
+            {"algorithms/dqn.py": "import pydantic\n"},
+            "algorithms/dqn.py:1: fleet.algorithms imports pydantic, not among",
+        ),
+        (
+            {"envs/a.py": "from . import b\n", "envs/b.py": "from .a import x\n"},
+            "import cycle: fleet.envs.a -> fleet.envs.b -> fleet.envs.a",
+        ),
+    ],
+    ids=["upward", "upward-lazy", "sideways", "foreign-package", "cycle"],
+)
 def test_a_planted_import_breaks_a_contract(tmp_path, files, expected):
     found = violations(_plant(tmp_path, files))
     assert len(found) == 1 and found[0].startswith(expected), found
 
 
 def test_the_allowed_imports_pass(tmp_path):
-    root = _plant(tmp_path, {
-        "fleet/train.py": "from fleet.envs import layout\nfrom fleet.algorithms import dqn\n",
-        "envs/layout.py": "import numpy as np\nfrom . import geometry\n",
-        "envs/geometry.py": "import fcl\n",
-        "algorithms/dqn.py": "import torch\nfrom .qnet import QNet\n",
-        "algorithms/qnet.py": "def f():\n    from . import dqn\n",  # lazy: no cycle
-    })
+    root = _plant(
+        tmp_path,
+        {
+            "fleet/train.py": "from fleet.envs import layout\nfrom fleet.algorithms import dqn\n",
+            "envs/layout.py": "import numpy as np\nfrom . import geometry\n",
+            "envs/geometry.py": "import fcl\n",
+            "algorithms/dqn.py": "import torch\nfrom .qnet import QNet\n",
+            "algorithms/qnet.py": "def f():\n    from . import dqn\n",  # lazy: no cycle
+        },
+    )
     assert violations(root) == []

@@ -130,10 +130,14 @@ def test_a_dead_uav_changes_neither_q_tot_nor_the_loss(mixer):
     q_dead = agent.qnet.q_values(other.obs)[dead]
     assert not torch.allclose(q_dead, agent.qnet.q_values(t.obs)[dead])  # it did change
     args = (team.state,) if mixer == "qmix" else ()
-    assert torch.equal(agent.team_q(t.obs, t.action, t.mask, *args),
-                       agent.team_q(other.obs, other.action, t.mask, *args))
-    losses = [agent.loss(agent.to_tensordict(TeamTransitions(x, team.state, team.next_state)))
-              for x in (t, other)]
+    assert torch.equal(
+        agent.team_q(t.obs, t.action, t.mask, *args),
+        agent.team_q(other.obs, other.action, t.mask, *args),
+    )
+    losses = [
+        agent.loss(agent.to_tensordict(TeamTransitions(x, team.state, team.next_state)))
+        for x in (t, other)
+    ]
     assert torch.isfinite(losses[0]) and torch.equal(losses[0], losses[1])
 
 
@@ -148,8 +152,9 @@ def test_qmix_dead_uav_is_a_zero_input_not_a_zero_q_that_drags_the_sum():
     for value in (-50.0, 0.0, 50.0):
         varied = q.clone()
         varied[:, 1] = value
-        torch.testing.assert_close(agent.mixer(varied, one_dead, state),
-                                   agent.mixer(q, one_dead, state), rtol=0, atol=0)
+        torch.testing.assert_close(
+            agent.mixer(varied, one_dead, state), agent.mixer(q, one_dead, state), rtol=0, atol=0
+        )
 
 
 # ---------------------------------------------------------------- team transitions
@@ -165,10 +170,10 @@ def test_team_entries_sum_rewards_and_end_the_team_only_when_every_flight_ended(
         steps=b([[3, 3], [1, 3], [2, 0], [2, 2], [0, 0]]),
         # 0: both fly on; 1: UAV 0 crashed, UAV 1 flies on; 2: UAV 1 was dead, UAV 0 ended
         # (team over); 3: step limit (truncated, bootstrapped); 4: nobody alive (dropped)
-        terminated=b([[False, False], [True, False], [True, False], [False, False],
-                      [False, False]]),
-        truncated=b([[False, False], [False, False], [False, False], [True, True],
-                     [False, False]]),
+        terminated=b(
+            [[False, False], [True, False], [True, False], [False, False], [False, False]]
+        ),
+        truncated=b([[False, False], [False, False], [False, False], [True, True], [False, False]]),
         mask=b([[True, True], [True, True], [True, False], [True, True], [False, False]]),
     )
     td = agent.to_tensordict(TeamTransitions(agents, torch.randn(5, S), torch.randn(5, S)))
@@ -177,8 +182,12 @@ def test_team_entries_sum_rewards_and_end_the_team_only_when_every_flight_ended(
     assert td["steps_to_next_obs"][:, 0].tolist() == [3, 3, 2, 2]
     assert td["next", "terminated"][:, 0].tolist() == [False, False, True, False]
     assert td["next", "done"][:, 0].tolist() == [False, False, True, True]
-    assert td["next", "agents", "mask"].tolist() == [[True, True], [False, True],
-                                                     [False, False], [True, True]]
+    assert td["next", "agents", "mask"].tolist() == [
+        [True, True],
+        [False, True],
+        [False, False],
+        [True, True],
+    ]
     assert (td["agents", "observation"][2, 1] == 0).all()
 
 
@@ -187,13 +196,26 @@ def test_team_accumulator_carries_the_state_of_both_ends_of_each_window():
     acc = TeamNStepAccumulator(1, 2, D, S, n_step=3, gamma=0.5)
     states = [torch.full((1, S), float(t)) for t in range(4)]
     obs = [torch.full((1, 2, D), 10.0 + t) for t in range(4)]
-    flags = [([False, False], [True, True]), ([True, False], [True, True]),
-             ([False, True], [False, True])]
+    flags = [
+        ([False, False], [True, True]),
+        ([True, False], [True, True]),
+        ([False, True], [False, True]),
+    ]
     out = []
     for t, (term, mask) in enumerate(flags):
-        out.append(acc.step(obs[t], torch.zeros(1, 2, dtype=torch.int64), torch.ones(1, 2),
-                            obs[t + 1], torch.tensor([term]), torch.zeros(1, 2, dtype=bool),
-                            torch.tensor([mask]), states[t], states[t + 1]))
+        out.append(
+            acc.step(
+                obs[t],
+                torch.zeros(1, 2, dtype=torch.int64),
+                torch.ones(1, 2),
+                obs[t + 1],
+                torch.tensor([term]),
+                torch.zeros(1, 2, dtype=bool),
+                torch.tensor([mask]),
+                states[t],
+                states[t + 1],
+            )
+        )
     assert [len(o) for o in out] == [0, 0, 3] and acc.pending == 0
     last = out[-1]
     assert last.state[:, 0].tolist() == [0.0, 1.0, 2.0]  # each window's first state
@@ -201,17 +223,33 @@ def test_team_accumulator_carries_the_state_of_both_ends_of_each_window():
     assert last.agents.obs.shape == (3, 2, D) and last.agents.obs[0, 0, 0] == 10.0
     assert last.agents.steps[0].tolist() == [2, 3]  # UAV 0 stopped at its crash
     with pytest.raises(ValueError, match=r"state must have shape \(1, 7\)"):
-        acc.step(obs[0], torch.zeros(1, 2, dtype=torch.int64), torch.ones(1, 2), obs[1],
-                 torch.zeros(1, 2, dtype=bool), torch.zeros(1, 2, dtype=bool),
-                 torch.ones(1, 2, dtype=bool), torch.zeros(1, S + 1), states[1])
+        acc.step(
+            obs[0],
+            torch.zeros(1, 2, dtype=torch.int64),
+            torch.ones(1, 2),
+            obs[1],
+            torch.zeros(1, 2, dtype=bool),
+            torch.zeros(1, 2, dtype=bool),
+            torch.ones(1, 2, dtype=bool),
+            torch.zeros(1, S + 1),
+            states[1],
+        )
 
 
 @pytest.mark.skipif(not hasattr(NStepAccumulator, "state_dict"), reason="no n-step state yet")
 def test_team_accumulator_state_round_trip():
     acc, clone = (TeamNStepAccumulator(2, 2, D, S, n_step=3, gamma=0.9) for _ in range(2))
-    args = (torch.randn(2, 2, D), torch.zeros(2, 2, dtype=torch.int64), torch.ones(2, 2),
-            torch.randn(2, 2, D), torch.zeros(2, 2, dtype=bool), torch.zeros(2, 2, dtype=bool),
-            torch.ones(2, 2, dtype=bool), torch.randn(2, S), torch.randn(2, S))
+    args = (
+        torch.randn(2, 2, D),
+        torch.zeros(2, 2, dtype=torch.int64),
+        torch.ones(2, 2),
+        torch.randn(2, 2, D),
+        torch.zeros(2, 2, dtype=bool),
+        torch.zeros(2, 2, dtype=bool),
+        torch.ones(2, 2, dtype=bool),
+        torch.randn(2, S),
+        torch.randn(2, S),
+    )
     acc.step(*args)
     clone.load_state_dict(acc.state_dict())
     a, b = acc.flush(), clone.flush()
@@ -228,8 +266,13 @@ def _qmix_by_hand(qmixer: torch.nn.Module, q: torch.Tensor, state: torch.Tensor)
     return (hidden * w2).sum(-1) + qmixer.V(state)[:, 0]
 
 
-def _team_value(agent: MixerLearner, q: torch.Tensor, mask: torch.Tensor, state: torch.Tensor,
-                mixer: torch.nn.Module) -> torch.Tensor:
+def _team_value(
+    agent: MixerLearner,
+    q: torch.Tensor,
+    mask: torch.Tensor,
+    state: torch.Tensor,
+    mixer: torch.nn.Module,
+) -> torch.Tensor:
     q = torch.where(mask, q, 0.0)
     return q.sum(-1) if agent.mixer_kind == "vdn" else _qmix_by_hand(mixer.mixer, q, state)
 
@@ -240,8 +283,9 @@ def test_loss_on_a_hand_made_batch_equals_a_direct_computation(mixer, double_dqn
     """y = Σ_i R_i * scale + γ^k (1 - team terminated) mix_target(Q'_i(o'_i, a*_i) over the
     UAVs still flying), a* = argmax of the online (double) or target net; loss = mean of
     squared errors (l2) against the online mix of the taken actions."""
-    cfg = dataclasses.replace(SMALL, gamma=0.8, loss="l2", reward_scale=0.5, tau=0.5,
-                              double_dqn=double_dqn, hidden=(16,))
+    cfg = dataclasses.replace(
+        SMALL, gamma=0.8, loss="l2", reward_scale=0.5, tau=0.5, double_dqn=double_dqn, hidden=(16,)
+    )
     agent = make(mixer, cfg=cfg)
     agent.add(random_team(64, 3, seed=3))
     for _ in range(3):
@@ -262,8 +306,9 @@ def test_loss_on_a_hand_made_batch_equals_a_direct_computation(mixer, double_dqn
         best = chooser.argmax(-1, keepdim=True)
         q_next = agent.target_q_values(t.next_obs).gather(-1, best)[..., 0]
         target_mixer = copy.deepcopy(agent.mixer)
-        target_mixer.load_state_dict({k.removeprefix("module."): v for k, v in
-                                      agent.state_dict()["target_mixer"].items()})
+        target_mixer.load_state_dict(
+            {k.removeprefix("module."): v for k, v in agent.state_dict()["target_mixer"].items()}
+        )
         v_next = _team_value(agent, q_next, flying, nst, target_mixer)
         over = (t.terminated | ~t.mask).all(-1)
         y = t.reward.sum(-1) * 0.5 + 0.8 ** t.steps.max(-1).values * (~over) * v_next
@@ -405,15 +450,28 @@ def test_learner_runs_on_the_inspection_env_and_its_global_state(mixer):
 
     from fleet.envs import InspectionEnv
 
-    env = InspectionEnv(make_scenario(
-        uavs={"count": 2, "positions": [[5.5, 5.5, 5.5], [9.5, 5.5, 5.5]]},
-        targets={"mode": "shared", "count": 2, "points": [[35.5, 35.5, 5.5], [30.5, 35.5, 5.5]]},
-        episode={"max_steps": 5},
-    ))
+    env = InspectionEnv(
+        make_scenario(
+            uavs={"count": 2, "positions": [[5.5, 5.5, 5.5], [9.5, 5.5, 5.5]]},
+            targets={
+                "mode": "shared",
+                "count": 2,
+                "points": [[35.5, 35.5, 5.5], [30.5, 35.5, 5.5]],
+            },
+            episode={"max_steps": 5},
+        )
+    )
     agents = env.possible_agents
     dim, state_dim = env.observation_space(agents[0]).shape[0], env.state_space.shape[0]
-    agent = MixerLearner(int(dim), int(env.action_space(agents[0]).n), 2, int(state_dim),
-                         dataclasses.replace(SMALL, n_step=2), mixer=mixer, seed=0)
+    agent = MixerLearner(
+        int(dim),
+        int(env.action_space(agents[0]).n),
+        2,
+        int(state_dim),
+        dataclasses.replace(SMALL, n_step=2),
+        mixer=mixer,
+        seed=0,
+    )
     acc = agent.make_accumulator(1)
     obs_dict, _ = env.reset(seed=0)
     obs = np.stack([obs_dict[a] for a in agents])[None]
@@ -423,8 +481,18 @@ def test_learner_runs_on_the_inspection_env_and_its_global_state(mixer):
         out = env.step({a: int(action[0, i]) for i, a in enumerate(agents)})
         next_obs = np.stack([out[0][a] for a in agents])[None]
         flags = [np.array([[d[a] for a in agents]]) for d in out[2:4]]
-        agent.add(acc.step(obs, action, np.array([[out[1][a] for a in agents]]), next_obs,
-                           *flags, np.ones((1, 2), bool), state, env.state()[None]))
+        agent.add(
+            acc.step(
+                obs,
+                action,
+                np.array([[out[1][a] for a in agents]]),
+                next_obs,
+                *flags,
+                np.ones((1, 2), bool),
+                state,
+                env.state()[None],
+            )
+        )
         obs = next_obs
     assert not env.agents and len(agent) == 5
     stored = agent.buffer.storage.get(torch.arange(5))
@@ -469,9 +537,20 @@ class CoordinationGame:
 
 
 #: settings of the game's learners: 200 rounds of 16 env steps, ε from 1 to 0.05 in 2,000
-GAME = DQNConfig(hidden=(32,), batch_size=64, buffer_size=4_000, learning_starts=64, lr=5e-3,
-                 gamma=0.9, eps_start=1.0, eps_end=0.05, eps_anneal_steps=2_000, tau=0.05,
-                 train_every=16, agent_id=True)
+GAME = DQNConfig(
+    hidden=(32,),
+    batch_size=64,
+    buffer_size=4_000,
+    learning_starts=64,
+    lr=5e-3,
+    gamma=0.9,
+    eps_start=1.0,
+    eps_end=0.05,
+    eps_anneal_steps=2_000,
+    tau=0.05,
+    train_every=16,
+    agent_id=True,
+)
 
 
 def play(agent, game: CoordinationGame, rounds: int = 200) -> list[list[int]]:

@@ -84,12 +84,21 @@ def _walled_env(distance: str) -> InspectionEnv:
     lies straight behind it."""
     scn = make_scenario(
         world={"bounds": [30, 30, 6]},
-        obstacles={"fixed": [{"shape": "box", "center": [14.5, 15, 3], "size": [1, 20, 6]}],
-                   "random": []},
-        uavs={"count": 1, "positions": [[10.5, 10.5, 2.5]],
-              "start": {"low": [1, 1, 1], "high": [29, 29, 5]}},
-        targets={"count": 1, "points": [[20.5, 10.5, 2.5]], "clearance": 1.0,
-                 "region": {"low": [1, 1, 1], "high": [29, 29, 5]}},
+        obstacles={
+            "fixed": [{"shape": "box", "center": [14.5, 15, 3], "size": [1, 20, 6]}],
+            "random": [],
+        },
+        uavs={
+            "count": 1,
+            "positions": [[10.5, 10.5, 2.5]],
+            "start": {"low": [1, 1, 1], "high": [29, 29, 5]},
+        },
+        targets={
+            "count": 1,
+            "points": [[20.5, 10.5, 2.5]],
+            "clearance": 1.0,
+            "region": {"low": [1, 1, 1], "high": [29, 29, 5]},
+        },
         wind={"speed_kmh": 0.0, "speed_jitter_kmh": 0.0, "gusts": {"sigma_kmh": 0.0}},
         rewards={"distance": distance, "climb_weight": 0.0, "idle": 0.0, "step": 0.0},
     )
@@ -118,8 +127,11 @@ def test_geodesic_reward__counts_cells_like_the_straight_line_in_open_air(step: 
     """Away from obstacles both distances agree on a straight move: step cells gained."""
     gained = {}
     for distance in ("euclidean", "geodesic"):
-        scn = make_scenario(uavs={"step": step}, targets={"points": [[35.5, 5.5, 5.5]]}, rewards={
-            "distance": distance, "climb_weight": 0.0, "idle": 0.0, "step": 0.0})
+        scn = make_scenario(
+            uavs={"step": step},
+            targets={"points": [[35.5, 5.5, 5.5]]},
+            rewards={"distance": distance, "climb_weight": 0.0, "idle": 0.0, "step": 0.0},
+        )
         env = InspectionEnv(scn)
         env.reset(seed=0)
         _, rew, *_ = env.step({"uav_0": action_of((1, 0, 0))})

@@ -37,8 +37,11 @@ def test_package_data_patterns_cover_every_file_of_scenarios():
     assert config["package-dir"]["fleet.scenarios"] == "scenarios"
     patterns = config["package-data"]["fleet.scenarios"]
     matched = {p for pattern in patterns for p in SCENARIO_DIR.glob(pattern) if p.is_file()}
-    data = {p for p in SCENARIO_DIR.rglob("*")
-            if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts}
+    data = {
+        p
+        for p in SCENARIO_DIR.rglob("*")
+        if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts
+    }
     assert data and data == matched, sorted(str(p) for p in data ^ matched)
 
 
@@ -49,8 +52,12 @@ def test_every_file_a_shipped_scenario_names_is_shipped_with_it():
     for name in shipped_scenarios():
         scn = load_scenario(name)
         named += [o.file for o in scn.obstacles.fixed if o.shape == "mesh"]
-        named += [v for params in (scn.layout.params, scn.wind.params)
-                  for k, v in params.items() if k == "file" or k.endswith("_file")]
+        named += [
+            v
+            for params in (scn.layout.params, scn.wind.params)
+            for k, v in params.items()
+            if k == "file" or k.endswith("_file")
+        ]
     assert len(named) >= 5  # 4 meshes of mesh_plant, the field of wind_field
     for file in named:
         assert Path(file).is_file() and Path(file).is_relative_to(PACKAGE_ROOT), file
@@ -72,13 +79,15 @@ def test_relative_files_of_a_shipped_scenario_resolve_from_any_directory(tmp_pat
     mesh = load_scenario("mesh_plant").obstacles.fixed[0]
     assert Path(mesh.file) == PACKAGE_ROOT / "assets" / "cooling_tower.stl"
     assert load_scenario("wind_field").wind.params["file"] == str(
-        PACKAGE_ROOT / "assets" / "plant_field.npz")
+        PACKAGE_ROOT / "assets" / "plant_field.npz"
+    )
 
 
 def test_a_file_that_exists_wins_over_a_shipped_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    text = (SCENARIO_DIR / "single_uav.yaml").read_text().replace(
-        "name: single_uav", "name: my_copy")
+    text = (
+        (SCENARIO_DIR / "single_uav.yaml").read_text().replace("name: single_uav", "name: my_copy")
+    )
     Path("single_uav.yaml").write_text(text)
     assert scenario_path("single_uav.yaml") == "single_uav.yaml"  # as given
     assert load_scenario("single_uav.yaml").name == "my_copy"
@@ -116,7 +125,8 @@ def test_lookup_reads_the_package_through_importlib_resources(tmp_path, monkeypa
     monkeypatch.chdir(tmp_path)
     assert list(shipped_scenarios()) == ["gusty"]
     assert load_scenario("gusty").wind.params["file"] == str(
-        (package / "assets" / "plant_field.npz").resolve())
+        (package / "assets" / "plant_field.npz").resolve()
+    )
     with pytest.raises(ScenarioError, match=r"\(shipped: gusty\)"):
         load_scenario("single_uav")
     assert main(["scenarios", "list"]) == 0
@@ -129,7 +139,7 @@ def test_cli_list_shows_the_package_data(capsys):
     assert main(["scenarios", "list"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert str(PACKAGE_ROOT) in lines[0]
-    listed = [line.split()[0] for line in lines[1: 1 + len(SCENARIO_IDS)]]
+    listed = [line.split()[0] for line in lines[1 : 1 + len(SCENARIO_IDS)]]
     assert listed == SCENARIO_IDS
 
 
@@ -160,8 +170,12 @@ def test_cli_train_takes_a_name(tmp_path, monkeypatch):
 @pytest.mark.parametrize("command", [["train"], ["compare"], ["scenarios", "show"]])
 def test_cli_unknown_name_is_one_line_and_exit_2(command, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    fails_with_one_line([*command, "no_such_plant"], capsys, "no_such_plant: no such file",
-                        "shipped: fleet_inspection")
+    fails_with_one_line(
+        [*command, "no_such_plant"],
+        capsys,
+        "no_such_plant: no such file",
+        "shipped: fleet_inspection",
+    )
 
 
 def test_cli_validate_unknown_name_prints_the_error(tmp_path, monkeypatch, capsys):

@@ -67,8 +67,11 @@ _FUZZ = int(os.environ.get("FLEET_FUZZ", "0") or 0)
 def ci(max_examples: int) -> settings:
     """Bounded, deterministic settings for CI (see the module docstring)."""
     return settings(
-        max_examples=max_examples * max(_FUZZ, 1), deadline=None, derandomize=not _FUZZ,
-        database=None, print_blob=False,
+        max_examples=max_examples * max(_FUZZ, 1),
+        deadline=None,
+        derandomize=not _FUZZ,
+        database=None,
+        print_blob=False,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     )
 
@@ -115,11 +118,28 @@ FIELD_NAMES, LITERALS, SCHEMA_PATHS = _schema()
 #: the schema's defaults (a key left out of a file has its default)
 DEFAULTS = json.loads(json.dumps(Scenario.model_construct(name="defaults").model_dump()))
 #: plugin and wind-model names that are safe to resolve (nothing unknown is imported)
-PLUGIN_NAMES = ["random", "power_law", "field", "pipe_rack", "valley", "no_such_plugin",
-                "fleet.no_such_module:f", "fleet.envs.scenario:MAX_UAVS", ":", ""]
+PLUGIN_NAMES = [
+    "random",
+    "power_law",
+    "field",
+    "pipe_rack",
+    "valley",
+    "no_such_plugin",
+    "fleet.no_such_module:f",
+    "fleet.envs.scenario:MAX_UAVS",
+    ":",
+    "",
+]
 #: the start of the problem of a file-level error (no key to name)
-FILE_LEVEL = ("a scenario must be a mapping", "not valid YAML", "not UTF-8", "the file is empty",
-              "cannot read file", "nested deeper than", "more than ")
+FILE_LEVEL = (
+    "a scenario must be a mapping",
+    "not valid YAML",
+    "not UTF-8",
+    "the file is empty",
+    "cannot read file",
+    "nested deeper than",
+    "more than ",
+)
 
 
 def _data_names(value: Any) -> set[str]:
@@ -138,8 +158,9 @@ def _data_names(value: Any) -> set[str]:
     return out
 
 
-def assert_one_line(err: ScenarioError, data: Any = None, source: str | None = None,
-                    text: str | None = None) -> None:
+def assert_one_line(
+    err: ScenarioError, data: Any = None, source: str | None = None, text: str | None = None
+) -> None:
     """``err`` is one line ``source: key: problem`` whose key names a field: every dotted part
     of the key is a field of the schema, a key of the data or (a file that could not be read)
     a word of its ``text`` (``[i]`` indices aside)."""
@@ -151,13 +172,15 @@ def assert_one_line(err: ScenarioError, data: Any = None, source: str | None = N
     if source is not None:
         assert err.source == source, line
     if not err.key:
-        assert err.problem.startswith(FILE_LEVEL) or not isinstance(data, dict) \
-            or "" in _all_keys(data), f"no key: {line!r}"  # the key '' is unknown
+        assert (
+            err.problem.startswith(FILE_LEVEL)
+            or not isinstance(data, dict)
+            or "" in _all_keys(data)
+        ), f"no key: {line!r}"  # the key '' is unknown
         return
     names = FIELD_NAMES | _data_names(data) | {"training", "dqn"}
     names |= {repr(n) for n in names}  # a key that is not printable is quoted
-    non_str_key = isinstance(data, dict) and any(not isinstance(k, str) for k in
-                                                 _all_keys(data))
+    non_str_key = isinstance(data, dict) and any(not isinstance(k, str) for k in _all_keys(data))
     for part in err.key.split("."):
         name = re.sub(r"\[-?\d+\]", "", part.removesuffix(" (a key)"))
         if name == "" and (non_str_key or part):
@@ -194,21 +217,50 @@ def assert_finite_numbers(value: Any, where: str = "") -> None:
 
 
 # ---------------------------------------------------------------- drawn values
-NASTY_NUMBERS = st.sampled_from([
-    0, -1, 1, 2, 0.0, -0.0, 0.5, -0.5, 3.0, 1e-300, 5e-324, 1e9, 1e9 + 1, -1e9 - 1, 1e30, 1e300,
-    -1e300, 2**31, 2**63, 2**64, 10**30, 10**400, float("inf"), float("-inf"), float("nan"),
-])
+NASTY_NUMBERS = st.sampled_from(
+    [
+        0,
+        -1,
+        1,
+        2,
+        0.0,
+        -0.0,
+        0.5,
+        -0.5,
+        3.0,
+        1e-300,
+        5e-324,
+        1e9,
+        1e9 + 1,
+        -1e9 - 1,
+        1e30,
+        1e300,
+        -1e300,
+        2**31,
+        2**63,
+        2**64,
+        10**30,
+        10**400,
+        float("inf"),
+        float("-inf"),
+        float("nan"),
+    ]
+)
 SCALARS = st.one_of(
-    NASTY_NUMBERS, st.booleans(), st.none(),
-    st.integers(-(10**12), 10**12), st.floats(allow_nan=True, allow_infinity=True),
+    NASTY_NUMBERS,
+    st.booleans(),
+    st.none(),
+    st.integers(-(10**12), 10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=6),
     st.sampled_from([*sorted(map(str, LITERALS)), "", "1", "1e3", ".inf", "true", "null"]),
 )
 KEYS = st.one_of(st.text(max_size=6), st.sampled_from(sorted(FIELD_NAMES)), st.integers(-2, 2))
 GARBAGE = st.recursive(
     SCALARS,
-    lambda children: st.one_of(st.lists(children, max_size=4),
-                               st.dictionaries(KEYS, children, max_size=3)),
+    lambda children: st.one_of(
+        st.lists(children, max_size=4), st.dictionaries(KEYS, children, max_size=3)
+    ),
     max_leaves=8,
 )
 
@@ -221,10 +273,14 @@ def near(value: Any) -> st.SearchStrategy[Any]:
         return st.integers(value - 3, value + 3) | st.integers(0, max(2 * value + 2, 0))
     if isinstance(value, float):
         scale = min(abs(value), 1e300) if math.isfinite(value) and value else 1.0
-        return (st.floats(-2 * scale, 3 * scale, allow_nan=False)
-                | st.floats(0, 2 * scale, allow_nan=False).map(lambda v: round(v, 1)))
-    if isinstance(value, list) and value and all(isinstance(v, int | float) and not
-                                                 isinstance(v, bool) for v in value):
+        return st.floats(-2 * scale, 3 * scale, allow_nan=False) | st.floats(
+            0, 2 * scale, allow_nan=False
+        ).map(lambda v: round(v, 1))
+    if (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
         return st.tuples(*[near(float(v)) for v in value]).map(list)
     if isinstance(value, str):
         return st.sampled_from(sorted(map(str, LITERALS)) + PLUGIN_NAMES)
@@ -288,40 +344,70 @@ def _delete(data: dict, path: tuple) -> None:
 VEC3 = st.lists(st.floats(-5, 45, allow_nan=False), min_size=3, max_size=3)
 POS = st.floats(0.1, 8, allow_nan=False)
 OBSTACLE_SPECS = st.one_of(
-    st.fixed_dictionaries({"shape": st.just("box"), "center": VEC3,
-                           "size": st.lists(POS, min_size=3, max_size=3)},
-                          optional={"yaw": st.floats(-360, 360)}),
-    st.fixed_dictionaries({"shape": st.just("cylinder"), "base": VEC3, "radius": POS,
-                           "height": POS}),
-    st.fixed_dictionaries({"shape": st.just("capsule"), "start": VEC3, "end": VEC3,
-                           "radius": POS}),
+    st.fixed_dictionaries(
+        {"shape": st.just("box"), "center": VEC3, "size": st.lists(POS, min_size=3, max_size=3)},
+        optional={"yaw": st.floats(-360, 360)},
+    ),
+    st.fixed_dictionaries(
+        {"shape": st.just("cylinder"), "base": VEC3, "radius": POS, "height": POS}
+    ),
+    st.fixed_dictionaries({"shape": st.just("capsule"), "start": VEC3, "end": VEC3, "radius": POS}),
     st.fixed_dictionaries({"shape": st.just("sphere"), "center": VEC3, "radius": POS}),
-    st.fixed_dictionaries({"shape": st.just("mesh"), "file": st.sampled_from(
-        ["no_such.stl", "x.txt", str(DATA / "train_tiny.yaml")])}),
+    st.fixed_dictionaries(
+        {
+            "shape": st.just("mesh"),
+            "file": st.sampled_from(["no_such.stl", "x.txt", str(DATA / "train_tiny.yaml")]),
+        }
+    ),
 )
 PAIR = st.lists(st.floats(0, 30, allow_nan=False), min_size=2, max_size=2)
 GENERATORS = st.fixed_dictionaries(
-    {"kind": st.sampled_from(["buildings", "chimneys", "power_lines"]),
-     "count": st.lists(st.integers(0, 3), min_size=2, max_size=2)},
-    optional={"region": st.fixed_dictionaries({"low": PAIR, "high": PAIR}),
-              "height": PAIR, "footprint": PAIR, "radius": PAIR, "span": PAIR},
+    {
+        "kind": st.sampled_from(["buildings", "chimneys", "power_lines"]),
+        "count": st.lists(st.integers(0, 3), min_size=2, max_size=2),
+    },
+    optional={
+        "region": st.fixed_dictionaries({"low": PAIR, "high": PAIR}),
+        "height": PAIR,
+        "footprint": PAIR,
+        "radius": PAIR,
+        "span": PAIR,
+    },
 )
-STAGES = st.lists(st.fixed_dictionaries(
-    {"name": st.sampled_from(["easy", "mid", "full"])},
-    optional={"promote_at": st.floats(0, 1.5), "overrides": st.one_of(
-        st.dictionaries(st.sampled_from(["wind", "uavs", "episode", "targets", "training",
-                                         "nope"]), GARBAGE, max_size=2),
-        st.fixed_dictionaries({"wind": st.fixed_dictionaries({"speed_kmh": st.floats(0, 600)})}),
-        st.fixed_dictionaries({"uavs": st.fixed_dictionaries({"count": st.integers(1, 3)})}),
-    )}), max_size=2)
+STAGES = st.lists(
+    st.fixed_dictionaries(
+        {"name": st.sampled_from(["easy", "mid", "full"])},
+        optional={
+            "promote_at": st.floats(0, 1.5),
+            "overrides": st.one_of(
+                st.dictionaries(
+                    st.sampled_from(["wind", "uavs", "episode", "targets", "training", "nope"]),
+                    GARBAGE,
+                    max_size=2,
+                ),
+                st.fixed_dictionaries(
+                    {"wind": st.fixed_dictionaries({"speed_kmh": st.floats(0, 600)})}
+                ),
+                st.fixed_dictionaries(
+                    {"uavs": st.fixed_dictionaries({"count": st.integers(1, 3)})}
+                ),
+            ),
+        },
+    ),
+    max_size=2,
+)
 
 
 @st.composite
 def perturbation(draw, data: dict) -> tuple[str, tuple, Any]:
     """One change to ``data``: (op, path, value)."""
     paths = sorted({*map(tuple, SCHEMA_PATHS), *_leaves(data)}, key=repr)
-    op = draw(st.sampled_from(["near"] * 4 + ["garbage", "nasty", "delete", "unknown_key",
-                                              "obstacle", "generator", "stages"]))
+    op = draw(
+        st.sampled_from(
+            ["near"] * 4
+            + ["garbage", "nasty", "delete", "unknown_key", "obstacle", "generator", "stages"]
+        )
+    )
     if op == "obstacle":
         return "append", ("obstacles", "fixed"), draw(OBSTACLE_SPECS)
     if op == "generator":
@@ -356,8 +442,7 @@ def _apply(data: dict, change: tuple[str, tuple, Any]) -> None:
         _set(data, path, value)
 
 
-BASES = {"hand_built": base_dict(), "train_tiny": load_yaml((DATA / "train_tiny.yaml")
-                                                           .read_text())}
+BASES = {"hand_built": base_dict(), "train_tiny": load_yaml((DATA / "train_tiny.yaml").read_text())}
 
 
 @st.composite
@@ -371,8 +456,11 @@ def scenario_dicts(draw) -> dict:
 
 def _small(scn: Scenario) -> bool:
     """Small enough to build an env on in a test: a few thousand cells, a few UAVs."""
-    return (math.prod(math.ceil(b) for b in scn.world.bounds) <= 64_000 and scn.uavs.count <= 8
-            and scn.targets.count <= 8)
+    return (
+        math.prod(math.ceil(b) for b in scn.world.bounds) <= 64_000
+        and scn.uavs.count <= 8
+        and scn.targets.count <= 8
+    )
 
 
 def _outcome(fn, *args) -> tuple[str, Any]:
@@ -452,10 +540,41 @@ def test_drawn_scenario_as_yaml_text_loads_or_fails_with_one_line(tmp_path_facto
 CORPUS = sorted(CASES)
 EDIT_BYTES = st.one_of(
     st.binary(max_size=4),
-    st.sampled_from([b"\n", b": ", b"- ", b"[", b"]", b"{", b"}", b",", b"&a ", b"*a", b"*l9",
-                     b"<<: ", b".inf", b".nan", b"true", b"null", b"~", b"!!python/object ",
-                     b"\t", b"\x00", b"\xff", b"\xe9", b"\xef\xbb\xbf", b"'", b'"', b"#",
-                     b"1e400", b"-1", b"---\n", b"...\n", b"? "]),
+    st.sampled_from(
+        [
+            b"\n",
+            b": ",
+            b"- ",
+            b"[",
+            b"]",
+            b"{",
+            b"}",
+            b",",
+            b"&a ",
+            b"*a",
+            b"*l9",
+            b"<<: ",
+            b".inf",
+            b".nan",
+            b"true",
+            b"null",
+            b"~",
+            b"!!python/object ",
+            b"\t",
+            b"\x00",
+            b"\xff",
+            b"\xe9",
+            b"\xef\xbb\xbf",
+            b"'",
+            b'"',
+            b"#",
+            b"1e400",
+            b"-1",
+            b"---\n",
+            b"...\n",
+            b"? ",
+        ]
+    ),
 )
 
 
@@ -474,7 +593,7 @@ def corpus_files(draw) -> tuple[str, bytes]:
     for _ in range(draw(st.integers(0, 4))):
         at = draw(st.integers(0, len(text)))
         cut = draw(st.integers(0, 8))
-        text = text[:at] + draw(EDIT_BYTES) + text[at + cut:]
+        text = text[:at] + draw(EDIT_BYTES) + text[at + cut :]
     return case, text
 
 
@@ -526,69 +645,135 @@ def small_scenario_dicts(draw, easy: bool = False) -> dict:
     mode = draw(st.sampled_from(["common", "shared"]))
     count = 1 if mode == "common" else draw(st.integers(1, 5))
     mid = {"low": [0.35 * x, 2.0], "high": [0.6 * x, y - 2.0]}
-    fixed = draw(st.lists(st.one_of(
-        st.builds(lambda c, s, yaw: {"shape": "box", "center": c, "size": s, "yaw": yaw},
-                  st.tuples(_f(0.35 * x, 0.6 * x), _f(2, y - 2), _f(0, z)).map(list),
-                  st.tuples(_f(0.5, 4), _f(0.5, 4), _f(0.5, 6)).map(list), _f(0, 90)),
-        st.builds(lambda c, r: {"shape": "sphere", "center": c, "radius": r},
-                  st.tuples(_f(0.35 * x, 0.6 * x), _f(2, y - 2), _f(1, z - 1)).map(list),
-                  _f(0.3, 3)),
-        st.builds(lambda b, r, h: {"shape": "cylinder", "base": b, "radius": r, "height": h},
-                  st.tuples(_f(0.35 * x, 0.6 * x), _f(2, y - 2), st.just(0.0)).map(list),
-                  _f(0.3, 2), _f(1, z)),
-        st.builds(lambda a, b, r: {"shape": "capsule", "start": a, "end": b, "radius": r},
-                  st.tuples(_f(0.4 * x, 0.55 * x), _f(2, y - 2), _f(1, z - 1)).map(list),
-                  st.tuples(_f(0.4 * x, 0.55 * x), _f(2, y - 2), _f(1, z - 1)).map(list),
-                  _f(0.1, 0.8)),
-    ), max_size=2))
-    generators = draw(st.lists(st.sampled_from(["buildings", "chimneys", "power_lines"]).map(
-        lambda kind: {"kind": kind, "count": [0, 2], "region": mid, **{
-            "buildings": {"footprint": [1.0, 4.0], "height": [2.0, z - 2.0]},
-            "chimneys": {"radius": [0.5, 1.5], "height": [2.0, z - 1.0]},
-            "power_lines": {"span": [2.0, 8.0], "line_height": [2.0, z - 3.0]},
-        }[kind]}), max_size=2))
+    fixed = draw(
+        st.lists(
+            st.one_of(
+                st.builds(
+                    lambda c, s, yaw: {"shape": "box", "center": c, "size": s, "yaw": yaw},
+                    st.tuples(_f(0.35 * x, 0.6 * x), _f(2, y - 2), _f(0, z)).map(list),
+                    st.tuples(_f(0.5, 4), _f(0.5, 4), _f(0.5, 6)).map(list),
+                    _f(0, 90),
+                ),
+                st.builds(
+                    lambda c, r: {"shape": "sphere", "center": c, "radius": r},
+                    st.tuples(_f(0.35 * x, 0.6 * x), _f(2, y - 2), _f(1, z - 1)).map(list),
+                    _f(0.3, 3),
+                ),
+                st.builds(
+                    lambda b, r, h: {"shape": "cylinder", "base": b, "radius": r, "height": h},
+                    st.tuples(_f(0.35 * x, 0.6 * x), _f(2, y - 2), st.just(0.0)).map(list),
+                    _f(0.3, 2),
+                    _f(1, z),
+                ),
+                st.builds(
+                    lambda a, b, r: {"shape": "capsule", "start": a, "end": b, "radius": r},
+                    st.tuples(_f(0.4 * x, 0.55 * x), _f(2, y - 2), _f(1, z - 1)).map(list),
+                    st.tuples(_f(0.4 * x, 0.55 * x), _f(2, y - 2), _f(1, z - 1)).map(list),
+                    _f(0.1, 0.8),
+                ),
+            ),
+            max_size=2,
+        )
+    )
+    generators = draw(
+        st.lists(
+            st.sampled_from(["buildings", "chimneys", "power_lines"]).map(
+                lambda kind: {
+                    "kind": kind,
+                    "count": [0, 2],
+                    "region": mid,
+                    **{
+                        "buildings": {"footprint": [1.0, 4.0], "height": [2.0, z - 2.0]},
+                        "chimneys": {"radius": [0.5, 1.5], "height": [2.0, z - 1.0]},
+                        "power_lines": {"span": [2.0, 8.0], "line_height": [2.0, z - 3.0]},
+                    }[kind],
+                }
+            ),
+            max_size=2,
+        )
+    )
     start = {"low": [1.0, 1.0, 1.0], "high": [0.3 * x, y - 1.0, z - 1.0]}
-    region = {"low": [(0.4 if easy else 0.65) * x, 1.0, 1.0],
-              "high": [(0.6 if easy else 1.0) * x - 1.0, y - 1.0, z - 1.0]}
-    uavs = {"count": n, "radius": draw(_f(0.2, 0.6)), "step": step, "start": start,
-            "separation": draw(_f(0.0, 2.0)), "mutual_collisions": draw(st.booleans())}
-    targets = {"mode": mode, "count": count, "region": region,
-               "assignment": draw(st.sampled_from(["matching", "nearest"])),
-               "radius": draw(_f(0.5, 2.5)), "clearance": draw(_f(0.0, 1.5)),
-               "min_start_distance": draw(_f(0.0, 0.1 * x))}
+    region = {
+        "low": [(0.4 if easy else 0.65) * x, 1.0, 1.0],
+        "high": [(0.6 if easy else 1.0) * x - 1.0, y - 1.0, z - 1.0],
+    }
+    uavs = {
+        "count": n,
+        "radius": draw(_f(0.2, 0.6)),
+        "step": step,
+        "start": start,
+        "separation": draw(_f(0.0, 2.0)),
+        "mutual_collisions": draw(st.booleans()),
+    }
+    targets = {
+        "mode": mode,
+        "count": count,
+        "region": region,
+        "assignment": draw(st.sampled_from(["matching", "nearest"])),
+        "radius": draw(_f(0.5, 2.5)),
+        "clearance": draw(_f(0.0, 1.5)),
+        "min_start_distance": draw(_f(0.0, 0.1 * x)),
+    }
     if not fixed and not generators and draw(st.booleans()):  # fixed starts and targets
         uavs["positions"] = [[1.5 + 2 * i, 1.5 + 2 * i, 2.5] for i in range(n)]
         targets["points"] = [[x - 2.5, y - 2.5 - 3 * k, z / 2] for k in range(count)]
     scenario = {
-        "name": "drawn", "world": {"bounds": bounds},
+        "name": "drawn",
+        "world": {"bounds": bounds},
         "obstacles": {"fixed": fixed, "random": generators},
-        "uavs": uavs, "targets": targets,
-        "wind": {"speed_kmh": draw(_f(0, 15 if easy else 60)),
-                 "speed_jitter_kmh": draw(_f(0, 10)),
-                 "direction_deg": draw(st.none() | _f(0, 360)),
-                 "reference_height": draw(_f(1, 20)), "shear_exponent": draw(_f(0, 0.5)),
-                 "vertical_kmh": draw(_f(-5, 5)), "drift_gain": draw(_f(0, 0.05)),
-                 "gusts": {"sigma_kmh": draw(_f(0, 10)), "tau_steps": draw(_f(1, 40))}},
+        "uavs": uavs,
+        "targets": targets,
+        "wind": {
+            "speed_kmh": draw(_f(0, 15 if easy else 60)),
+            "speed_jitter_kmh": draw(_f(0, 10)),
+            "direction_deg": draw(st.none() | _f(0, 360)),
+            "reference_height": draw(_f(1, 20)),
+            "shear_exponent": draw(_f(0, 0.5)),
+            "vertical_kmh": draw(_f(-5, 5)),
+            "drift_gain": draw(_f(0, 0.05)),
+            "gusts": {"sigma_kmh": draw(_f(0, 10)), "tau_steps": draw(_f(1, 40))},
+        },
         "battery": {"capacity": draw(_f(200 if easy else 5, 400)), "hover": draw(_f(0, 1))},
-        "rewards": {"distance": draw(st.sampled_from(["euclidean", "geodesic"])),
-                    "proximity_scaling": draw(st.booleans()), "team": draw(st.booleans()),
-                    "separation": draw(_f(-5, 0)), "separation_radius": draw(_f(0.5, 5)),
-                    "energy": draw(_f(-1, 0)), "step": draw(_f(-1, 0)),
-                    "reach": draw(_f(0, 500)), "crash": draw(_f(-500, 0))},
+        "rewards": {
+            "distance": draw(st.sampled_from(["euclidean", "geodesic"])),
+            "proximity_scaling": draw(st.booleans()),
+            "team": draw(st.booleans()),
+            "separation": draw(_f(-5, 0)),
+            "separation_radius": draw(_f(0.5, 5)),
+            "energy": draw(_f(-1, 0)),
+            "step": draw(_f(-1, 0)),
+            "reach": draw(_f(0, 500)),
+            "crash": draw(_f(-500, 0)),
+        },
         "episode": {"max_steps": draw(st.integers(40 if easy else 1, 60))},
-        "sensing": {"neighbors": draw(st.integers(0, 4)), "ray_range": draw(st.integers(1, 8)),
-                    "clearance_range": draw(_f(1, 10)), "neighbor_range": draw(_f(1, 30)),
-                    "occupancy_margin": draw(_f(0, 1))},
+        "sensing": {
+            "neighbors": draw(st.integers(0, 4)),
+            "ray_range": draw(st.integers(1, 8)),
+            "clearance_range": draw(_f(1, 10)),
+            "neighbor_range": draw(_f(1, 30)),
+            "occupancy_margin": draw(_f(0, 1)),
+        },
     }
-    stages = draw(st.lists(st.sampled_from([
-        {}, {"wind": {"speed_kmh": 0.0}}, {"episode": {"max_steps": 5}},
-        {"obstacles": {"random": []}}, {"targets": {"count": 1, "mode": "common"}},
-    ]), max_size=2))
+    stages = draw(
+        st.lists(
+            st.sampled_from(
+                [
+                    {},
+                    {"wind": {"speed_kmh": 0.0}},
+                    {"episode": {"max_steps": 5}},
+                    {"obstacles": {"random": []}},
+                    {"targets": {"count": 1, "mode": "common"}},
+                ]
+            ),
+            max_size=2,
+        )
+    )
     if stages:
         if "points" in targets:  # fixed points must match the count
             stages = [s for s in stages if "targets" not in s]
-        scenario["curriculum"] = {"stages": [{"name": f"s{i}", "overrides": o}
-                                             for i, o in enumerate(stages)]}
+        scenario["curriculum"] = {
+            "stages": [{"name": f"s{i}", "overrides": o} for i, o in enumerate(stages)]
+        }
     return scenario
 
 
@@ -599,16 +784,22 @@ def envs(draw, easy: bool = False) -> InspectionEnv:
     errors = scenario_errors(data)
     assert not errors, f"the strategy drew an invalid scenario: {errors[0]}"
     scn = scenario_from_dict(data)
-    stage = draw(st.none() | st.integers(0, len(scn.curriculum.stages) - 1)) \
-        if scn.curriculum.stages else None
+    stage = (
+        draw(st.none() | st.integers(0, len(scn.curriculum.stages) - 1))
+        if scn.curriculum.stages
+        else None
+    )
     return InspectionEnv(scn, stage=stage)
 
 
 GREEDY, OMIT = -2, -1
 #: per step, one entry per agent: an action, OMIT (no action: it hovers) or GREEDY (towards its
 #: goal); actions are sent for finished agents too (they are ignored)
-PLANS = st.lists(st.lists(st.one_of(st.integers(0, 26), st.just(OMIT), st.just(GREEDY)),
-                          min_size=4, max_size=4), min_size=0, max_size=60)
+PLANS = st.lists(
+    st.lists(st.one_of(st.integers(0, 26), st.just(OMIT), st.just(GREEDY)), min_size=4, max_size=4),
+    min_size=0,
+    max_size=60,
+)
 
 
 def _greedy(env: InspectionEnv, i: int) -> int:
@@ -645,10 +836,13 @@ def fly(env: InspectionEnv, seed: int, plan: list[list[int]], policy: str, check
     for t in range(max_steps):
         if not env.agents:
             break
-        before = {"agents": list(env.agents), "inspected": env.inspected,
-                  "outcome": {a: env.agent_info(a)["outcome"] for a in env.possible_agents},
-                  "inspected_by": {a: env.agent_info(a)["inspected"]
-                                   for a in env.possible_agents}, "t": t}
+        before = {
+            "agents": list(env.agents),
+            "inspected": env.inspected,
+            "outcome": {a: env.agent_info(a)["outcome"] for a in env.possible_agents},
+            "inspected_by": {a: env.agent_info(a)["inspected"] for a in env.possible_agents},
+            "t": t,
+        }
         actions = _actions(env, plan[t] if t < len(plan) else [13], policy, t)
         result = env.step(actions)
         if check is not None:
@@ -683,8 +877,13 @@ def check_step(env: InspectionEnv, before: dict, result) -> None:
     obs, rewards, terminations, truncations, infos = result
     t, acting, max_steps = before["t"] + 1, before["agents"], env.scenario.episode.max_steps
     where = f"step {t}"
-    for name, d in (("obs", obs), ("rewards", rewards), ("terminations", terminations),
-                    ("truncations", truncations), ("infos", infos)):
+    for name, d in (
+        ("obs", obs),
+        ("rewards", rewards),
+        ("terminations", terminations),
+        ("truncations", truncations),
+        ("infos", infos),
+    ):
         assert list(d) == acting, f"{where}: {name} for {list(d)}, acting {acting}"
     assert_in_spaces(env, obs, where)
     for agent in acting:
@@ -705,8 +904,12 @@ def check_step(env: InspectionEnv, before: dict, result) -> None:
 
 
 @ci(max_examples=200)
-@given(env=envs(), seed=st.integers(0, 2**32 - 1), plan=PLANS,
-       policy=st.sampled_from(["random", "mixed", "greedy"]))
+@given(
+    env=envs(),
+    seed=st.integers(0, 2**32 - 1),
+    plan=PLANS,
+    policy=st.sampled_from(["random", "mixed", "greedy"]),
+)
 def test_random_episodes_stay_in_their_spaces_and_end_within_max_steps(env, seed, plan, policy):
     _reset_or_reject(env, seed)
     trace = fly(env, seed, plan, policy, check=check_step)
@@ -723,8 +926,12 @@ def _strict_json(scene: dict) -> dict:
 
 
 @ci(max_examples=100)
-@given(env=envs(), seed=st.integers(0, 2**32 - 1), plan=PLANS,
-       policy=st.sampled_from(["random", "mixed", "greedy"]))
+@given(
+    env=envs(),
+    seed=st.integers(0, 2**32 - 1),
+    plan=PLANS,
+    policy=st.sampled_from(["random", "mixed", "greedy"]),
+)
 def test_scene_always_serialises(env, seed, plan, policy):
     _reset_or_reject(env, seed)
 
@@ -743,7 +950,7 @@ def check_arrivals(env: InspectionEnv, before: dict, result) -> None:
     within reach of no target left."""
     _, _, _, _, infos = result
     pos, targets = env.positions, env.targets
-    r2 = env.scenario.targets.radius ** 2 * (1 + 1e-9)
+    r2 = env.scenario.targets.radius**2 * (1 + 1e-9)
     d2 = ((pos[:, None, :] - targets[None]) ** 2).sum(axis=2)  # (N, K)
     newly = env.inspected & ~before["inspected"]
     reached = OUTCOME_CODE["reached"]
@@ -753,27 +960,38 @@ def check_arrivals(env: InspectionEnv, before: dict, result) -> None:
         info = infos[agent]
         if env.scenario.targets.mode == "common" and info["outcome"] == reached:
             event("arrival")
-            assert d2[i, 0] <= r2, (f"{agent} reported reached {math.sqrt(d2[i, 0]):.3f} from "
-                                    f"the target (radius {env.scenario.targets.radius})")
+            assert d2[i, 0] <= r2, (
+                f"{agent} reported reached {math.sqrt(d2[i, 0]):.3f} from "
+                f"the target (radius {env.scenario.targets.radius})"
+            )
         gained = info["inspected"] - before["inspected_by"][agent]
         if gained and env.scenario.targets.mode == "shared":
             event("inspection")
             near = np.count_nonzero(newly & (d2[i] <= r2))
-            assert near >= gained, (f"{agent} inspected {gained} targets, {near} newly "
-                                    f"inspected ones within radius")
+            assert near >= gained, (
+                f"{agent} inspected {gained} targets, {near} newly inspected ones within radius"
+            )
         if info["outcome"] == reached and env.scenario.targets.mode == "shared":
             assert env.inspected.all(), f"{agent} reached, targets left {~env.inspected}"
     for agent in env.agents:  # still flying: nothing left within reach
         i = env.possible_agents.index(agent)
-        left = ~env.inspected if env.scenario.targets.mode == "shared" else \
-            np.ones(len(targets), dtype=bool)
-        assert not (d2[i][left] <= env.scenario.targets.radius ** 2 * (1 - 1e-9)).any(), (
-            f"{agent} is within the radius of a target left and still flying")
+        left = (
+            ~env.inspected
+            if env.scenario.targets.mode == "shared"
+            else np.ones(len(targets), dtype=bool)
+        )
+        assert not (d2[i][left] <= env.scenario.targets.radius**2 * (1 - 1e-9)).any(), (
+            f"{agent} is within the radius of a target left and still flying"
+        )
 
 
 @ci(max_examples=200)
-@given(env=st.one_of(envs(easy=True), envs()), seed=st.integers(0, 2**32 - 1), plan=PLANS,
-       policy=st.sampled_from(["greedy", "greedy", "mixed"]))
+@given(
+    env=st.one_of(envs(easy=True), envs()),
+    seed=st.integers(0, 2**32 - 1),
+    plan=PLANS,
+    policy=st.sampled_from(["greedy", "greedy", "mixed"]),
+)
 def test_a_reported_arrival_is_within_the_target_radius(env, seed, plan, policy):
     _reset_or_reject(env, seed)
     fly(env, seed, plan, policy, check=check_arrivals)
@@ -796,8 +1014,12 @@ def _same(a: Any, b: Any, where: str = "") -> None:
 
 
 @ci(max_examples=100)
-@given(env=envs(), seed=st.integers(0, 2**32 - 1), plan=PLANS,
-       policy=st.sampled_from(["random", "mixed", "greedy"]))
+@given(
+    env=envs(),
+    seed=st.integers(0, 2**32 - 1),
+    plan=PLANS,
+    policy=st.sampled_from(["random", "mixed", "greedy"]),
+)
 def test_the_same_seed_gives_the_same_episode(env, seed, plan, policy):
     _reset_or_reject(env, seed)
     first = fly(env, seed, plan, policy)
@@ -816,8 +1038,10 @@ def test_the_bases_are_valid(name):
 # Minimal inputs of the bugs the properties above found (issue 14), fixed since.
 @pytest.mark.parametrize("uavs", [[], 0, None, "x"])
 def test_a_stage_overriding_uavs_with_no_mapping_is_one_line(uavs):
-    data = {**base_dict(), "curriculum": {"stages": [{"name": "easy",
-                                                       "overrides": {"uavs": uavs}}]}}
+    data = {
+        **base_dict(),
+        "curriculum": {"stages": [{"name": "easy", "overrides": {"uavs": uavs}}]},
+    }
     errors = scenario_errors(data)
     assert [e.key for e in errors] == ["curriculum.stages[0].overrides.uavs"], errors
     assert_one_line(errors[0], data, "<dict>")
@@ -852,5 +1076,4 @@ def test_a_subnormal_battery_capacity_is_refused():
     env = InspectionEnv(scn)
     env.reset(seed=0)
     obs, *_ = env.step({"uav_0": 13})
-    assert np.isfinite(obs["uav_0"]).all() and env.observation_space("uav_0").contains(
-        obs["uav_0"])
+    assert np.isfinite(obs["uav_0"]).all() and env.observation_space("uav_0").contains(obs["uav_0"])

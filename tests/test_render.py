@@ -111,6 +111,4 @@ def test_render_not_a_run_folder(tmp_path, capsys):
 
 
 def test_render_episode_and_seed_exclude_each_other(run_dir, capsys):
-    fails_with_one_line(
-        ["render", str(run_dir), "--episode", "1", "--seed", "3"], capsys, "--seed"
-    )
+    fails_with_one_line(["render", str(run_dir), "--episode", "1", "--seed", "3"], capsys, "--seed")

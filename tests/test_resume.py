@@ -36,8 +36,9 @@ TINY = DATA / "train_tiny.yaml"
 TWO_UAVS = DATA / "runs_tiny.yaml"
 #: (scenario, learner) of the kill-and-resume tests: the shared DQN, and QMIX (the mixer reads
 #: the global state: the most state a resume must restore)
-RUNS = pytest.mark.parametrize(("base", "learner"), [(TINY, "shared"), (TWO_UAVS, "qmix")],
-                               ids=["shared", "qmix"])
+RUNS = pytest.mark.parametrize(
+    ("base", "learner"), [(TINY, "shared"), (TWO_UAVS, "qmix")], ids=["shared", "qmix"]
+)
 CURRICULUM = DATA / "train_curriculum.yaml"
 STEPS = 1800
 
@@ -68,23 +69,32 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def _scenario(tmp_path: Path, name: str = "scenario", base: Path = TINY,
-              **training: Any) -> Path:
+def _scenario(tmp_path: Path, name: str = "scenario", base: Path = TINY, **training: Any) -> Path:
     """``base`` (train_tiny) with every piece of training state in use (and ``training``
     merged in)."""
     data = yaml.safe_load(base.read_text())
     train = data["training"]
     train.update(validate_every=700, validate_episodes=3, eval_episodes=3, **training)
-    train["dqn"] = {**train["dqn"], "n_step": 3, "target_update": "hard", "target_every": 7,
-                    "buffer_size": 1500}  # the buffer wraps: its write position matters
+    train["dqn"] = {
+        **train["dqn"],
+        "n_step": 3,
+        "target_update": "hard",
+        "target_every": 7,
+        "buffer_size": 1500,
+    }  # the buffer wraps: its write position matters
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
 
 
 def _env(**extra: str) -> dict[str, str]:
-    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg",
-            **extra}
+    return {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+        "MPLBACKEND": "Agg",
+        **extra,
+    }
 
 
 def _complete_rows(path: Path) -> list[dict]:
@@ -143,13 +153,17 @@ def _assert_same(a: Any, b: Any, where: str = "") -> None:
 
 def _assert_same_run(whole: Path, other: Path) -> None:
     rows_whole, rows_other = _rows(whole), _rows(other)
-    first = next((i for i, (a, b) in enumerate(zip(rows_whole, rows_other, strict=False))
-                  if a != b), None)
+    first = next(
+        (i for i, (a, b) in enumerate(zip(rows_whole, rows_other, strict=False)) if a != b), None
+    )
     assert first is None, f"row {first}: {rows_whole[first]} != {rows_other[first]}"
     assert len(rows_other) == len(rows_whole)
     assert _summary(other) == _summary(whole)
-    _assert_same(torch.load(whole / "model.pt", weights_only=True),
-                 torch.load(other / "model.pt", weights_only=True), "model.pt")
+    _assert_same(
+        torch.load(whole / "model.pt", weights_only=True),
+        torch.load(other / "model.pt", weights_only=True),
+        "model.pt",
+    )
     a, b = _ckpt(whole), _ckpt(other)  # the whole final state: weights, Adam, replay, envs, RNGs
     for key in ("elapsed", "run_id"):
         a.pop(key), b.pop(key)
@@ -164,8 +178,12 @@ class _Child:
     """A real ``fleet train`` process in its own session, SIGKILLed by the test."""
 
     def __init__(self, argv: list[str], **env: str) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-c", DRIVER, *argv], env=_env(**env),
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", DRIVER, *argv],
+            env=_env(**env),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
 
     def wait_for(self, condition, what: str, timeout: float = 180.0) -> None:
         deadline = time.monotonic() + timeout
@@ -206,10 +224,10 @@ def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path, base, learner):
 
     # 1: between two checkpoints, with episodes in metrics.jsonl the checkpoint does not count
     child = _Child(fresh)
-    child.wait_for(lambda: checkpoint.exists() and len(_complete_rows(metrics)) >= 4,
-                   "4 episodes")
-    child.wait_for(lambda: len(_complete_rows(metrics)) > _ckpt(out)["episodes"] > 0,
-                   "rows after a checkpoint")
+    child.wait_for(lambda: checkpoint.exists() and len(_complete_rows(metrics)) >= 4, "4 episodes")
+    child.wait_for(
+        lambda: len(_complete_rows(metrics)) > _ckpt(out)["episodes"] > 0, "rows after a checkpoint"
+    )
     child.kill()
     at_kill = _ckpt_steps(out)
 
@@ -234,8 +252,10 @@ def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path, base, learner):
     # 4: late in the run, at least one checkpoint after the resume
     before, late = _mtime(checkpoint), STEPS - 500
     child = _Child(resume)
-    child.wait_for(lambda: _mtime(checkpoint) != before and _ckpt_steps(out) >= late,
-                   f"a checkpoint at {late} steps")
+    child.wait_for(
+        lambda: _mtime(checkpoint) != before and _ckpt_steps(out) >= late,
+        f"a checkpoint at {late} steps",
+    )
     child.kill()
     assert _ckpt_steps(out) < STEPS
 
@@ -251,11 +271,12 @@ def test_checkpoints_at_every_iteration_change_nothing(tmp_path, base, learner):
     change the run: one per loop iteration gives the run of one at the start and the end."""
     runs = {}
     for name, seconds in (("rare", 1e6), ("every", 1e-9)):
-        scenario = _scenario(tmp_path, name, base=base, learner=learner,
-                             checkpoint_seconds=seconds)
+        scenario = _scenario(tmp_path, name, base=base, learner=learner, checkpoint_seconds=seconds)
         runs[name] = tmp_path / name
-        assert main(["train", str(scenario), "--steps", "300", "--quiet", "--out",
-                     str(runs[name])]) == 0
+        assert (
+            main(["train", str(scenario), "--steps", "300", "--quiet", "--out", str(runs[name])])
+            == 0
+        )
     _assert_same_run(runs["rare"], runs["every"])
 
 
@@ -283,8 +304,7 @@ def test_a_resume_from_any_checkpoint_is_the_same_run(tmp_path, monkeypatch):
         original(self)
         taken.append(self.learner.env_steps)
         if len(taken) in copies_at:
-            shutil.copytree(self.out, tmp_path / f"at{len(taken):03d}",
-                            ignore=lambda *_: ["tb"])
+            shutil.copytree(self.out, tmp_path / f"at{len(taken):03d}", ignore=lambda *_: ["tb"])
 
     monkeypatch.setattr(Trainer, "_checkpoint", copy_aside)
     data["training"]["checkpoint_seconds"] = 1e-9
@@ -304,13 +324,31 @@ def test_a_resume_from_any_checkpoint_is_the_same_run(tmp_path, monkeypatch):
 def test_a_checkpoint_of_another_run_is_refused_in_one_line(tmp_path, capsys):
     mine, other = tmp_path / "mine", tmp_path / "other"
     for out in (mine, other):
-        assert main(["train", str(TINY), "--steps", "100", "--eval-episodes", "0", "--quiet",
-                     "--out", str(out)]) == 0
+        assert (
+            main(
+                [
+                    "train",
+                    str(TINY),
+                    "--steps",
+                    "100",
+                    "--eval-episodes",
+                    "0",
+                    "--quiet",
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
     rows = (mine / "metrics.jsonl").read_text()
     shutil.copy(other / "checkpoint.pt", mine / "checkpoint.pt")
     capsys.readouterr()
-    fails_with_one_line(["train", "--resume", str(mine), "--steps", "200"], capsys,
-                        "checkpoint.pt", "belongs to another run")
+    fails_with_one_line(
+        ["train", "--resume", str(mine), "--steps", "200"],
+        capsys,
+        "checkpoint.pt",
+        "belongs to another run",
+    )
     assert (mine / "metrics.jsonl").read_text() == rows  # nothing of this run was dropped
     ids = {json.loads((p / "config.json").read_text())["run_id"] for p in (mine, other)}
     assert len(ids) == 2
@@ -320,17 +358,46 @@ def test_a_checkpoint_of_older_fleet_still_resumes(tmp_path, capsys):
     """Resume format 1 (no run id, envs saved as RNG states only): the run goes on, its
     episodes in progress restart, and it says so."""
     out = tmp_path / "run"
-    assert main(["train", str(TINY), "--steps", "100", "--eval-episodes", "0", "--quiet",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(TINY),
+                "--steps",
+                "100",
+                "--eval-episodes",
+                "0",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     state = _ckpt(out)
     collector = json.loads(state["collector"])
-    for key in ("resume", "run_id", "accumulator", "collector", "validated_at", "last_update",
-                "cuda_rng", "numpy_rng", "python_rng"):
+    for key in (
+        "resume",
+        "run_id",
+        "accumulator",
+        "collector",
+        "validated_at",
+        "last_update",
+        "cuda_rng",
+        "numpy_rng",
+        "python_rng",
+    ):
         del state[key]
     state["env_rng"] = json.dumps(collector["rng"])
-    state["stats"] = [{"return": r["returns"], "outcome": r["outcomes"], "crash": r["crashes"],
-                       **{k: r[k] for k in ("energy", "inspected", "targets", "steps", "stage")}}
-                      for r in state["stats"]]
+    state["stats"] = [
+        {
+            "return": r["returns"],
+            "outcome": r["outcomes"],
+            "crash": r["crashes"],
+            **{k: r[k] for k in ("energy", "inspected", "targets", "steps", "stage")},
+        }
+        for r in state["stats"]
+    ]
     torch.save(state, out / "checkpoint.pt")
     config = json.loads((out / "config.json").read_text())
     del config["run_id"]
@@ -346,9 +413,13 @@ def test_collector_state_replays_episodes_in_progress_across_a_stage_change():
     """Collector.state() / load_state(): fresh copies continue bitwise, including a copy whose
     episode in progress is on the stage before the one the others play next."""
     data = load_scenario(TINY).model_dump(exclude={"source"})
-    data["curriculum"] = {"window": 4, "stages": [
-        {"name": "calm", "promote_at": 0.5, "overrides": {"wind": {"speed_kmh": 0.0}}},
-        {"name": "plant", "promote_at": 1.0, "overrides": {}}]}
+    data["curriculum"] = {
+        "window": 4,
+        "stages": [
+            {"name": "calm", "promote_at": 0.5, "overrides": {"wind": {"speed_kmh": 0.0}}},
+            {"name": "plant", "promote_at": 1.0, "overrides": {}},
+        ],
+    }
     scn = scenario_from_dict(data, source="<tiny with stages>")
     rng = np.random.default_rng(3)
     a = Collector(scn, [11, 12, 13], stage=0)
@@ -383,14 +454,21 @@ def test_nstep_state_round_trip():
     def step(target, t):
         r = np.random.default_rng(t)
         done = r.random((2, 3)) < 0.2
-        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, N_ACTIONS, (2, 3)),
-                           r.normal(size=(2, 3)), r.normal(size=(2, 3, 4)), done,
-                           np.zeros((2, 3), bool), np.ones((2, 3), bool))
+        return target.step(
+            r.normal(size=(2, 3, 4)),
+            r.integers(0, N_ACTIONS, (2, 3)),
+            r.normal(size=(2, 3)),
+            r.normal(size=(2, 3, 4)),
+            done,
+            np.zeros((2, 3), bool),
+            np.ones((2, 3), bool),
+        )
 
     for t in range(5):
         step(acc, t)
-    copy.load_state_dict({k: v.clone() if isinstance(v, torch.Tensor) else v
-                          for k, v in acc.state_dict().items()})
+    copy.load_state_dict(
+        {k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in acc.state_dict().items()}
+    )
     for t in range(5, 12):
         a, b = step(acc, t), step(copy, t)
         for field in ("obs", "action", "reward", "next_obs", "discount", "steps", "mask"):
@@ -453,10 +531,16 @@ def test_team_nstep_state_round_trip(state_dim):
         r = np.random.default_rng(t)
         done = r.random((2, 3)) < 0.2
         states = (r.normal(size=(2, state_dim)), r.normal(size=(2, state_dim)))
-        return target.step(r.normal(size=(2, 3, 4)), r.integers(0, N_ACTIONS, (2, 3)),
-                           r.normal(size=(2, 3)), r.normal(size=(2, 3, 4)), done,
-                           np.zeros((2, 3), bool), np.ones((2, 3), bool),
-                           *(states if state_dim else ()))
+        return target.step(
+            r.normal(size=(2, 3, 4)),
+            r.integers(0, N_ACTIONS, (2, 3)),
+            r.normal(size=(2, 3)),
+            r.normal(size=(2, 3, 4)),
+            done,
+            np.zeros((2, 3), bool),
+            np.ones((2, 3), bool),
+            *(states if state_dim else ()),
+        )
 
     for t in range(5):
         step(acc, t)

@@ -19,8 +19,16 @@ from fleet.envs.rewards import StepReward
 
 EAST = action_of((1, 0, 0))
 #: every shaping constant a binary fraction, every end bonus distinct
-SETTINGS = {"climb_weight": -0.5, "target_weight": 2.0, "idle": -1.0, "step": -0.25,
-            "reach": 100.0, "crash": -64.0, "battery_empty": -32.0, "timeout": -16.0}
+SETTINGS = {
+    "climb_weight": -0.5,
+    "target_weight": 2.0,
+    "idle": -1.0,
+    "step": -0.25,
+    "reach": 100.0,
+    "crash": -64.0,
+    "battery_empty": -32.0,
+    "timeout": -16.0,
+}
 
 
 def _reward(**settings) -> StepReward:
@@ -30,9 +38,15 @@ def _reward(**settings) -> StepReward:
 
 def _terms(n: int = 2, **over) -> dict:
     """A step of ``n`` acting UAVs: one step closer to the goal, 3 cells below it, east."""
-    terms = {"d_old": np.full(n, 5.0), "d_new": np.full(n, 4.0), "z": np.full(n, 2.0),
-             "z_goal": np.full(n, 5.0), "actions": np.full(n, EAST),
-             "used": np.full(n, 1.0), "acting": np.ones(n, dtype=bool)}
+    terms = {
+        "d_old": np.full(n, 5.0),
+        "d_new": np.full(n, 4.0),
+        "z": np.full(n, 2.0),
+        "z_goal": np.full(n, 5.0),
+        "actions": np.full(n, EAST),
+        "used": np.full(n, 1.0),
+        "acting": np.ones(n, dtype=bool),
+    }
     return {**terms, **over}
 
 
@@ -48,17 +62,29 @@ def _state(n: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------- shaping
 def test_shaping_terms_add_up_exactly():
     reward = _reward(energy=-0.5)
-    r = reward(**_terms(d_old=np.array([5.0, 3.0]), d_new=np.array([4.0, 3.0]),
-                        z=np.array([2.0, 5.0]), actions=np.array([EAST, HOVER]),
-                        used=np.array([1.0, 0.5])))
+    r = reward(
+        **_terms(
+            d_old=np.array([5.0, 3.0]),
+            d_new=np.array([4.0, 3.0]),
+            z=np.array([2.0, 5.0]),
+            actions=np.array([EAST, HOVER]),
+            used=np.array([1.0, 0.5]),
+        )
+    )
     # climb + progress + step + idle + energy
     assert r.tolist() == [-1.5 + 2.0 - 0.25 + 0.0 - 0.5, 0.0 + 0.0 - 0.25 - 1.0 - 0.25]
 
 
 def test_proximity_scaling_multiplies_progress_by_d0_over_d_capped():
     reward = _reward(proximity_scaling=True, proximity_cap=4.0, climb_weight=0.0, step=0.0)
-    r = reward(**_terms(3, d_start=np.array([8.0, 64.0, 8.0]),
-                        d_new=np.array([4.0, 4.0, 1.0]), d_old=np.array([5.0, 5.0, 2.0])))
+    r = reward(
+        **_terms(
+            3,
+            d_start=np.array([8.0, 64.0, 8.0]),
+            d_new=np.array([4.0, 4.0, 1.0]),
+            d_old=np.array([5.0, 5.0, 2.0]),
+        )
+    )
     # d0 / d = 2; 16, capped at 4; d below the target radius counts as 1.5: 8 / 1.5, capped
     assert r.tolist() == [2.0 * 2.0, 2.0 * 4.0, 2.0 * 4.0]
 
@@ -82,8 +108,11 @@ def test_crowding_is_off_without_separation_or_teammates():
 def test_finished_uavs_get_nothing_not_even_the_team_mean():
     reward = _reward(team=True)
     acting = np.array([True, False, True])
-    r = reward(**_terms(3, acting=acting, live_factor=acting.astype(float),
-                        d_new=np.array([4.0, 4.0, 5.0])))
+    r = reward(
+        **_terms(
+            3, acting=acting, live_factor=acting.astype(float), d_new=np.array([4.0, 4.0, 5.0])
+        )
+    )
     mean = (SHAPED + (SHAPED - 2.0)) / 2  # uav_2 made no progress
     assert r.tolist() == [mean, 0.0, mean]
 
@@ -114,8 +143,9 @@ def test_shared_target_is_paid_once_to_the_nearest_uav():
 def test_one_uav_reaching_two_shared_targets_is_paid_twice():
     inspected, by, outcome = _state(1, 2)
     dist2 = np.array([[1.0, 2.0]])
-    paid = outcomes.arrivals(dist2, np.array(2.25), np.ones(1, bool), True, False, inspected,
-                             by, outcome)
+    paid = outcomes.arrivals(
+        dist2, np.array(2.25), np.ones(1, bool), True, False, inspected, by, outcome
+    )
     assert paid == [0, 0] and by.tolist() == [2]
     assert _reward()(**_terms(1, paid=paid)).tolist() == [SHAPED + 200.0]
 
@@ -132,17 +162,28 @@ def test_common_target_every_uav_within_reach_reaches_it():
 def test_no_uav_within_reach_is_none():
     inspected, by, outcome = _state(2, 1)
     dist2 = np.array([[9.0], [16.0]])
-    assert outcomes.arrivals(dist2, np.array(2.25), np.ones(2, bool), True, True, inspected, by,
-                             outcome) is None
+    assert (
+        outcomes.arrivals(
+            dist2, np.array(2.25), np.ones(2, bool), True, True, inspected, by, outcome
+        )
+        is None
+    )
     assert not inspected.any()
 
 
 # ---------------------------------------------------------------- flights end
-def _end(crash_now=(0, 0), empty=(False, False), acting=(True, True), outcome=(0, 0),
-         all_inspected=False, timed_out=False):
+def _end(
+    crash_now=(0, 0),
+    empty=(False, False),
+    acting=(True, True),
+    outcome=(0, 0),
+    all_inspected=False,
+    timed_out=False,
+):
     out, crash = np.array(outcome, dtype=np.int64), np.zeros(len(acting), dtype=np.int64)
-    ended = outcomes.flights_end(out, crash, np.array(acting), np.array(crash_now),
-                                 np.array(empty), all_inspected, timed_out)
+    ended = outcomes.flights_end(
+        out, crash, np.array(acting), np.array(crash_now), np.array(empty), all_inspected, timed_out
+    )
     return out, crash, ended
 
 
@@ -177,18 +218,27 @@ def test_first_rule_wins_crash_then_reached_then_battery_then_timeout():
     out, _, _ = _end(crash_now=(CRASH_CODE["ground"], 0), empty=(True, True), timed_out=True)
     assert out.tolist() == [CRASHED, EMPTY]
     # the fleet inspected the last point: the flights still going reach, even on empty
-    out, _, _ = _end(crash_now=(CRASH_CODE["obstacle"], 0), empty=(True, True),
-                     all_inspected=True, timed_out=True)
+    out, _, _ = _end(
+        crash_now=(CRASH_CODE["obstacle"], 0),
+        empty=(True, True),
+        all_inspected=True,
+        timed_out=True,
+    )
     assert out.tolist() == [CRASHED, REACHED]
     # common mode's reached (set by the arrival this step) stands
-    out, crash, _ = _end(outcome=(REACHED, 0), crash_now=(CRASH_CODE["uav"], 0),
-                         empty=(True, False))
+    out, crash, _ = _end(
+        outcome=(REACHED, 0), crash_now=(CRASH_CODE["uav"], 0), empty=(True, False)
+    )
     assert out.tolist() == [REACHED, FLYING] and crash.tolist() == [0, 0]
 
 
 def test_flights_that_had_ended_stay_as_they_were():
-    out, crash, ended = _end(acting=(False, True), outcome=(EMPTY, 0),
-                             crash_now=(CRASH_CODE["ground"], 0), timed_out=True)
+    out, crash, ended = _end(
+        acting=(False, True),
+        outcome=(EMPTY, 0),
+        crash_now=(CRASH_CODE["ground"], 0),
+        timed_out=True,
+    )
     assert out.tolist() == [EMPTY, TIMEOUT] and ended.tolist() == [False, True]
     assert crash.tolist() == [0, 0]  # a finished UAV's crash code is not touched
 
@@ -238,11 +288,26 @@ def test_crash_kinds_uav_before_obstacle(mutual: bool):
 
 # ---------------------------------------------------------------- vocabulary
 def test_the_vocabulary_is_one_set_of_objects():
-    for name in ("OUTCOMES", "OUTCOME_CODE", "CRASH_KINDS", "CRASH_CODE", "outcome_name",
-                 "crash_name"):
+    for name in (
+        "OUTCOMES",
+        "OUTCOME_CODE",
+        "CRASH_KINDS",
+        "CRASH_CODE",
+        "outcome_name",
+        "crash_name",
+    ):
         assert getattr(fleet.envs, name) is getattr(outcomes, name)
     assert [outcomes.outcome_name(c) for c in range(5)] == [None, *outcomes.OUTCOMES]
-    assert [outcomes.crash_name(c) for c in range(5)] == [None, "obstacle", "uav", "ground",
-                                                         "out_of_bounds"]
-    assert outcomes.OUTCOME_CODE == {"reached": REACHED, "crashed": CRASHED, "battery": EMPTY,
-                                     "timeout": TIMEOUT}
+    assert [outcomes.crash_name(c) for c in range(5)] == [
+        None,
+        "obstacle",
+        "uav",
+        "ground",
+        "out_of_bounds",
+    ]
+    assert outcomes.OUTCOME_CODE == {
+        "reached": REACHED,
+        "crashed": CRASHED,
+        "battery": EMPTY,
+        "timeout": TIMEOUT,
+    }

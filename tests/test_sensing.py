@@ -46,10 +46,16 @@ def _reference(grid_dist, radius: float, step: float, ray_range: int, p, margin:
     return np.array(rays), np.array(occupancy)
 
 
-@pytest.mark.parametrize(("name", "step", "ray_range", "margin"),
-                         [("fleet_inspection", 1.0, 8, 0.0), ("fleet_inspection", 1.0, 8, 0.5),
-                          ("substation", 1.0, 5, 0.0), ("single_uav", 2.0, 8, 0.0),
-                          ("single_uav", 1.0, 6, 1.25)])
+@pytest.mark.parametrize(
+    ("name", "step", "ray_range", "margin"),
+    [
+        ("fleet_inspection", 1.0, 8, 0.0),
+        ("fleet_inspection", 1.0, 8, 0.5),
+        ("substation", 1.0, 5, 0.0),
+        ("single_uav", 2.0, 8, 0.0),
+        ("single_uav", 1.0, 6, 1.25),
+    ],
+)
 def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_range, margin):
     raw = yaml.safe_load((SCENARIO_DIR / f"{name}.yaml").read_text())
     env = InspectionEnv(scenario_from_dict(merged(raw, {"sensing": {"occupancy_margin": margin}})))
@@ -83,8 +89,9 @@ def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_r
         np.testing.assert_array_equal(a, b)
 
 
-def _neighbors_reference(positions, alive, k: int, scale: float, row: int, moves,
-                         goals) -> np.ndarray:
+def _neighbors_reference(
+    positions, alive, k: int, scale: float, row: int, moves, goals
+) -> np.ndarray:
     """The k nearest other alive UAVs of ``row``, nearest first, ties to the lower index:
     offset, last move, same target, present."""
     others = [j for j in range(len(positions)) if alive[j] and j != row]
@@ -113,7 +120,8 @@ def test_neighbor_features_equal_the_definition(k: int):
         assert got.shape == (len(rows), 8 * k)
         for out, row in zip(got, rows, strict=True):
             np.testing.assert_array_equal(
-                out, _neighbors_reference(positions, alive, k, 20.0, row, moves, goals))
+                out, _neighbors_reference(positions, alive, k, 20.0, row, moves, goals)
+            )
 
 
 def test_a_uav_that_left_the_world_does_not_disturb_the_others_sensing():
@@ -128,11 +136,13 @@ def test_a_uav_that_left_the_world_does_not_disturb_the_others_sensing():
     obs, _, term, _, info = env.step({"uav_0": WEST, "uav_1": EAST})
     assert info["uav_0"]["crashed"] and term["uav_0"]
     # its last observation, taken out of the world, reads as the definition does there
-    want_r, want_o = _reference(grid, radius, scn.uavs.step, scn.sensing.ray_range,
-                                env.positions[0])
+    want_r, want_o = _reference(
+        grid, radius, scn.uavs.step, scn.sensing.ray_range, env.positions[0]
+    )
     last = obs["uav_0"]
     np.testing.assert_array_equal(
-        np.rint(last[env.obs_layout.slices["rays"]] * scn.sensing.ray_range), want_r)
+        np.rint(last[env.obs_layout.slices["rays"]] * scn.sensing.ray_range), want_r
+    )
     np.testing.assert_array_equal(last[env.obs_layout.slices["occupancy"]], want_o)
     for _ in range(4):
         obs, _, _, _, _ = env.step({"uav_1": EAST})

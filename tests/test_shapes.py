@@ -79,8 +79,11 @@ class Octahedron(Obstacle):
         from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
         v = _VERTS * self.sizes[0] + np.asarray(self.center)
-        ax.add_collection3d(Poly3DCollection([v[list(f)] for f in _faces()], facecolor=color,
-                                             edgecolor="#444444", linewidths=0.3))
+        ax.add_collection3d(
+            Poly3DCollection(
+                [v[list(f)] for f in _faces()], facecolor=color, edgecolor="#444444", linewidths=0.3
+            )
+        )
 
 
 @pytest.fixture
@@ -118,10 +121,16 @@ def plugin_module(tmp_path_factory):
 
 def _env(start, center=(12.5, 10.5, 5.5), radius=3.0, **over):
     """A hand-built plant holding one octahedron, one UAV at ``start``."""
-    layout = {"plugin": f"{PLUGIN_MODULE}:octahedra",
-              "params": {"centers": [list(center)], "radius": radius}}
-    return make_env(layout=layout, uavs={"positions": [list(start)]},
-                    targets={"points": [[5.5, 30.5, 5.5]]}, **over)
+    layout = {
+        "plugin": f"{PLUGIN_MODULE}:octahedra",
+        "params": {"centers": [list(center)], "radius": radius},
+    }
+    return make_env(
+        layout=layout,
+        uavs={"positions": [list(start)]},
+        targets={"points": [[5.5, 30.5, 5.5]]},
+        **over,
+    )
 
 
 def _points_near(ob: Obstacle, n: int, seed: int) -> np.ndarray:
@@ -143,10 +152,13 @@ def test_octahedron_signed_distance_is_fcl_distance_and_contact(octahedron):
             got = fcl.distance(probe, obj, req, fcl.DistanceResult()) + 1e-3
             assert got == pytest.approx(d, abs=2e-3), (p, d, got)
         if abs(d) > 0.02:
-            assert (fcl.collide(probe, obj, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
-                    ) == (d < 0)
-    np.testing.assert_allclose(geo.signed_distance(ob, np.array([[0.0, 0.0, 0.0], [5.0, 0, 0]])),
-                               [-2.0 / np.sqrt(3.0), 3.0])
+            assert (fcl.collide(probe, obj, fcl.CollisionRequest(), fcl.CollisionResult()) > 0) == (
+                d < 0
+            )
+    np.testing.assert_allclose(
+        geo.signed_distance(ob, np.array([[0.0, 0.0, 0.0], [5.0, 0, 0]])),
+        [-2.0 / np.sqrt(3.0), 3.0],
+    )
 
 
 def test_octahedron_collides_in_the_collision_world(octahedron):
@@ -208,8 +220,13 @@ def test_env__the_octahedron_is_exported_and_read_back(octahedron, plugin_module
     env, _, _ = _env((5.5, 10.5, 5.5))
     scene = json.loads(json.dumps(env.scene()))
     (d,) = scene["obstacles"]
-    assert d == {"shape": "octahedron", "center": [12.5, 10.5, 5.5], "sizes": [3.0],
-                 "yaw": 0.0, "kind": "tower"}
+    assert d == {
+        "shape": "octahedron",
+        "center": [12.5, 10.5, 5.5],
+        "sizes": [3.0],
+        "yaw": 0.0,
+        "kind": "tower",
+    }
     assert obstacle_from_dict(d) == env.layout.obstacles[0]
     flight = Oracle.from_scene(scene, step=1.0).flight(np.array([5.5, 10.5, 5.5]))
     assert flight is not None and flight.length > 0
@@ -276,8 +293,9 @@ def test_shipped_scene_dicts_round_trip(path):
     env.reset(seed=1)
     common = ["shape", "center", "sizes", "yaw", "kind"]
     extra = {"capsule": ["axis"], "mesh": ["file", "scale", "position"]}
-    for ob, d in zip(env.layout.obstacles, json.loads(json.dumps(env.scene()))["obstacles"],
-                     strict=True):
+    for ob, d in zip(
+        env.layout.obstacles, json.loads(json.dumps(env.scene()))["obstacles"], strict=True
+    ):
         assert list(d) == common + extra.get(d["shape"], [])
         back = obstacle_from_dict(d)
         assert back == ob and type(back) is SHAPES[d["shape"]] is type(ob)

@@ -295,9 +295,11 @@ def test_no_curriculum_plays_the_scenario_as_written(tmp_path, capsys):
 
 # ---------------------------------------------------------------------- devices
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-@pytest.mark.parametrize(("scenario", "learner"),
-                         [(TINY, "shared"), (DATA / "train_fleet.yaml", "qmix")],
-                         ids=["shared", "qmix"])
+@pytest.mark.parametrize(
+    ("scenario", "learner"),
+    [(TINY, "shared"), (DATA / "train_fleet.yaml", "qmix")],
+    ids=["shared", "qmix"],
+)
 def test_train_on_cuda(tmp_path, scenario, learner):
     out = tmp_path / "run"
     _train(scenario, f"--learner {learner} --steps 300 --device cuda --eval-episodes 2", out)
