@@ -43,7 +43,7 @@ _MOVES = np.delete(np.arange(len(ACTION_OFFSETS)), HOVER)  # the 26 moves, in oc
 def _actions(env: InspectionEnv, obs: dict[str, np.ndarray], keep: float) -> dict[str, int]:
     pos, goals, targets = env.positions, env.assignment, env.targets
     step = env.scenario.uavs.step
-    occ = env.obs_layout.slices["occupancy"]
+    occ = env.obs_slices.slices["occupancy"]
     out: dict[str, int] = {}
     flying = [env.possible_agents.index(a) for a in env.agents]
     for a in env.agents:

@@ -11,7 +11,7 @@ from .inspection_env import InspectionEnv
 from .kinematics import ACTION_OFFSETS, HOVER, N_ACTIONS, action_of
 from .outcomes import CRASH_CODE, CRASH_KINDS, OUTCOME_CODE, OUTCOMES, crash_name, outcome_name
 from .registry import make, register_gym_envs
-from .sensing import ObsLayout
+from .sensing import ObsSlices
 
 __all__ = [
     "ACTION_OFFSETS",
@@ -23,7 +23,7 @@ __all__ = [
     "OUTCOME_CODE",
     "InspectionEnv",
     "InspectionGymEnv",
-    "ObsLayout",
+    "ObsSlices",
     "action_of",
     "crash_name",
     "make",

@@ -22,7 +22,7 @@ from .outcomes import CRASHED, EMPTY, NO_CRASH, REACHED, TIMEOUT
 from .plugins import resolve_plant
 from .rewards import StepReward
 from .scenario import Scenario, as_scenario
-from .sensing import WIND_SCALE_KMH, ObsLayout, OccupancySensor, Sensed, head_affine, observe
+from .sensing import WIND_SCALE_KMH, ObsSlices, OccupancySensor, Sensed, head_affine, observe
 
 if TYPE_CHECKING:
     from .render import Canvas
@@ -94,7 +94,7 @@ class InspectionEnv(ParallelEnv):
     ``reset`` or after the episode's end.
 
     **Observation space** ``Box(-1, 1, (D,), float32)`` with named slices, see
-    :mod:`fleet.envs.sensing` (``env.obs_layout.slices``). D = 75 + 8k, where k =
+    :mod:`fleet.envs.sensing` (``env.obs_slices.slices``). D = 75 + 8k, where k =
     min(sensing.neighbors, N - 1).
 
     **Target allocation** (``shared`` mode) by ``targets.assignment``, see
@@ -156,8 +156,8 @@ class InspectionEnv(ParallelEnv):
         self.possible_agents = [f"uav_{i}" for i in range(n)]
         self._names = frozenset(self.possible_agents)
         self.agents: list[str] = []
-        self.obs_layout = ObsLayout(min(self.scenario.sensing.neighbors, n - 1))
-        self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_layout.dim,), dtype=np.float32)
+        self.obs_slices = ObsSlices(min(self.scenario.sensing.neighbors, n - 1))
+        self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_slices.dim,), dtype=np.float32)
         self._act_space = spaces.Discrete(kin.N_ACTIONS)
         self._all_rows = np.arange(n)
         stages = range(len(self.base_scenario.curriculum.stages))
@@ -540,7 +540,7 @@ class InspectionEnv(ParallelEnv):
             rows=at,
         )
         return observe(
-            sensed, self.obs_layout, st.occupancy, self._head_affine, scn.sensing.neighbor_range
+            sensed, self.obs_slices, st.occupancy, self._head_affine, scn.sensing.neighbor_range
         )
 
     def _infos(self, which: list[int]) -> dict[str, dict[str, Any]]:

@@ -1,6 +1,6 @@
 """Observations: a fixed-size, normalised vector per UAV with named slices.
 
-Every entry lies in [-1, 1]. The layout (in order, see :class:`ObsLayout`):
+Every entry lies in [-1, 1]. The layout (in order, see :class:`ObsSlices`):
 
 ===================  ====  ==========================================================
 slice                size  meaning
@@ -51,7 +51,7 @@ NEIGHBOR_SIZE = 8
 
 
 @dataclass(frozen=True)
-class ObsLayout:
+class ObsSlices:
     """Names and sizes of the observation's slices for a fleet that lists ``k`` neighbours."""
 
     k: int
@@ -244,7 +244,7 @@ def head_affine(
 
 def observe(
     s: Sensed,
-    layout: ObsLayout,
+    layout: ObsSlices,
     occupancy: OccupancySensor,
     affine: tuple[np.ndarray, np.ndarray],
     neighbor_range: float,

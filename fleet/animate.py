@@ -97,7 +97,7 @@ class _Frames:
             np.array([infos[a]["battery"] if a in infos else last[i] for i, a in enumerate(agents)])
         )
         who = int(np.argmax(alive)) if alive.any() else 0
-        flight.wind.append(obs[who, env.obs_layout.slices["wind"]] * WIND_SCALE_KMH)
+        flight.wind.append(obs[who, env.obs_slices.slices["wind"]] * WIND_SCALE_KMH)
         flight.inspected.append(env.inspected)
         flight.assigned.append(env.assignment)
 

@@ -32,7 +32,7 @@ from fleet.envs import (
     N_ACTIONS,
     OUTCOMES,
     InspectionEnv,
-    ObsLayout,
+    ObsSlices,
     crash_name,
     outcome_name,
 )
@@ -42,7 +42,7 @@ from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
 Policy = Callable[[np.ndarray], np.ndarray]  # (E, N, D) observations -> (E, N) actions
 
 
-def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:
+def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
     """What a UAV's observation can rule out, as an action mask (a learner keeps the parts its
     ``mask_blocked`` / ``mask_teammates`` ask for):
 
@@ -50,14 +50,14 @@ def action_mask(scenario: Scenario, layout: ObsLayout) -> ActionMask:
       action order, hover left out), see :mod:`fleet.envs.sensing`;
     - the ``neighbors`` slice (when it lists any): the k teammates' offsets and last moves.
     """
-    occupancy = layout.slices["occupancy"]
+    occupancy = slices.slices["occupancy"]
     moves = tuple(a for a in range(N_ACTIONS) if a != HOVER)
     teammates = None
-    if layout.k:
+    if slices.k:
         ends = ACTION_OFFSETS[list(moves)] * scenario.uavs.step
         teammates = TeammateMask(
-            start=layout.slices["neighbors"].start,
-            k=layout.k,
+            start=slices.slices["neighbors"].start,
+            k=slices.k,
             size=NEIGHBOR_SIZE,
             offset=NEIGHBOR_FIELDS["offset"].start,
             move=NEIGHBOR_FIELDS["move"].start,
@@ -283,7 +283,7 @@ class Collector:
         self.agents = env.possible_agents
         self._row = {a: i for i, a in enumerate(self.agents)}  # agent name -> row of the arrays
         self.n_envs, self.n_agents = len(self.envs), len(self.agents)
-        self.obs_dim = env.obs_layout.dim
+        self.obs_dim = env.obs_slices.dim
         self.obs = np.zeros((self.n_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         self.mask = np.zeros((self.n_envs, self.n_agents), dtype=bool)
         self.state_dim = int(env.state_space.shape[0])

@@ -58,7 +58,7 @@ class LoadedRun:
                 f"{name}: {n} UAV{'s' if n != 1 else ''}, but the policy in {self.run_dir} was "
                 f"trained for {want_n}"
             )
-        dim = InspectionEnv(scenario).obs_layout.dim
+        dim = InspectionEnv(scenario).obs_slices.dim
         if dim != self.dims["obs_dim"]:
             raise RunError(
                 f"{name}: observations of {dim} values, but the policy in {self.run_dir} "
@@ -84,7 +84,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
         dims = {k: int(v) for k, v in state["dims"].items()}
         cfg = DQNConfig(**state["dqn"])
         with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
-            mask = action_mask(scenario, InspectionEnv(scenario).obs_layout)
+            mask = action_mask(scenario, InspectionEnv(scenario).obs_slices)
             qnet = make_qnet(
                 dims["obs_dim"], dims["n_actions"], dims["n_agents"], cfg, action_mask=mask
             )

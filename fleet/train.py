@@ -334,7 +334,7 @@ class Trainer:
 
     def _make_learner(self) -> None:
         c, cfg = self.collector, self.settings.dqn_config()
-        mask = action_mask(self.scenario, c.envs[0].obs_layout)
+        mask = action_mask(self.scenario, c.envs[0].obs_slices)
         common = {"device": self.settings.device, "seed": self.settings.seed, "action_mask": mask}
         if cfg.learner in MIXER_LEARNERS:
             self.learner = MixerLearner(

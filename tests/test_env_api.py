@@ -86,7 +86,7 @@ def test_spaces_are_cached_objects(scenario_path: Path):
     for a in env.possible_agents:
         assert env.observation_space(a) is env.observation_space(a)
         assert env.action_space(a) is env.action_space(a)
-        assert env.observation_space(a).shape == (env.obs_layout.dim,)
+        assert env.observation_space(a).shape == (env.obs_slices.dim,)
         assert env.observation_space(a).dtype == np.float32
         assert env.action_space(a).n == 27
 
@@ -273,7 +273,7 @@ def test_set_stage_refuses_another_fleet_size_and_changes_nothing():
     assert env.stage is None and env.scenario == env.base_scenario
     # none of the refused stage's constants may leak into the next episode
     obs, _ = env.reset(seed=0)
-    position = obs["uav_0"][env.obs_layout.slices["position"]]
+    position = obs["uav_0"][env.obs_slices.slices["position"]]
     np.testing.assert_allclose((position + 1) / 2 * [40.0, 40.0, 20.0], LOW_START[0], atol=1e-5)
     down = {a: action_of((0, 0, -1)) for a in env.possible_agents}
     env.step(down)

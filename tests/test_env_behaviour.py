@@ -26,7 +26,7 @@ UP, DOWN = action_of((0, 0, 1)), action_of((0, 0, -1))
 
 
 def _slice(env: InspectionEnv, obs: np.ndarray, name: str) -> np.ndarray:
-    return obs[env.obs_layout.slices[name]]
+    return obs[env.obs_slices.slices[name]]
 
 
 # ---------------------------------------------------------------- crashes
@@ -450,18 +450,18 @@ def test_env__observation_slices_are_named():
         uavs={"count": 3, "positions": [[5.5, 5.5, 5.5], [5.5, 15.5, 5.5], [5.5, 25.5, 5.5]]},
         sensing={"neighbors": 3},
     )
-    slices = env.obs_layout.slices
+    slices = env.obs_slices.slices
     assert list(slices) == [
         "position", "last_move", "target_vector", "target_local", "target_distance",
         "battery", "wind", "clearance", "clearance_direction", "rays", "occupancy", "neighbors",
         "targets_left", "time",
     ]  # fmt: skip
-    assert env.obs_layout.k == 2  # min(neighbors, N - 1)
+    assert env.obs_slices.k == 2  # min(neighbors, N - 1)
     ends = 0
     for s in slices.values():
         assert s.start == ends
         ends = s.stop
-    assert ends == env.obs_layout.dim == env.observation_space("uav_0").shape[0]
+    assert ends == env.obs_slices.dim == env.observation_space("uav_0").shape[0]
     bounds = np.array(env.scenario.world.bounds)
     o = obs["uav_1"]
     np.testing.assert_allclose(

@@ -152,7 +152,7 @@ def test_greedy_policy_is_the_learners_greedy_action():
         col.n_agents,
         dqn,
         seed=4,
-        action_mask=action_mask(scn, col.envs[0].obs_layout),
+        action_mask=action_mask(scn, col.envs[0].obs_slices),
     )
     policy = greedy_policy(learner.qnet, learner.device)
     for _ in range(40):

@@ -130,9 +130,9 @@ def test_spares_hold_their_position_and_take_over_a_crashed_uavs_point():
         targets={"mode": "shared", "count": 2, "points": points},
     )
     np.testing.assert_array_equal(env.assignment, [0, 1, SPARE])
-    vec = env.obs_layout.slices["target_vector"]
+    vec = env.obs_slices.slices["target_vector"]
     np.testing.assert_array_equal(obs["uav_2"][vec], 0.0)  # it holds where it is
-    nb = obs["uav_2"][env.obs_layout.slices["neighbors"]].reshape(-1, NEIGHBOR_SIZE)
+    nb = obs["uav_2"][env.obs_slices.slices["neighbors"]].reshape(-1, NEIGHBOR_SIZE)
     np.testing.assert_array_equal(nb[:, NEIGHBOR_FIELDS["same_target"]], 0.0)
     # uav_2 drifts one cell east: its hold point stays, so it sees the way back
     obs, *_ = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": EAST})
@@ -153,8 +153,8 @@ def test_common_mode_assignment_is_the_one_target():
 
 # ---------------------------------------------------------------- neighbours
 def _neighbour(env: InspectionEnv, obs: dict, agent: str, slot: int = 0) -> np.ndarray:
-    nb = obs[agent][env.obs_layout.slices["neighbors"]]
-    return nb.reshape(env.obs_layout.k, NEIGHBOR_SIZE)[slot]
+    nb = obs[agent][env.obs_slices.slices["neighbors"]]
+    return nb.reshape(env.obs_slices.k, NEIGHBOR_SIZE)[slot]
 
 
 def test_a_head_on_approach_shows_in_both_neighbour_features():
@@ -185,11 +185,11 @@ def test_a_head_on_approach_shows_in_both_neighbour_features():
 def test_same_target_flag_follows_the_assignment():
     env, obs, _ = _bunched("nearest")  # all fly to point 0
     for agent in env.agents:
-        nb = obs[agent][env.obs_layout.slices["neighbors"]].reshape(3, NEIGHBOR_SIZE)
+        nb = obs[agent][env.obs_slices.slices["neighbors"]].reshape(3, NEIGHBOR_SIZE)
         np.testing.assert_array_equal(nb[:, NEIGHBOR_FIELDS["same_target"]], 1.0)
     env, obs, _ = _bunched("matching")  # each to its own
     for agent in env.agents:
-        nb = obs[agent][env.obs_layout.slices["neighbors"]].reshape(3, NEIGHBOR_SIZE)
+        nb = obs[agent][env.obs_slices.slices["neighbors"]].reshape(3, NEIGHBOR_SIZE)
         np.testing.assert_array_equal(nb[:, NEIGHBOR_FIELDS["same_target"]], 0.0)
         np.testing.assert_array_equal(nb[:, NEIGHBOR_FIELDS["present"]], 1.0)
 
@@ -284,7 +284,7 @@ def test_geodesic_progress_of_a_spare_is_measured_to_its_hold_point():
 
 # ---------------------------------------------------------------- the teammate mask
 def _teammate_mask(env: InspectionEnv, radius: float):
-    mask = action_mask(env.scenario, env.obs_layout).configured(False, radius)
+    mask = action_mask(env.scenario, env.obs_slices).configured(False, radius)
     assert mask is not None and mask.teammates is not None
     return mask
 
@@ -317,7 +317,7 @@ def test_teammate_mask_equals_its_definition():
                         np.linalg.norm(end - (pos[j] - pos[i] + env._st.last_offsets[j])),
                     )
                     < radius
-                    for j in others[: env.obs_layout.k]
+                    for j in others[: env.obs_slices.k]
                 )
                 assert got[row, a] == want, (trial, agent, a)
 
@@ -356,7 +356,7 @@ def test_teammate_mask_needs_listed_teammates():
         sensing={"neighbors": 0},
     )
     with pytest.raises(ValueError, match="lists no teammates"):
-        action_mask(env.scenario, env.obs_layout).configured(False, 1.5)
+        action_mask(env.scenario, env.obs_slices).configured(False, 1.5)
 
 
 def test_a_teammate_mask_without_teammates_is_one_line_in_validate_and_train(tmp_path, capsys):

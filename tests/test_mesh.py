@@ -234,7 +234,7 @@ def test_env__clearance_sensor_sees_a_mesh(cube: Path, position, gap, direction)
     )
     r = env.scenario.uavs.radius
     assert info["uav_0"]["clearance"] == pytest.approx(gap - r, abs=1e-3)
-    got = obs["uav_0"][env.obs_layout.slices["clearance_direction"]]
+    got = obs["uav_0"][env.obs_slices.slices["clearance_direction"]]
     np.testing.assert_allclose(got, direction, atol=1e-3)
 
 

@@ -65,7 +65,7 @@ def test_occupancy_sensor_equals_the_point_by_point_definition(name, step, ray_r
     # the env's own observation uses the margin (at each UAV's start, with its own step)
     for a, p in zip(env.possible_agents, env.positions, strict=True):
         want = _reference(grid.dist, radius, env.scenario.uavs.step, 1, p, margin)[1]
-        np.testing.assert_array_equal(obs[a][env.obs_layout.slices["occupancy"]], want)
+        np.testing.assert_array_equal(obs[a][env.obs_slices.slices["occupancy"]], want)
     assert grid.cap > radius + 0.5 + margin  # the grid sees every distance the sensor asks
     sensor = OccupancySensor(grid, radius, step, ray_range, margin)
     bounds = np.asarray(env.scenario.world.bounds, dtype=float)
@@ -141,15 +141,15 @@ def test_a_uav_that_left_the_world_does_not_disturb_the_others_sensing():
     )
     last = obs["uav_0"]
     np.testing.assert_array_equal(
-        np.rint(last[env.obs_layout.slices["rays"]] * scn.sensing.ray_range), want_r
+        np.rint(last[env.obs_slices.slices["rays"]] * scn.sensing.ray_range), want_r
     )
-    np.testing.assert_array_equal(last[env.obs_layout.slices["occupancy"]], want_o)
+    np.testing.assert_array_equal(last[env.obs_slices.slices["occupancy"]], want_o)
     for _ in range(4):
         obs, _, _, _, _ = env.step({"uav_1": EAST})
         p = env.positions[1]
         want_r, want_o = _reference(grid, radius, scn.uavs.step, scn.sensing.ray_range, p)
         o = obs["uav_1"]
-        rays = o[env.obs_layout.slices["rays"]]
+        rays = o[env.obs_slices.slices["rays"]]
         np.testing.assert_array_equal(np.rint(rays * scn.sensing.ray_range), want_r)
-        np.testing.assert_array_equal(o[env.obs_layout.slices["occupancy"]], want_o)
+        np.testing.assert_array_equal(o[env.obs_slices.slices["occupancy"]], want_o)
     assert env.positions[0][0] < 0.0  # uav_0 is still out there

@@ -205,12 +205,12 @@ def test_env__the_octahedron_is_sensed(octahedron, plugin_module):
     start = np.array([8.5, 10.5, 5.5])  # 1.0 west of the vertex
     env, obs, info = _env(start)
     ob = env.layout.obstacles[0]
-    occ = obs["uav_0"][env.obs_layout.slices["occupancy"]]
+    occ = obs["uav_0"][env.obs_slices.slices["occupancy"]]
     blocked = geo.signed_distance(ob, start + NEIGHBOR_OFFSETS) < RADIUS + 0.5
     assert 0 < blocked.sum() < 26 and blocked[NEIGHBOR_OFFSETS.tolist().index([1, 0, 0])]
     np.testing.assert_array_equal(occ, blocked.astype(np.float32))
     assert info["uav_0"]["clearance"] == pytest.approx(1.0 - RADIUS, abs=1e-3)
-    direction = obs["uav_0"][env.obs_layout.slices["clearance_direction"]]
+    direction = obs["uav_0"][env.obs_slices.slices["clearance_direction"]]
     np.testing.assert_allclose(direction, (1.0, 0.0, 0.0), atol=1e-3)
 
 

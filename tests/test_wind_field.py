@@ -139,7 +139,7 @@ def test_env__wind_at_the_uav_is_the_field(linear_field: Path):
     start = env.positions[0]
     want = _linear(start[None])[0]
     np.testing.assert_allclose(
-        obs["uav_0"][env.obs_layout.slices["wind"]],
+        obs["uav_0"][env.obs_slices.slices["wind"]],
         np.clip(want / WIND_SCALE_KMH, -1, 1),
         atol=1e-6,
     )
