@@ -87,6 +87,12 @@ def _scenario(tmp_path: Path, name: str = "scenario", base: Path = TINY, **train
     return path
 
 
+def _train_100(out: Path) -> int:
+    """A 100-step run of the tiny scenario into ``out``, in this process."""
+    args = ["train", str(TINY), "--steps", "100", "--eval-episodes", "0", "--quiet"]
+    return main([*args, "--out", str(out)])
+
+
 def _env(**extra: str) -> dict[str, str]:
     return {
         **os.environ,
@@ -324,22 +330,7 @@ def test_a_resume_from_any_checkpoint_is_the_same_run(tmp_path, monkeypatch):
 def test_a_checkpoint_of_another_run_is_refused_in_one_line(tmp_path, capsys):
     mine, other = tmp_path / "mine", tmp_path / "other"
     for out in (mine, other):
-        assert (
-            main(
-                [
-                    "train",
-                    str(TINY),
-                    "--steps",
-                    "100",
-                    "--eval-episodes",
-                    "0",
-                    "--quiet",
-                    "--out",
-                    str(out),
-                ]
-            )
-            == 0
-        )
+        assert _train_100(out) == 0
     rows = (mine / "metrics.jsonl").read_text()
     shutil.copy(other / "checkpoint.pt", mine / "checkpoint.pt")
     capsys.readouterr()
@@ -358,22 +349,7 @@ def test_a_checkpoint_of_older_fleet_still_resumes(tmp_path, capsys):
     """Resume format 1 (no run id, envs saved as RNG states only): the run goes on, its
     episodes in progress restart, and it says so."""
     out = tmp_path / "run"
-    assert (
-        main(
-            [
-                "train",
-                str(TINY),
-                "--steps",
-                "100",
-                "--eval-episodes",
-                "0",
-                "--quiet",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    assert _train_100(out) == 0
     state = _ckpt(out)
     collector = json.loads(state["collector"])
     for key in (
