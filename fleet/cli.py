@@ -175,7 +175,11 @@ def _add_train(sub) -> None:
         "on SCENARIO. Settings come from the scenario's training: section; "
         "options given here win.",
     )
-    p.add_argument("scenario", nargs="?", help="scenario YAML file (not needed with --resume)")
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        help="scenario YAML file or shipped scenario name (not needed with --resume)",
+    )
     add_setting_options(p, TrainSettings, TRAIN_OPTIONS, scenario_key="training")
     p.add_argument(
         "--out", type=Path, help="run folder (default runs/<scenario>__<learner>__<seed>__<time>)"

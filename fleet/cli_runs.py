@@ -199,7 +199,12 @@ def _add_compare(sub) -> None:
         "seeds, and report.md saying who wins on what. Started again with the same "
         "--out, it skips finished runs and resumes interrupted ones.",
     )
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario YAML file")
+    p.add_argument(
+        "scenario",
+        type=Path,
+        metavar="SCENARIO",
+        help="scenario YAML file or shipped scenario name",
+    )
     p.add_argument(
         "--learners",
         type=_learners,
