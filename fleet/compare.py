@@ -434,9 +434,12 @@ def _report_md(
     n = len(spec.seeds)
     wins = sum("wins" in ln for ln in lines)
     ties = sum("a tie" in ln for ln in lines)
+    undecided = sum("not decided" in ln for ln in lines)
     head = (
         f"Of {len(lines)} metrics where higher or lower is better: {wins} with a clear winner, "
-        f"{len(lines) - wins - ties} with overlapping intervals (no clear winner), {ties} tied."
+        f"{len(lines) - wins - ties - undecided} with overlapping intervals (no clear winner), "
+        f"{ties} tied"
+        + (f", {undecided} not decided (one seed: no interval over seeds)." if undecided else ".")
         if lines
         else "Nothing to compare (one learner)."
     )

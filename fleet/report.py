@@ -65,7 +65,11 @@ def eval_table(metrics: dict[str, Metric], shared: bool) -> str:
 
 # ---------------------------------------------------------------------- compare
 def over_seeds(values: Sequence[float | None], seed: int = 0) -> Metric:
-    """Mean over seeds with a 95 % bootstrap interval (resampling seeds)."""
+    """Mean over seeds with a 95 % bootstrap interval (resampling seeds); one seed has a mean
+    but no interval (resampling one value would give the point as its own interval)."""
+    known = [v for v in values if v is not None]
+    if len(known) < 2:
+        return Metric(float(known[0]) if known else None)
     return bootstrap_mean(np.array(values, dtype=object), seed=seed)
 
 
@@ -93,6 +97,11 @@ def verdicts(by_learner: dict[str, dict[str, Metric]], shared: bool) -> list[str
         numbers = ", ".join(f"{n} {fmt_metric(key, m)}" for n, m in rows)
         if all(bm.value == m.value for _, m in others):
             out.append(f"- **{label}**: a tie ({numbers}).")
+        elif bm.low is None or any(m.low is None for _, m in others):
+            out.append(
+                f"- **{label}**: not decided — fewer than 2 seeds give no interval over seeds "
+                f"({numbers}); {best} is ahead on the mean."
+            )
         elif all(_apart(bm, m) for _, m in others):
             out.append(f"- **{label}**: **{best}** wins ({numbers}); the intervals do not overlap.")
         else:

@@ -253,3 +253,17 @@ def test_workers_stop_when_the_compare_is_killed(tmp_path):
         for pid in workers:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_one_seed_names_no_winner():
+    """Resampling one seed gives the point as its own interval: no interval, no winner."""
+    from fleet.evaluate import METRICS, Metric
+    from fleet.report import over_seeds, verdicts
+
+    assert over_seeds([0.9]) == Metric(0.9)
+    assert over_seeds([None]) == Metric(None)
+    two = over_seeds([0.9, 0.7])
+    assert two.low is not None and two.low <= 0.8 <= two.high
+    one = {name: {k: over_seeds([v]) for k in METRICS} for name, v in (("a", 0.9), ("b", 0.5))}
+    lines = verdicts(one, shared=False)
+    assert lines and all("not decided" in v and "wins" not in v for v in lines), lines
