@@ -188,6 +188,7 @@ class InspectionEnv(ParallelEnv):
     def _apply(self, stage: int | None, scn: Scenario) -> None:
         """Make ``scn`` the scenario being played, with its derived constants."""
         self._reward = StepReward(scn.rewards, scn.targets.radius)
+        self._turn_cost = bool(scn.rewards.turn)
         self._reach2 = np.array(scn.targets.radius**2)  # 0-d: faster than a float in ufuncs
         self._matching = scn.targets.assignment == "matching"
         self._moves = kin.commanded_moves(np.arange(kin.N_ACTIONS), scn.uavs.step)  # (27, 3)
@@ -278,7 +279,11 @@ class InspectionEnv(ParallelEnv):
         st.battery, empty = bat.drain(st.battery, used)
         st.energy = st.energy + used
         st.pos = new
-        st.last_offsets = kin.ACTION_OFFSETS.take(idx, axis=0)  # finished: never observed again
+        offsets = kin.ACTION_OFFSETS.take(idx, axis=0)
+        turned = None  # the first move is free; no turn term: no comparison
+        if self._turn_cost and st.t:
+            turned = (offsets != st.last_offsets).any(axis=1)
+        st.last_offsets = offsets  # finished: never observed again
         st.t += 1
         crash, c.inside = outcomes.crashes(
             old,
@@ -311,6 +316,7 @@ class InspectionEnv(ParallelEnv):
             live_factor=None if everyone else factor,
             paid=paid or (),
             ends=ends,
+            turned=turned,
         )
         self._plant.wind.step(st.wind, self._rng)
         points = new.tolist()

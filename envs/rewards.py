@@ -6,6 +6,7 @@ Per UAV, in this order::
     + target_weight · (d_prev − d)    (× min(d0 / max(d, targets.radius), proximity_cap)
                                        with proximity_scaling)
     + step + idle (when hovering) + energy · battery used
+    + turn (when the commanded move differs from the last one; the first move is free)
     + separation · Σ_j max(0, 1 − d_j / separation_radius)   over the flying teammates j
     (all of it 0 for a UAV whose flight had ended before the step)
     + reach for each target it reached
@@ -58,6 +59,7 @@ class StepReward:
         live_factor: np.ndarray | None = None,
         paid: Sequence[int] = (),
         ends: np.ndarray | None = None,
+        turned: np.ndarray | None = None,
     ) -> np.ndarray:
         """(N,) rewards of one step. ``d_old``, ``d_new``, ``d_start`` (N,): distances to the
         goal before and after the step and from the start (``d_start``: needed with
@@ -66,7 +68,8 @@ class StepReward:
         the step's start; ``crowding``: :meth:`crowding` (None: no such term); ``live_factor``
         (N,): 1.0 where acting, else 0.0 (None: every UAV acts); ``paid``: the UAV paid for each
         target reached (see :func:`fleet.envs.outcomes.arrivals`); ``ends`` (N,) int: the
-        outcome code of each flight that ended in the step, 0 elsewhere (None: none ended)."""
+        outcome code of each flight that ended in the step, 0 elsewhere (None: none ended);
+        ``turned`` (N,) bool: the commanded move differs from the last one (None: no turn)."""
         rw = self.settings
         progress = self._progress * (d_old - d_new)
         if rw.proximity_scaling:
@@ -76,6 +79,8 @@ class StepReward:
         reward = climb + progress + self._step + self._idle[actions]
         if rw.energy:
             reward += rw.energy * used
+        if turned is not None and rw.turn:
+            reward += np.where(turned, rw.turn, 0.0)
         if crowding is not None:
             reward += rw.separation * crowding
         if live_factor is not None:

@@ -426,7 +426,9 @@ class Rewards(_Strict):
     (a penalty when negative) + ``target_weight * (d_prev - d)`` (times ``d0 / d``, capped at
     ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move, and
     ``step`` on every step (a time cost; 0 in the paper), ``energy`` per unit of battery
-    used in the step (0 in the paper), ``separation * sum_j max(0, 1 - d_j / separation_radius)``
+    used in the step (0 in the paper), ``turn`` each step whose commanded move differs from
+    the last one (0 in the paper, which counts these rotations; the first move is free),
+    ``separation * sum_j max(0, 1 - d_j / separation_radius)``
     over the flying teammates j within ``separation_radius`` (0 in the paper; a penalty for
     flying close to a teammate); then
     ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
@@ -446,6 +448,7 @@ class Rewards(_Strict):
     idle: Reward = -1.0
     step: Reward = 0.0
     energy: Reward = 0.0
+    turn: Real = Field(0.0, ge=-MAX_REWARD, le=0)
     separation: Real = Field(0.0, ge=-MAX_REWARD, le=0)
     separation_radius: Real = Field(3.0, gt=0)
     team: StrictBool = False

@@ -16,6 +16,7 @@ from fleet.envs import HOVER, action_of, outcomes
 from fleet.envs.collision import CollisionWorld
 from fleet.envs.outcomes import CRASH_CODE, CRASHED, EMPTY, FLYING, REACHED, TIMEOUT
 from fleet.envs.rewards import StepReward
+from fleet.oracle import count_turns
 
 EAST = action_of((1, 0, 0))
 #: every shaping constant a binary fraction, every end bonus distinct
@@ -73,6 +74,28 @@ def test_shaping_terms_add_up_exactly():
     )
     # climb + progress + step + idle + energy
     assert r.tolist() == [-1.5 + 2.0 - 0.25 + 0.0 - 0.5, 0.0 + 0.0 - 0.25 - 1.0 - 0.25]
+
+
+def test_turn_cost_is_paid_where_the_move_changed():
+    reward = _reward(turn=-0.5)
+    turned = np.array([True, False, True])
+    r = reward(**_terms(3, turned=turned))
+    assert r.tolist() == [SHAPED - 0.5, SHAPED, SHAPED - 0.5]
+    assert reward(**_terms(3)).tolist() == [SHAPED] * 3  # None: no turn this step
+    assert _reward().settings.turn == 0.0  # off by default: the paper has no such term
+
+
+def test_turn_cost_in_the_env_first_move_free_each_change_paid():
+    north = action_of((0, 1, 0))
+    flight = [EAST, EAST, north, north, EAST, HOVER, HOVER, EAST]
+    paid = [0, 0, 1, 0, 1, 1, 0, 1]  # hover counts as a move of its own, as in count_turns
+    rewards = {}
+    for turn in (0.0, -0.25):
+        env, _, _ = make_env(rewards={**SETTINGS, "turn": turn})
+        rewards[turn] = [env.step({"uav_0": a})[1]["uav_0"] for a in flight]
+    diff = np.array(rewards[-0.25]) - np.array(rewards[0.0])
+    assert diff.tolist() == [-0.25 * p for p in paid]
+    assert sum(paid) == count_turns(np.array(flight))  # what `fleet eval` reports as turns
 
 
 def test_proximity_scaling_multiplies_progress_by_d0_over_d_capped():
