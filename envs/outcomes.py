@@ -44,6 +44,12 @@ def crash_name(code: int) -> str | None:
     return CRASH_KINDS[code] or None
 
 
+def success_name(targets_mode: str) -> str:
+    """What a success rate counts: the points inspected (``shared`` targets, the fleet covers
+    them) or the flights that reached their target."""
+    return "points inspected" if targets_mode == "shared" else "flights reached"
+
+
 def terminated(code: int) -> bool:
     """Whether a flight with outcome ``code`` is terminated: it ended, and not by timeout."""
     return code != FLYING and code != TIMEOUT

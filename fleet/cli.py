@@ -15,6 +15,7 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
 from fleet.algorithms.config import LearnerKind  # no torch: the names only
+from fleet.envs.outcomes import success_name
 from fleet.envs.scenario import Scenario, ScenarioError, load_scenario
 from fleet.settings import TrainSettings, out_of_bounds, setting_problem
 
@@ -237,6 +238,16 @@ def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
         f"done: {summary['episodes']} episodes, {summary['env_steps']} env steps in "
         f"{summary['wall_seconds']:.0f} s"
     )
+    q = summary.get("time_to_quality")
+    if q and summary.get("validations"):
+        what = success_name(scenario.final.targets.mode)
+        bar = f"{q['success_at_least']:.0%} {what}, ≤ {q['crashed_at_most']:.0%} crashed"
+        when = (
+            f"first at {q['env_steps']:,} env steps, {q['wall_seconds']:.0f} s"
+            if q["env_steps"] is not None
+            else "not reached in any validation"
+        )
+        print(f"time to quality (validation ≥ {bar}): {when}")
     if ev.get("episodes"):
         print(f"greedy evaluation on {ev['episodes']} unseen plants: {eval_line(ev, scenario)}")
     print(f"run folder: {out}  (summary.json, metrics.jsonl, learning_curve.png, paths.png)")

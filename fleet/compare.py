@@ -16,6 +16,7 @@ resumes the runs that have a checkpoint but no summary, and starts the others af
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import time
@@ -420,6 +421,39 @@ def write_report(
     return payload
 
 
+def _runs_table(results: dict[str, dict[str, Any]]) -> list[str]:
+    """One row per run: how its flights ended, how it flew against the oracle, when its
+    validations first met the quality bar (time to quality) and how long it trained."""
+    rows = [
+        "| run | reached | crashed | battery | return/UAV | length / oracle | turns / oracle "
+        "| time to quality (steps, s) | env steps | episodes | train s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for run, r in results.items():
+        m, s = {k: v["value"] for k, v in r["metrics"].items()}, r["summary"]
+        rates = " | ".join(
+            f"{100 * m[k]:.1f}%" for k in ("reached_rate", "crashed_rate", "battery_rate")
+        )
+        ratios = " | ".join(_ratio(m.get(k)) for k in ("length_ratio", "turns_ratio"))
+        rows.append(
+            f"| {run} | {rates} | {m['mean_return']:.1f} | {ratios} | {_quality(s)} | "
+            f"{s['env_steps']} | {s['episodes']} | {s['wall_seconds']:.0f} |"
+        )
+    return rows
+
+
+def _ratio(value: float | None) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.2f}×"
+
+
+def _quality(summary: dict[str, Any]) -> str:
+    """A run's time to quality, "never" when no validation met the bar, "-" without any."""
+    q = summary.get("time_to_quality") or {}
+    if q.get("env_steps") is not None:
+        return f"{q['env_steps']:,}, {q['wall_seconds']:.0f}"
+    return "never" if summary.get("validations") else "-"
+
+
 def _report_md(
     spec: CompareSpec,
     results: dict[str, dict[str, Any]],
@@ -443,17 +477,7 @@ def _report_md(
         if lines
         else "Nothing to compare (one learner)."
     )
-    runs = [
-        "| run | reached | crashed | return/UAV | env steps | episodes | train s |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    for run, r in results.items():
-        m, s = r["metrics"], r["summary"]
-        runs.append(
-            f"| {run} | {100 * m['reached_rate']['value']:.1f}% | "
-            f"{100 * m['crashed_rate']['value']:.1f}% | {m['mean_return']['value']:.1f} | "
-            f"{s['env_steps']} | {s['episodes']} | {s['wall_seconds']:.0f} |"
-        )
+    runs = _runs_table(results)
     return f"""# {name}: {" vs ".join(spec.learners)}
 
 Command: `{command}`

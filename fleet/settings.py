@@ -264,6 +264,11 @@ class TrainSettings(BaseModel):
     are a range used neither in training nor in the final evaluation."""
     validate_episodes: Int = Field(50, ge=1)
     """Greedy episodes per validation."""
+    quality_success: Real = Field(0.95, ge=0, le=1)
+    quality_crashed: Real = Field(0.02, ge=0, le=1)
+    """The bar of "time to quality": summary.json names the first validation whose success
+    rate is at least ``quality_success`` with at most ``quality_crashed`` of the flights
+    crashed, and the env steps and wall time it took (null when none was)."""
     eval_episodes: Int = Field(100, ge=0)
     """Greedy episodes on unseen seeds at the end of the run (summary.json, paths.png)."""
     checkpoint_seconds: Real = Field(60.0, gt=0)

@@ -57,6 +57,7 @@ from fleet.collect import (
     greedy_policy,
 )
 from fleet.envs import N_ACTIONS
+from fleet.envs.outcomes import success_name
 from fleet.envs.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
@@ -280,6 +281,19 @@ class Progress:
 
 
 # ---------------------------------------------------------------------- trainer
+def time_to_quality(
+    validations: list[dict[str, Any]], success: float, crashed: float
+) -> dict[str, Any]:
+    """The env steps and wall seconds of the first of ``validations`` (rows of ``env_steps``,
+    ``wall_seconds``, ``success_rate``, ``crashed_rate``, in order) with a success rate of at
+    least ``success`` and a crash rate of at most ``crashed``; None for both when none was."""
+    bar = {"success_at_least": success, "crashed_at_most": crashed}
+    for row in validations:
+        if row["success_rate"] >= success and row["crashed_rate"] <= crashed:
+            return {**bar, "env_steps": row["env_steps"], "wall_seconds": row["wall_seconds"]}
+    return {**bar, "env_steps": None, "wall_seconds": None}
+
+
 class Trainer:
     """One training run of one (scenario, learner, seed)."""
 
@@ -369,6 +383,7 @@ class Trainer:
         self.best: dict[str, Any] = {"score": None, "env_steps": None, "rates": None, "qnet": None}
         self._next_validation = self.settings.validate_every
         self._validated_at: int | None = None  # env steps of the last validation
+        self.validations: list[dict[str, Any]] = []  # one row per validation, in order
         self._last_update: dict[str, float] = {}  # metrics of the last gradient step
         self.stats = WindowStats(self.settings.window)
         if resume and not (self.out / "checkpoint.pt").exists():
@@ -438,6 +453,7 @@ class Trainer:
             },
             "next_validation": self._next_validation,
             "validated_at": -1 if self._validated_at is None else self._validated_at,
+            "validations": json.dumps(self.validations),
             "last_update": dict(self._last_update),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
@@ -505,6 +521,7 @@ class Trainer:
             return
         self.collector.load_state(json.loads(state["collector"]))
         self._validated_at = None if state["validated_at"] < 0 else int(state["validated_at"])
+        self.validations = json.loads(state.get("validations", "[]"))  # older checkpoints: none
         self._last_update = dict(state["last_update"])
         _set_numpy_global_state(json.loads(state["numpy_rng"]))
         random.setstate(_tuples(json.loads(state["python_rng"])))
@@ -601,6 +618,14 @@ class Trainer:
         ).rates()
         score = rates["success_rate"] - rates["crashed_rate"]  # a crash costs twice
         improved = self.best["score"] is None or score >= self.best["score"]
+        self.validations.append(
+            {
+                "env_steps": self.learner.env_steps,
+                "wall_seconds": round(self.elapsed, 1),
+                "success_rate": rates["success_rate"],
+                "crashed_rate": rates["crashed_rate"],
+            }
+        )
         if improved:
             state = self.learner.qnet.state_dict()
             weights = {k: v.detach().cpu().clone() for k, v in state.items()}
@@ -615,11 +640,7 @@ class Trainer:
             self.tb.add_scalar("validation/crashed", rates["crashed_rate"], self.learner.env_steps)
         if not self.quiet:
             mark = "  (best so far)" if improved else ""
-            what = (
-                "points inspected"
-                if self.scenario.final.targets.mode == "shared"
-                else "flights reached"
-            )
+            what = success_name(self.scenario.final.targets.mode)
             print(
                 f"validation at {self.learner.env_steps} steps: {what} "
                 f"{rates['success_rate']:.0%}, flights crashed {rates['crashed_rate']:.0%}"
@@ -731,6 +752,10 @@ class Trainer:
                 if self.best["env_steps"] is not None
                 else "last weights",
             },
+            "validations": self.validations,
+            "time_to_quality": time_to_quality(
+                self.validations, s.quality_success, s.quality_crashed
+            ),
             "train_window": self.stats.rates(),
             "last_update": last_update,
             "eval": {"scenario_stage": "final", **result.rates()},

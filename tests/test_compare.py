@@ -85,6 +85,18 @@ def test_compare_writes_the_report(report):
     for learner in ("shared", "independent"):
         over = results["over_seeds"][learner]["reached_rate"]
         assert over["low"] <= over["value"] <= over["high"]
+    assert "| time to quality (steps, s) |" in text
+    for name, run in results["runs"].items():  # the runs table: one row per run, its own numbers
+        m, s = run["metrics"], run["summary"]
+        row = next(ln for ln in text.splitlines() if ln.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[1:4] == [
+            f"{100 * m[k]:.1f}%" for k in ("reached_rate", "crashed_rate", "battery_rate")
+        ]
+        q = s["time_to_quality"]
+        when = "never" if q["env_steps"] is None else f"{q['env_steps']:,}, {q['wall_seconds']:.0f}"
+        assert cells[7] == (when if s["validations"] else "-")
+        assert cells[-3:] == [str(s["env_steps"]), str(s["episodes"]), f"{s['wall_seconds']:.0f}"]
 
 
 def test_compare_takes_the_value_decomposition_learners(tmp_path):

@@ -135,6 +135,9 @@ def _rows(out: Path) -> list[dict]:
 def _summary(out: Path) -> dict:
     summary = json.loads((out / "summary.json").read_text())
     summary.pop("wall_seconds")
+    summary["time_to_quality"].pop("wall_seconds")
+    for row in summary["validations"]:
+        row.pop("wall_seconds")
     return summary
 
 

@@ -7,6 +7,7 @@ any move wins) and ``train_easy.yaml`` (empty, calm, target about 6 cells away).
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -23,7 +24,13 @@ from fleet.cli import main
 from fleet.envs import N_ACTIONS
 from fleet.envs.scenario import load_scenario
 from fleet.evaluate import evaluate
-from fleet.train import CurriculumTracker, MetricsLog, RunError, atomic_torch_save
+from fleet.train import (
+    CurriculumTracker,
+    MetricsLog,
+    RunError,
+    atomic_torch_save,
+    time_to_quality,
+)
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"
@@ -368,6 +375,26 @@ def test_validation_picks_the_model(tmp_path: Path):
         assert torch.equal(model["qnet"][key], value)
     checkpoint = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert checkpoint["best"]["env_steps"] == best_steps  # a resumed run keeps the choice
+    rows = summary["validations"]  # every validation, in order, as time to quality reads them
+    assert [r["env_steps"] for r in rows] == validated_at
+    assert summary["model"]["validation"]["success_rate"] in [r["success_rate"] for r in rows]
+    assert all(b["wall_seconds"] >= a["wall_seconds"] for a, b in itertools.pairwise(rows))
+    assert json.loads(checkpoint["validations"]) == rows
+
+
+def test_time_to_quality_is_the_first_validation_at_the_bar():
+    rows = [
+        {"env_steps": 10, "wall_seconds": 1.0, "success_rate": 0.97, "crashed_rate": 0.03},
+        {"env_steps": 20, "wall_seconds": 2.0, "success_rate": 0.94, "crashed_rate": 0.0},
+        {"env_steps": 30, "wall_seconds": 3.0, "success_rate": 0.95, "crashed_rate": 0.02},
+        {"env_steps": 40, "wall_seconds": 4.0, "success_rate": 0.99, "crashed_rate": 0.0},
+    ]
+    q = time_to_quality(rows, success=0.95, crashed=0.02)
+    assert (q["env_steps"], q["wall_seconds"]) == (30, 3.0)  # the bar is inclusive
+    assert q["success_at_least"] == 0.95 and q["crashed_at_most"] == 0.02
+    never = time_to_quality(rows, success=1.0, crashed=0.0)
+    assert never["env_steps"] is None and never["wall_seconds"] is None
+    assert time_to_quality([], 0.5, 0.5)["env_steps"] is None
 
 
 @pytest.mark.slow
