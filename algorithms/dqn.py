@@ -26,6 +26,7 @@ path, to keep one call well under 0.3 ms.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import warnings
 from typing import Any
@@ -301,9 +302,15 @@ class DQNLearner:
     @torch.no_grad()
     def target_q_values(self, obs: Tensor) -> Tensor:
         """Target-network Q-values, ``(B, N, D) -> (B, N, A)`` (for checks and diagnostics)."""
-        params = self.loss_module.target_value_network_params
-        with params.to_module(self.loss_module.value_network):
+        with self.target_weights():
             return self.qnet(obs.to(self.device))
+
+    def target_weights(self) -> contextlib.AbstractContextManager[Any]:
+        """A context in which ``qnet`` computes with the target network's weights (with soft
+        target updates a Polyak average of the online weights over about 1 / tau gradient
+        steps); the online weights are back on leaving it."""
+        params = self.loss_module.target_value_network_params
+        return params.to_module(self.loss_module.value_network)
 
     # --------------------------------------------------------- checkpointing
     def state_dict(self, include_buffer: bool = False) -> dict[str, Any]:

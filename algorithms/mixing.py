@@ -503,12 +503,10 @@ class MixerLearner(DQNLearner):
         keys = ("loss", "q_mean", "q_tot", "td_error", "grad_norm")
         return dict(zip(keys, values, strict=True))
 
-    @torch.no_grad()
-    def target_q_values(self, obs: Tensor) -> Tensor:
-        """Target agent-network Q-values, ``(B, N, D) -> (B, N, A)`` (checks, diagnostics)."""
+    def target_weights(self) -> contextlib.AbstractContextManager[Any]:
+        """A context in which the agent network ``qnet`` computes with its target weights."""
         params = self.loss_module.target_local_value_network_params
-        with params.to_module(self.loss_module.local_value_network):
-            return self.qnet(obs.to(self.device))
+        return params.to_module(self.loss_module.local_value_network)
 
     @torch.no_grad()
     def team_q(

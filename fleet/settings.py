@@ -264,6 +264,10 @@ class TrainSettings(BaseModel):
     are a range used neither in training nor in the final evaluation."""
     validate_episodes: Int = Field(50, ge=1)
     """Greedy episodes per validation."""
+    model_weights: Literal["online", "target"] = "online"
+    """Which weights are validated and can become model.pt: the online Q-network, or its
+    target network (with ``dqn.target_update: soft``, a Polyak average of the online weights
+    over about 1 / ``tau`` gradient steps, which swings less from one update to the next)."""
     quality_success: Real = Field(0.95, ge=0, le=1)
     quality_crashed: Real = Field(0.02, ge=0, le=1)
     """The bar of "time to quality": summary.json names the first validation whose success

@@ -27,6 +27,7 @@ The run folder::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -608,14 +609,17 @@ class Trainer:
         self._validated_at = self.learner.env_steps
         while self._next_validation <= self.learner.env_steps:
             self._next_validation += s.validate_every
-        rates = evaluate(
-            self._greedy(),
-            self.scenario.final,
-            s.validate_episodes,
-            s.seed,
-            n_envs=s.n_envs,
-            seed_of=valid_seed,
-        ).rates()
+        with self._model_weights():
+            rates = evaluate(
+                self._greedy(),
+                self.scenario.final,
+                s.validate_episodes,
+                s.seed,
+                n_envs=s.n_envs,
+                seed_of=valid_seed,
+            ).rates()
+            state = self.learner.qnet.state_dict()
+            weights = {k: v.detach().cpu().clone() for k, v in state.items()}
         score = rates["success_rate"] - rates["crashed_rate"]  # a crash costs twice
         improved = self.best["score"] is None or score >= self.best["score"]
         self.validations.append(
@@ -627,8 +631,6 @@ class Trainer:
             }
         )
         if improved:
-            state = self.learner.qnet.state_dict()
-            weights = {k: v.detach().cpu().clone() for k, v in state.items()}
             self.best = {
                 "score": score,
                 "env_steps": self.learner.env_steps,
@@ -699,6 +701,13 @@ class Trainer:
         if self.tb is not None:
             self.tb.close()
         return summary
+
+    def _model_weights(self) -> contextlib.AbstractContextManager[Any]:
+        """The weights that validate (``training.model_weights``): the online Q-network's, or
+        in this context its target network's."""
+        if self.settings.model_weights == "target":
+            return self.learner.target_weights()
+        return contextlib.nullcontext()
 
     def _validation_due_at_end(self) -> bool:
         final = self.curriculum.stage in (None, self.scenario.n_stages - 1)

@@ -382,6 +382,41 @@ def test_validation_picks_the_model(tmp_path: Path):
     assert json.loads(checkpoint["validations"]) == rows
 
 
+def test_model_weights_target_validates_and_keeps_the_target_network(tmp_path: Path):
+    """``model_weights: target``: each validation flies the target network (a Polyak average of
+    the online one) and model.pt holds its weights; the online weights are untouched."""
+    from fleet.envs.scenario import scenario_from_dict
+    from fleet.settings import resolve_settings
+    from fleet.train import Trainer
+
+    base = load_scenario(TINY)
+    data = base.model_dump(exclude={"source"})
+    training = {"validate_every": 200, "validate_episodes": 2, "model_weights": "target"}
+    data["training"] = {**data["training"], **training}
+    scenario = scenario_from_dict(data, source=str(TINY))
+    trainer = Trainer(scenario, resolve_settings(scenario, {"steps": 400}), tmp_path / "run")
+    trainer.quiet = True
+    seen: list[tuple[dict, dict]] = []  # (target, online) weights at each validation
+    original = trainer._validate_policy
+
+    def spy() -> None:
+        with trainer.learner.target_weights():
+            target = {k: v.clone() for k, v in trainer.learner.qnet.state_dict().items()}
+        online = {k: v.clone() for k, v in trainer.learner.qnet.state_dict().items()}
+        original()
+        after = trainer.learner.qnet.state_dict()
+        assert all(torch.equal(after[k], v) for k, v in online.items())  # online weights back
+        seen.append((target, online))
+
+    trainer._validate_policy = spy
+    summary = trainer.run()
+    index = [r["env_steps"] for r in summary["validations"]].index(summary["model"]["env_steps"])
+    target, online = seen[index]
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)["qnet"]
+    assert all(torch.equal(model[k], v) for k, v in target.items())
+    assert not all(torch.equal(target[k], v) for k, v in online.items())  # it is another net
+
+
 def test_time_to_quality_is_the_first_validation_at_the_bar():
     rows = [
         {"env_steps": 10, "wall_seconds": 1.0, "success_rate": 0.97, "crashed_rate": 0.03},
