@@ -398,3 +398,17 @@ def test_final_line_says_what_each_rate_is_a_rate_of():
         "flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, ground/out 1.0%)"
     )
     assert "points" not in single and "UAV–UAV" not in single
+
+
+def test_output_piped_into_a_reader_that_leaves_is_no_error():
+    """``fleet scenarios list | head -1``: the pipe closes early; exit 0, no traceback."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fleet.cli", "scenarios", "list"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=_env(),
+        bufsize=0,
+    )
+    proc.stdout.close()  # the reader left before the first line
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and b"Traceback" not in err, err.decode()
