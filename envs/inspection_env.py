@@ -187,7 +187,7 @@ class InspectionEnv(ParallelEnv):
 
     def _apply(self, stage: int | None, scn: Scenario) -> None:
         """Make ``scn`` the scenario being played, with its derived constants."""
-        self._reward = StepReward(scn.rewards, scn.targets.radius)
+        self._reward = StepReward(scn.rewards, scn.targets.radius, scn.uavs.step)
         self._turn_cost = bool(scn.rewards.turn)
         self._reach2 = np.array(scn.targets.radius**2)  # 0-d: faster than a float in ufuncs
         self._matching = scn.targets.assignment == "matching"

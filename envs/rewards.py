@@ -7,6 +7,7 @@ Per UAV, in this order::
                                        with proximity_scaling)
     + step + idle (when hovering) + energy · battery used
     + turn (when the commanded move differs from the last one; the first move is free)
+    + length · cells of the commanded move (1, √2 or √3 times ``uavs.step``; 0 hovering)
     + separation · Σ_j max(0, 1 − d_j / separation_radius)   over the flying teammates j
     (all of it 0 for a UAV whose flight had ended before the step)
     + reach for each target it reached
@@ -23,22 +24,25 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .kinematics import HOVER, N_ACTIONS
+from .kinematics import ACTION_OFFSETS, HOVER, N_ACTIONS
 from .outcomes import CRASHED, EMPTY, OUTCOMES, TIMEOUT
 from .scenario import Rewards
 
 
 class StepReward:
     """The per-step reward of the scenario's ``rewards:`` settings (see the module docstring);
-    ``target_radius``: ``targets.radius`` (the floor of ``d`` in the proximity scaling)."""
+    ``target_radius``: ``targets.radius`` (the floor of ``d`` in the proximity scaling);
+    ``step_length``: ``uavs.step``, the cells of an axis move."""
 
-    def __init__(self, settings: Rewards, target_radius: float) -> None:
+    def __init__(self, settings: Rewards, target_radius: float, step_length: float = 1.0) -> None:
         rw = self.settings = settings
         self.target_radius = target_radius
         # 0-d constants: faster than Python floats in ufuncs on small arrays
         self._climb, self._progress = np.array(rw.climb_weight), np.array(rw.target_weight)
         self._step = np.array(rw.step)
         self._idle = np.where(np.arange(N_ACTIONS) == HOVER, rw.idle, 0.0)  # by action
+        cells = np.linalg.norm(ACTION_OFFSETS, axis=1) * step_length
+        self._by_action = self._idle + rw.length * cells  # idle and length: by action
         self._end_bonus = np.zeros(len(OUTCOMES) + 1)  # by outcome code; reach is paid apart
         self._end_bonus[[CRASHED, EMPTY, TIMEOUT]] = rw.crash, rw.battery_empty, rw.timeout
         self._sep_r2 = rw.separation_radius**2
@@ -76,7 +80,7 @@ class StepReward:
             scale = d_start / np.maximum(d_new, self.target_radius)
             progress *= np.minimum(scale, rw.proximity_cap)
         climb = self._climb * np.abs(z - z_goal)
-        reward = climb + progress + self._step + self._idle[actions]
+        reward = climb + progress + self._step + self._by_action[actions]
         if rw.energy:
             reward += rw.energy * used
         if turned is not None and rw.turn:

@@ -428,6 +428,8 @@ class Rewards(_Strict):
     ``step`` on every step (a time cost; 0 in the paper), ``energy`` per unit of battery
     used in the step (0 in the paper), ``turn`` each step whose commanded move differs from
     the last one (0 in the paper, which counts these rotations; the first move is free),
+    ``length`` per cell of the commanded move (0 in the paper; a diagonal move covers √2 or √3
+    cells, so the shortest flight pays least),
     ``separation * sum_j max(0, 1 - d_j / separation_radius)``
     over the flying teammates j within ``separation_radius`` (0 in the paper; a penalty for
     flying close to a teammate); then
@@ -449,6 +451,7 @@ class Rewards(_Strict):
     step: Reward = 0.0
     energy: Reward = 0.0
     turn: Real = Field(0.0, ge=-MAX_REWARD, le=0)
+    length: Real = Field(0.0, ge=-MAX_REWARD, le=0)
     separation: Real = Field(0.0, ge=-MAX_REWARD, le=0)
     separation_radius: Real = Field(3.0, gt=0)
     team: StrictBool = False

@@ -98,6 +98,28 @@ def test_turn_cost_in_the_env_first_move_free_each_change_paid():
     assert sum(paid) == count_turns(np.array(flight))  # what `fleet eval` reports as turns
 
 
+def test_length_cost_is_per_cell_of_the_commanded_move():
+    reward = _reward(length=-0.5)
+    moves = [EAST, action_of((1, 1, 0)), action_of((1, 1, 1)), HOVER]
+    r = reward(**_terms(4, actions=np.array(moves)))
+    cells = [1.0, 2**0.5, 3**0.5, 0.0]
+    expected = [SHAPED - 0.5 * c for c in cells]
+    expected[3] -= 1.0  # hovering is idle, and flies no cell
+    assert np.allclose(r, expected, rtol=0, atol=1e-12)
+    scn = make_scenario(rewards={**SETTINGS, "length": -0.5}, uavs={"step": 2.0})
+    doubled = StepReward(scn.rewards, scn.targets.radius, scn.uavs.step)
+    assert doubled(**_terms(1))[0] == SHAPED - 0.5 * 2.0  # cells: uavs.step per axis move
+
+
+def test_length_cost_in_the_env_counts_uavs_step():
+    diagonal = action_of((1, 1, 0))
+    r = {}
+    for length in (0.0, -0.5):
+        env, _, _ = make_env(rewards={**SETTINGS, "length": length}, uavs={"step": 2.0})
+        r[length] = env.step({"uav_0": diagonal})[1]["uav_0"]
+    assert r[-0.5] - r[0.0] == pytest.approx(-0.5 * 2.0 * 2**0.5, abs=1e-12)
+
+
 def test_proximity_scaling_multiplies_progress_by_d0_over_d_capped():
     reward = _reward(proximity_scaling=True, proximity_cap=4.0, climb_weight=0.0, step=0.0)
     r = reward(
