@@ -66,6 +66,8 @@ rewards:                          # the paper's Algorithm 2
   idle: -1.0                      # penalty for a step without a commanded move
   step: -1.0                      # a cost on every step (not in the paper): dithering behind a building costs
   energy: 0.0                     # a cost per unit of battery used (not in the paper)
+  turn: -2.0                      # a cost per change of the commanded move (not in the paper; README)
+  length: 0.0                     # a cost per cell of the commanded move (not in the paper)
   team: false                     # true: every UAV gets the fleet's mean reward
 
 episode:
