@@ -189,6 +189,7 @@ class InspectionEnv(ParallelEnv):
         """Make ``scn`` the scenario being played, with its derived constants."""
         self._reward = StepReward(scn.rewards, scn.targets.radius, scn.uavs.step)
         self._turn_cost = bool(scn.rewards.turn)
+        self._metric = kin.octile if scn.rewards.distance == "octile" else _norm
         self._reach2 = np.array(scn.targets.radius**2)  # 0-d: faster than a float in ufuncs
         self._matching = scn.targets.assignment == "matching"
         self._moves = kin.commanded_moves(np.arange(kin.N_ACTIONS), scn.uavs.step)  # (27, 3)
@@ -371,7 +372,7 @@ class InspectionEnv(ParallelEnv):
         """(N,) distance from each of ``points`` to its goal, as ``rewards.distance`` says."""
         field = self._st.geodesic
         if field is None:
-            return _norm(goal - points)
+            return self._metric(goal - points)
         if self._st.cache.spares:  # a spare's goal is its hold point, not a target: straight line
             out, aimed = _norm(goal - points), goal_index != allocation.SPARE
             out[aimed] = field(points[aimed], goal_index[aimed])
@@ -390,7 +391,7 @@ class InspectionEnv(ParallelEnv):
         without ``proximity_scaling``), as ``rewards.distance`` measures them; ``target_d2``
         (N, K): squared distances from ``new`` to the targets."""
         st = self._st
-        if st.geodesic is None:  # straight line: |goal - old| is known from the last sense
+        if st.geodesic is None and self._metric is _norm:  # |goal - old| known from the sense
             d_old = st.cache.goal_dist
             d_new = (
                 _norm(goal - new)

@@ -6,6 +6,8 @@ action :data:`HOVER` (13) is ``(0, 0, 0)``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 N_ACTIONS = 27
@@ -30,3 +32,13 @@ def commanded_moves(actions: np.ndarray, step: float) -> np.ndarray:
 def move(positions: np.ndarray, commanded: np.ndarray, drift: np.ndarray) -> np.ndarray:
     """New positions (N, 3): commanded displacement plus wind drift (both (N, 3), cells)."""
     return positions + (commanded + drift)
+
+
+def octile(d: np.ndarray) -> np.ndarray:
+    """Octile-3D length of displacements ``d`` (..., 3): the shortest 26-move path in free
+    space, ``(√3 − √2)·min + (√2 − 1)·mid + max`` of the absolute components."""
+    a = np.abs(d)
+    hi = a.max(axis=-1)
+    lo = a.min(axis=-1)
+    mid = a.sum(axis=-1) - hi - lo
+    return (math.sqrt(3) - math.sqrt(2)) * lo + (math.sqrt(2) - 1) * mid + hi

@@ -436,11 +436,14 @@ class Rewards(_Strict):
     ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
     UAV the fleet's mean reward. ``distance``: ``euclidean`` (the paper) measures ``d`` in a
     straight line; ``geodesic`` counts the moves around the obstacles
-    (:mod:`fleet.envs.navigation`)."""
+    (:mod:`fleet.envs.navigation`); ``octile`` is the length of the shortest flight on the
+    UAV's 26-move lattice through free space (:func:`fleet.envs.kinematics.octile`): a move
+    along such a flight gains its full length, a sideways one loses at once (the straight line
+    barely notices a sideways move far from the goal)."""
 
     climb_weight: Reward = -0.07
     target_weight: Reward = 2.0
-    distance: Literal["euclidean", "geodesic"] = "euclidean"
+    distance: Literal["euclidean", "geodesic", "octile"] = "euclidean"
     proximity_scaling: StrictBool = False
     proximity_cap: Real = Field(5.0, ge=1, le=MAX_REWARD)
     reach: Reward = 500.0

@@ -62,16 +62,6 @@ class OraclePath:
         return np.rint(np.diff(self.positions, axis=0) / self.step).astype(int)
 
 
-def octile(d: np.ndarray) -> np.ndarray:
-    """Octile-3D length of displacements ``d`` (..., 3): the shortest 26-move path in free
-    space, ``(√3 − √2)·min + (√2 − 1)·mid + max`` of the absolute components."""
-    a = np.abs(d)
-    hi = a.max(axis=-1)
-    lo = a.min(axis=-1)
-    mid = a.sum(axis=-1) - hi - lo
-    return (math.sqrt(3) - math.sqrt(2)) * lo + (math.sqrt(2) - 1) * mid + hi
-
-
 def count_turns(moves: np.ndarray) -> int:
     """Changes of direction in a sequence of moves or actions (T, ...) (the first is free)."""
     moves = np.asarray(moves)

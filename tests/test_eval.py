@@ -24,9 +24,10 @@ from fleet.collect import Collector, action_mask, greedy_policy
 from fleet.envs import N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
 from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
+from fleet.envs.kinematics import octile
 from fleet.envs.scenario import load_scenario
 from fleet.evaluate import METRICS, bootstrap_ratio, eval_seed, evaluate
-from fleet.oracle import Lattice, Oracle, count_turns, octile
+from fleet.oracle import Lattice, Oracle, count_turns
 from fleet.runs import load_run
 from fleet.settings import resolve_settings
 

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import box_spec, make_env, make_scenario
+from conftest import NO_SHAPING, box_spec, make_env, make_scenario
 
 import fleet.envs
 from fleet.envs import HOVER, action_of, outcomes
 from fleet.envs.collision import CollisionWorld
+from fleet.envs.kinematics import octile
 from fleet.envs.outcomes import CRASH_CODE, CRASHED, EMPTY, FLYING, REACHED, TIMEOUT
 from fleet.envs.rewards import StepReward
 from fleet.oracle import count_turns
@@ -118,6 +119,23 @@ def test_length_cost_in_the_env_counts_uavs_step():
         env, _, _ = make_env(rewards={**SETTINGS, "length": length}, uavs={"step": 2.0})
         r[length] = env.step({"uav_0": diagonal})[1]["uav_0"]
     assert r[-0.5] - r[0.0] == pytest.approx(-0.5 * 2.0 * 2**0.5, abs=1e-12)
+
+
+def test_octile_distance_pays_a_move_along_a_shortest_flight_its_length():
+    """``distance: octile``: progress is measured on the UAV's move lattice. Towards a goal
+    30 east and 30 north, the diagonal gains its full length √2; an east move gains only
+    √2 − 1 (the straight line would pay it 0.70); the reward is the difference of octile
+    distances of the positions the env reports."""
+    rewards = {**NO_SHAPING, "target_weight": 1.0, "distance": "octile"}
+    env, _, _ = make_env(rewards=rewards)  # at (5.5, 5.5, 5.5), goal (35.5, 35.5, 5.5)
+    goal = np.array([35.5, 35.5, 5.5])
+    assert env.step({"uav_0": action_of((1, 1, 0))})[1]["uav_0"] == pytest.approx(2**0.5)
+    assert env.step({"uav_0": EAST})[1]["uav_0"] == pytest.approx(2**0.5 - 1)
+    for a in (action_of((0, 1, 1)), action_of((-1, 0, 0)), HOVER):
+        before = env.positions[0]
+        r = env.step({"uav_0": a})[1]["uav_0"]
+        after = env.positions[0]
+        assert r == pytest.approx(float(octile(goal - before) - octile(goal - after)))
 
 
 def test_proximity_scaling_multiplies_progress_by_d0_over_d_capped():
