@@ -67,8 +67,15 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
         if stage > reached:
             reached = stage
             ax.axvline(ep[i], color="#999999", linestyle="--", linewidth=0.8)
-            ax.text(
-                ep[i], ax.get_ylim()[1], f" stage {stage}", fontsize=7, va="top", color="#666666"
+            ax.text(  # upright beside its line: close promotions do not print over each other
+                ep[i],
+                ax.get_ylim()[1],
+                f"stage {stage} ",
+                fontsize=7,
+                rotation=90,
+                ha="right",
+                va="top",
+                color="#666666",
             )
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
