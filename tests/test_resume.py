@@ -176,6 +176,9 @@ def _assert_same_run(whole: Path, other: Path) -> None:
     a, b = _ckpt(whole), _ckpt(other)  # the whole final state: weights, Adam, replay, envs, RNGs
     for key in ("elapsed", "run_id"):
         a.pop(key), b.pop(key)
+    for ckpt in (a, b):  # the validations' wall-clock field differs, as "elapsed" does
+        rows = json.loads(ckpt.pop("validations"))
+        ckpt["validations"] = [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
     _assert_same(a, b, "checkpoint")
 
 
