@@ -200,6 +200,19 @@ class DQNConfig:
         ),
     )
 
+    hold: float = field(
+        default=0.0,
+        metadata=about(
+            "Greedy hysteresis in Q units (0 = plain argmax): a UAV keeps its last commanded move "
+            "(the observation's ``last_move``) while that move's Q-value is within ``hold`` of "
+            "the best one and not masked; a tie-break against zig-zags between near-equal moves. "
+            "Applies where the greedy policy flies: validation, evaluation, rendering; not in "
+            "exploration or the TD target.",
+            ge=0.0,
+            le=10.0,
+        ),
+    )
+
     eps_start: float = field(
         default=1.0, metadata=about("Exploration rate at env step 0.", ge=0.0, le=1.0)
     )

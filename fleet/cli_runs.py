@@ -26,7 +26,7 @@ from fleet.settings import EvalSettings, TrainSettings
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
-EVAL_OPTIONS = ("episodes", "n_envs", "oracle")
+EVAL_OPTIONS = ("episodes", "n_envs", "oracle", "hold")
 #: the budget of each ``fleet compare`` run (fields of ``TrainSettings``, the scenario's unless
 #: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
 COMPARE_BUDGET = ("steps", "episodes", "n_envs")
@@ -137,7 +137,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     keep = args.episodes if args.export else 4
     result = evaluate_run(
-        run, scenario, args.episodes, seed, n_envs=args.n_envs, oracle=args.oracle, keep=keep
+        run,
+        scenario,
+        args.episodes,
+        seed,
+        n_envs=args.n_envs,
+        oracle=args.oracle,
+        keep=keep,
+        hold=args.hold,
     )
     meta = {
         "run": str(args.run_dir),
@@ -146,6 +153,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "train_seed": run.seed,
         "eval_seed": seed,
         "oracle": args.oracle,
+        "hold": run.hold if args.hold is None else args.hold,
         "uav_step": scenario.uavs.step,
     }
     title = f"{label} — {run.learner} policy of {args.run_dir.name} — {args.episodes} episodes"

@@ -70,16 +70,34 @@ def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
     return ActionMask(occupancy.start, occupancy.stop, moves, teammates)
 
 
-def greedy_policy(qnet: QNet, device: torch.device | str = "cpu") -> Policy:
+def greedy_policy(qnet: QNet, device: torch.device | str = "cpu", hold: float = 0.0) -> Policy:
     """Greedy actions ``(E, N)`` for observations ``(E, N, D)``: each UAV's best action by
     ``qnet`` (on ``device``), blocked actions masked as when acting. What training validates and
-    evaluates, and what ``fleet eval`` / ``fleet render`` fly."""
+    evaluates, and what ``fleet eval`` / ``fleet render`` fly. ``hold`` > 0: the last move is
+    kept while it is within ``hold`` of the best (:func:`held_moves`, ``dqn.hold``)."""
+    last_move = ObsSlices(0).slices["last_move"]  # the same columns whatever the neighbours
 
     def policy(obs: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(obs).to(device)
-        return qnet.q_values(x).argmax(dim=-1).cpu().numpy()
+        q = qnet.q_values(x)
+        if hold > 0:
+            return held_moves(q, x[..., last_move], hold).cpu().numpy()
+        return q.argmax(dim=-1).cpu().numpy()
 
     return policy
+
+
+def held_moves(q: torch.Tensor, last_move: torch.Tensor, hold: float) -> torch.Tensor:
+    """The greedy actions of ``q`` ``(..., A)``, except where the last commanded move
+    ``last_move`` ``(..., 3)`` (offsets in {-1, 0, 1}) is worth at least the best less ``hold``:
+    there the move is kept. Hover (also what the first step's zero ``last_move`` reads as) is
+    never held, and a masked move (``MASKED_Q``) never comes within ``hold``."""
+    d = last_move.round().long() + 1
+    last = d[..., 0] * 9 + d[..., 1] * 3 + d[..., 2]  # fleet.envs.kinematics.action_of
+    best = q.max(dim=-1)
+    q_last = q.gather(-1, last.unsqueeze(-1)).squeeze(-1)
+    keep = (last != HOVER) & (q_last >= best.values - hold)
+    return torch.where(keep, last, best.indices)
 
 
 @dataclass

@@ -36,6 +36,8 @@ class LoadedRun:
     settings: dict[str, Any]
     dims: dict[str, int]
     qnet: QNet
+    hold: float = 0.0
+    """The greedy hysteresis it was trained and validated with (``dqn.hold``)."""
 
     @property
     def seed(self) -> int:
@@ -45,10 +47,10 @@ class LoadedRun:
     def learner(self) -> str:
         return str(self.settings.get("learner", "shared"))
 
-    def policy(self) -> Policy:
+    def policy(self, hold: float | None = None) -> Policy:
         """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates:
-        :func:`fleet.collect.greedy_policy`)."""
-        return greedy_policy(self.qnet)
+        :func:`fleet.collect.greedy_policy`), with the run's ``dqn.hold`` unless ``hold``."""
+        return greedy_policy(self.qnet, hold=self.hold if hold is None else hold)
 
     def check_scenario(self, scenario: Scenario, name: str) -> None:
         """Raise :class:`RunError` unless ``scenario`` has this policy's N and observation size."""
@@ -92,7 +94,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None
     qnet.eval()
-    return LoadedRun(run_dir, scenario, settings, dims, qnet)
+    return LoadedRun(run_dir, scenario, settings, dims, qnet, cfg.hold)
 
 
 def evaluate_run(
@@ -103,14 +105,16 @@ def evaluate_run(
     n_envs: int = 8,
     oracle: bool = True,
     keep: int = 4,
+    hold: float | None = None,
 ) -> EvalResult:
     """Greedy flights of ``run``'s policy on ``scenario`` (default: the run's own, at its last
     curriculum stage), on the unseen evaluation seeds of ``seed`` (default: the run's seed,
-    the same plants as the run's own final evaluation)."""
+    the same plants as the run's own final evaluation); ``hold``: instead of the run's
+    ``dqn.hold``."""
     scn = (scenario or run.scenario).final
     run.check_scenario(scn, scn.source if scenario is not None else str(run.run_dir))
     return evaluate(
-        run.policy(),
+        run.policy(hold),
         scn,
         episodes,
         run.seed if seed is None else seed,

@@ -320,6 +320,9 @@ class EvalSettings(BaseModel):
     """Env copies stepped together."""
     oracle: StrictBool = True
     """Set the flights against the oracle's shortest collision-free ones (the ratios)."""
+    hold: Real | None = Field(None, ge=0, le=10)
+    """Fly with this greedy hysteresis instead of the run's ``dqn.hold`` (Q units; 0 = plain
+    argmax): the last move is kept while it is within ``hold`` of the best."""
 
 
 # ---------------------------------------------------------------------- a scenario's training:

@@ -209,6 +209,8 @@ def test_compare_and_eval_check_their_settings_as_train_does(capsys):
         ("reward_scale", 0.0),
         ("mask_teammates", 11.0),
         ("mask_teammates", True),
+        ("hold", -0.01),
+        ("hold", 11.0),
         ("loss", "l1"),
         ("target_update", "polyak"),
         ("hidden", [64, 0]),

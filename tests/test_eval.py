@@ -19,12 +19,13 @@ import yaml
 from conftest import fails_with_one_line
 
 from fleet.algorithms import DQNLearner
+from fleet.algorithms.qnet import MASKED_Q
 from fleet.cli import main
-from fleet.collect import Collector, action_mask, greedy_policy
-from fleet.envs import N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
+from fleet.collect import Collector, action_mask, greedy_policy, held_moves
+from fleet.envs import HOVER, N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
 from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
-from fleet.envs.kinematics import octile
+from fleet.envs.kinematics import action_of, octile
 from fleet.envs.scenario import load_scenario
 from fleet.evaluate import METRICS, bootstrap_ratio, eval_seed, evaluate
 from fleet.oracle import Lattice, Oracle, count_turns
@@ -383,3 +384,57 @@ def test_oracle_matches_a_brute_force_search(seed):
     assert best.length == pytest.approx(length)
     assert best.turns == turns
     _assert_clear(best.positions, obstacles)
+
+
+# ---------------------------------------------------------------------- greedy hysteresis (hold)
+def _move(offset: tuple[int, int, int]) -> list[float]:
+    return [float(c) for c in offset]
+
+
+def test_held_moves_keep_the_last_move_only_within_the_margin():
+    east, north = action_of((1, 0, 0)), action_of((0, 1, 0))
+    q = torch.zeros(1, 4, N_ACTIONS)
+    q[..., north] = 1.0  # the best move of every UAV
+    q[0, 0, east] = 0.95  # within 0.1 of the best: held
+    q[0, 1, east] = 0.80  # not within 0.1: the best
+    q[0, 2, HOVER] = 0.99  # a last move of hover is never held
+    q[0, 3, east] = MASKED_Q  # a masked last move is never held
+    last = torch.tensor([[_move((1, 0, 0)), _move((1, 0, 0)), _move((0, 0, 0)), _move((1, 0, 0))]])
+    assert held_moves(q, last, 0.1).tolist() == [[east, north, north, north]]
+    assert held_moves(q, last, 1e-6).tolist() == [[north] * 4]
+
+
+def test_eval_hold_flies_fewer_turns_and_says_so(run_dir, tmp_path):
+    """The same run flown plain and with a hold larger than any Q gap: it turns only where its
+    last move is masked, so less than the plain greedy flights; metrics.json records the hold."""
+    turns = {}
+    for hold in ("0", "10"):
+        out = tmp_path / f"hold{hold}"
+        args = ["eval", str(run_dir), "--episodes", "6", "--hold", hold, "--out", str(out)]
+        assert main([*args, "--quiet", "--no-oracle"]) == 0
+        data = json.loads((out / "metrics.json").read_text())
+        assert data["hold"] == float(hold)
+        turns[hold] = data["metrics"]["turns"]["value"]
+    assert turns["10"] < turns["0"]
+
+
+def test_eval_rejects_a_negative_hold(run_dir, capsys):
+    fails_with_one_line(["eval", str(run_dir), "--hold", "-1"], capsys, "--hold")
+
+
+def test_a_run_trained_with_a_hold_flies_with_it(tmp_path):
+    """``dqn.hold`` in the scenario: validation flies with it, model.pt keeps it, and ``fleet
+    eval`` uses it unless ``--hold`` says otherwise."""
+    data = yaml.safe_load(TINY.read_text())
+    data["training"]["dqn"]["hold"] = 10.0
+    scenario = tmp_path / "held.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run"
+    assert main(["train", str(scenario), "--steps", "200", "--out", str(out), "--quiet"]) == 0
+    assert load_run(out).hold == 10.0
+    assert main(["eval", str(out), "--episodes", "4", "--quiet", "--no-oracle"]) == 0
+    held = json.loads((out / "eval" / "metrics.json").read_text())
+    assert held["hold"] == 10.0
+    summary = json.loads((out / "summary.json").read_text())["eval"]  # the run's own, 4 plants
+    for key, value in held["rates"].items():
+        assert summary[key] == pytest.approx(value), key
