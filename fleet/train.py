@@ -727,9 +727,7 @@ class Trainer:
 
     def _greedy(self) -> Policy:
         """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`)."""
-        return greedy_policy(
-            self.learner.qnet, self.learner.device, self.settings.dqn_config().hold
-        )
+        return greedy_policy(self.learner.qnet, self.learner.device, self.learner.cfg.hold)
 
     def _evaluate(self) -> EvalResult:
         n = self.settings.eval_episodes

@@ -438,3 +438,11 @@ def test_a_run_trained_with_a_hold_flies_with_it(tmp_path):
     summary = json.loads((out / "summary.json").read_text())["eval"]  # the run's own, 4 plants
     for key, value in held["rates"].items():
         assert summary[key] == pytest.approx(value), key
+    plain = tmp_path / "plain"
+    args = ["eval", str(out), "--episodes", "4", "--hold", "0", "--out", str(plain)]
+    assert main([*args, "--quiet", "--no-oracle"]) == 0
+    rates = json.loads((plain / "metrics.json").read_text())["rates"]  # other flights
+    assert (rates["mean_steps"], rates["mean_energy"]) != (
+        summary["mean_steps"],
+        summary["mean_energy"],
+    )
