@@ -234,7 +234,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
-    ev = summary["eval"]
+    ev = summary["eval"] or {}
     print(
         f"done: {summary['episodes']} episodes, {summary['env_steps']} env steps in "
         f"{summary['wall_seconds']:.0f} s"

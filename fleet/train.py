@@ -767,7 +767,9 @@ class Trainer:
             ),
             "train_window": self.stats.rates(),
             "last_update": last_update,
-            "eval": {"scenario_stage": "final", **result.rates()},
+            # None when the run was not evaluated (eval_episodes 0: `fleet compare` evaluates
+            # it itself, into eval/): never a table of zeros that reads as 0 % reached
+            "eval": {"scenario_stage": "final", **result.rates()} if result.episodes else None,
             "definitions": RATE_DEFINITIONS,
         }
 

@@ -300,6 +300,18 @@ def test_no_curriculum_plays_the_scenario_as_written(tmp_path, capsys):
     assert json.loads((out / "config.json").read_text())["settings"]["curriculum"] is False
 
 
+def test_a_run_not_evaluated_has_no_evaluation_in_its_summary(tmp_path, capsys):
+    """--eval-episodes 0 (what `fleet compare` asks for; it evaluates into eval/ itself): the
+    summary says "not evaluated", not an evaluation of zeros that reads as 0 % reached."""
+    out = tmp_path / "run"
+    assert main(_argv(TINY, "--steps 100 --eval-episodes 0", out)) == 0
+    assert _summary(out)["eval"] is None
+    printed = capsys.readouterr().out
+    assert "done: " in printed and "greedy evaluation" not in printed
+    assert main(_argv(TINY, "--steps 100 --eval-episodes 2 --quiet", tmp_path / "evaluated")) == 0
+    assert _summary(tmp_path / "evaluated")["eval"]["episodes"] == 2
+
+
 # ---------------------------------------------------------------------- devices
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize(
