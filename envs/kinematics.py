@@ -19,7 +19,8 @@ HOVER = 13
 
 
 def action_of(offset: tuple[int, int, int]) -> int:
-    """The action index of an offset in {-1, 0, 1}^3."""
+    """The action index of an offset in {-1, 0, 1}^3 (elementwise for integer arrays or
+    tensors ``(dx, dy, dz)``)."""
     dx, dy, dz = offset
     return (dx + 1) * 9 + (dy + 1) * 3 + (dz + 1)
 

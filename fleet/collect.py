@@ -33,6 +33,7 @@ from fleet.envs import (
     OUTCOMES,
     InspectionEnv,
     ObsSlices,
+    action_of,
     crash_name,
     outcome_name,
 )
@@ -92,8 +93,7 @@ def held_moves(q: torch.Tensor, last_move: torch.Tensor, hold: float) -> torch.T
     ``last_move`` ``(..., 3)`` (offsets in {-1, 0, 1}) is worth at least the best less ``hold``:
     there the move is kept. Hover (also what the first step's zero ``last_move`` reads as) is
     never held, and a masked move (``MASKED_Q``) never comes within ``hold``."""
-    d = last_move.round().long() + 1
-    last = d[..., 0] * 9 + d[..., 1] * 3 + d[..., 2]  # fleet.envs.kinematics.action_of
+    last = action_of(last_move.round().long().unbind(-1))
     best = q.max(dim=-1)
     q_last = q.gather(-1, last.unsqueeze(-1)).squeeze(-1)
     keep = (last != HOVER) & (q_last >= best.values - hold)
