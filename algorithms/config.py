@@ -213,6 +213,18 @@ class DQNConfig:
         ),
     )
 
+    hold_clear: float = field(
+        default=0.0,
+        metadata=about(
+            "Cells that must be free along the held move for ``hold`` to keep it: the "
+            "observation's ray in that direction (clear up to ``sensing.ray_range``) must read "
+            "at least this far. 0 = hold anywhere; at most ``sensing.ray_range``. Near an "
+            "obstacle the plain argmax flies.",
+            ge=0.0,
+            le=32.0,
+        ),
+    )
+
     eps_start: float = field(
         default=1.0, metadata=about("Exploration rate at env step 0.", ge=0.0, le=1.0)
     )

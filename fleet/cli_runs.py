@@ -26,7 +26,7 @@ from fleet.settings import EvalSettings, TrainSettings
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
-EVAL_OPTIONS = ("episodes", "n_envs", "oracle", "hold")
+EVAL_OPTIONS = ("episodes", "n_envs", "oracle", "hold", "hold_clear")
 #: the budget of each ``fleet compare`` run (fields of ``TrainSettings``, the scenario's unless
 #: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
 COMPARE_BUDGET = ("steps", "episodes", "n_envs")
@@ -129,6 +129,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
+    clear = run.hold_clear if args.hold_clear is None else args.hold_clear
+    if clear > scenario.final.sensing.ray_range:
+        raise CliError(
+            f"--hold-clear {clear:g}: the rays of {label} see "
+            f"{scenario.final.sensing.ray_range} cells (sensing.ray_range); the hold could "
+            "never apply"
+        )
     seed = run.seed if args.seed is None else args.seed
     out = args.out or (
         args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")
@@ -145,6 +152,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         oracle=args.oracle,
         keep=keep,
         hold=args.hold,
+        hold_clear=args.hold_clear,
     )
     meta = {
         "run": str(args.run_dir),
@@ -154,6 +162,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "eval_seed": seed,
         "oracle": args.oracle,
         "hold": run.hold if args.hold is None else args.hold,
+        "hold_clear": clear,
         "uav_step": scenario.uavs.step,
     }
     title = f"{label} — {run.learner} policy of {args.run_dir.name} — {args.episodes} episodes"
@@ -386,7 +395,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     seed = args.seed if args.seed is not None else eval_seed(run.seed, args.episode)
     out = args.out or args.run_dir / "flight.gif"
     t0 = time.monotonic()
-    flight = fly(run.policy(), scenario, seed)
+    flight = fly(run.policy(scenario=scenario), scenario, seed)
     title = f"{scenario.name} — {run.learner} — seed {seed}"
     frames = animate(flight, out, title, fps=args.fps, max_frames=args.max_frames, dpi=args.dpi)
     if not args.quiet:

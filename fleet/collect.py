@@ -71,32 +71,55 @@ def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
     return ActionMask(occupancy.start, occupancy.stop, moves, teammates)
 
 
-def greedy_policy(qnet: QNet, device: torch.device | str = "cpu", hold: float = 0.0) -> Policy:
+def greedy_policy(
+    qnet: QNet,
+    device: torch.device | str = "cpu",
+    hold: float = 0.0,
+    hold_clear: float = 0.0,
+    ray_range: int = 8,
+) -> Policy:
     """Greedy actions ``(E, N)`` for observations ``(E, N, D)``: each UAV's best action by
     ``qnet`` (on ``device``), blocked actions masked as when acting. What training validates and
     evaluates, and what ``fleet eval`` / ``fleet render`` fly. ``hold`` > 0: the last move is
-    kept while it is within ``hold`` of the best (:func:`held_moves`, ``dqn.hold``)."""
-    last_move = ObsSlices(0).slices["last_move"]  # the same columns whatever the neighbours
+    kept while it is within ``hold`` of the best (:func:`held_moves`, ``dqn.hold``) and, with
+    ``hold_clear`` > 0, while the ray along it reads at least ``hold_clear`` free cells out of
+    the scenario's ``ray_range`` (``dqn.hold_clear``)."""
+    slices = ObsSlices(0).slices  # last_move and rays: the same columns whatever the neighbours
+    last_move, rays = slices["last_move"], slices["rays"]
+    clear = hold_clear / ray_range - 1e-6  # rays are float32 fractions of the range
 
     def policy(obs: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(obs).to(device)
         q = qnet.q_values(x)
         if hold > 0:
-            return held_moves(q, x[..., last_move], hold).cpu().numpy()
+            ahead = x[..., rays] if hold_clear > 0 else None
+            return held_moves(q, x[..., last_move], hold, ahead, clear).cpu().numpy()
         return q.argmax(dim=-1).cpu().numpy()
 
     return policy
 
 
-def held_moves(q: torch.Tensor, last_move: torch.Tensor, hold: float) -> torch.Tensor:
+def held_moves(
+    q: torch.Tensor,
+    last_move: torch.Tensor,
+    hold: float,
+    rays: torch.Tensor | None = None,
+    clear: float = 0.0,
+) -> torch.Tensor:
     """The greedy actions of ``q`` ``(..., A)``, except where the last commanded move
     ``last_move`` ``(..., 3)`` (offsets in {-1, 0, 1}) is worth at least the best less ``hold``:
     there the move is kept. Hover (also what the first step's zero ``last_move`` reads as) is
-    never held, and a masked move (``MASKED_Q``) never comes within ``hold``."""
+    never held, and a masked move (``MASKED_Q``) never comes within ``hold``. With ``rays``
+    ``(..., 26)`` (the observation's, one per move in :data:`fleet.envs.ACTION_OFFSETS` order
+    without hover, 1 = clear to the ray's range) a move is only kept where its ray reads at
+    least ``clear``."""
     last = action_of(last_move.round().long().unbind(-1))
     best = q.max(dim=-1)
     q_last = q.gather(-1, last.unsqueeze(-1)).squeeze(-1)
     keep = (last != HOVER) & (q_last >= best.values - hold)
+    if rays is not None:
+        ray = (last - (last > HOVER).long()).clamp(0, rays.shape[-1] - 1)  # hover has no ray
+        keep &= rays.gather(-1, ray.unsqueeze(-1)).squeeze(-1) >= clear
     return torch.where(keep, last, best.indices)
 
 

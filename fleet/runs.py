@@ -38,6 +38,8 @@ class LoadedRun:
     qnet: QNet
     hold: float = 0.0
     """The greedy hysteresis it was trained and validated with (``dqn.hold``)."""
+    hold_clear: float = 0.0
+    """The free cells ahead its hold needed (``dqn.hold_clear``)."""
 
     @property
     def seed(self) -> int:
@@ -47,10 +49,22 @@ class LoadedRun:
     def learner(self) -> str:
         return str(self.settings.get("learner", "shared"))
 
-    def policy(self, hold: float | None = None) -> Policy:
+    def policy(
+        self,
+        hold: float | None = None,
+        hold_clear: float | None = None,
+        scenario: Scenario | None = None,
+    ) -> Policy:
         """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates:
-        :func:`fleet.collect.greedy_policy`), with the run's ``dqn.hold`` unless ``hold``."""
-        return greedy_policy(self.qnet, hold=self.hold if hold is None else hold)
+        :func:`fleet.collect.greedy_policy`), with the run's ``dqn.hold`` and
+        ``dqn.hold_clear`` unless ``hold`` / ``hold_clear``, on ``scenario`` (default: the
+        run's own, whose ``sensing.ray_range`` scales the rays)."""
+        return greedy_policy(
+            self.qnet,
+            hold=self.hold if hold is None else hold,
+            hold_clear=self.hold_clear if hold_clear is None else hold_clear,
+            ray_range=(scenario or self.scenario).final.sensing.ray_range,
+        )
 
     def check_scenario(self, scenario: Scenario, name: str) -> None:
         """Raise :class:`RunError` unless ``scenario`` has this policy's N and observation size."""
@@ -94,7 +108,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None
     qnet.eval()
-    return LoadedRun(run_dir, scenario, settings, dims, qnet, cfg.hold)
+    return LoadedRun(run_dir, scenario, settings, dims, qnet, cfg.hold, cfg.hold_clear)
 
 
 def evaluate_run(
@@ -106,15 +120,16 @@ def evaluate_run(
     oracle: bool = True,
     keep: int = 4,
     hold: float | None = None,
+    hold_clear: float | None = None,
 ) -> EvalResult:
     """Greedy flights of ``run``'s policy on ``scenario`` (default: the run's own, at its last
     curriculum stage), on the unseen evaluation seeds of ``seed`` (default: the run's seed,
-    the same plants as the run's own final evaluation); ``hold``: instead of the run's
-    ``dqn.hold``."""
+    the same plants as the run's own final evaluation); ``hold`` / ``hold_clear``: instead of
+    the run's ``dqn.hold`` / ``dqn.hold_clear``."""
     scn = (scenario or run.scenario).final
     run.check_scenario(scn, scn.source if scenario is not None else str(run.run_dir))
     return evaluate(
-        run.policy(hold),
+        run.policy(hold, hold_clear, scn),
         scn,
         episodes,
         run.seed if seed is None else seed,

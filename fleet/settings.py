@@ -323,6 +323,9 @@ class EvalSettings(BaseModel):
     hold: Real | None = Field(None, ge=0, le=10)
     """Fly with this greedy hysteresis instead of the run's ``dqn.hold`` (Q units; 0 = plain
     argmax): the last move is kept while it is within ``hold`` of the best."""
+    hold_clear: Real | None = Field(None, ge=0, le=32)
+    """Keep the held move only where this many cells ahead along it are free (0 = anywhere).
+    Instead of the run's ``dqn.hold_clear``; the ray in that direction tells."""
 
 
 # ---------------------------------------------------------------------- a scenario's training:
@@ -370,21 +373,33 @@ def settings_errors(
 
 def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
     """The errors of valid settings that do not fit ``scenario`` (its ``training:`` with the
-    command line's ``overrides``): a teammate mask where the observation lists no teammates."""
+    command line's ``overrides``): a teammate mask where the observation lists no teammates,
+    a hold that needs more free cells than the rays see."""
     data, cli = _merged(scenario.training or {}, overrides or {})
-    radius = (data.get("dqn") or {}).get("mask_teammates", DQNConfig.mask_teammates)
-    listed = min(scenario.sensing.neighbors, scenario.n_agents - 1)
-    if radius and listed == 0:
-        origin = "command line" if "dqn" in cli else scenario.source
-        return [
+    dqn = data.get("dqn") or {}
+    origin = "command line" if "dqn" in cli else scenario.source
+    errors = []
+    radius = dqn.get("mask_teammates", DQNConfig.mask_teammates)
+    if radius and min(scenario.sensing.neighbors, scenario.n_agents - 1) == 0:
+        errors.append(
             ScenarioError(
                 origin,
                 "training.dqn.mask_teammates",
                 "the observation lists no teammates (a single UAV, or "
                 "sensing.neighbors 0): set it to 0",
             )
-        ]
-    return []
+        )
+    clear, rays = dqn.get("hold_clear", DQNConfig.hold_clear), scenario.sensing.ray_range
+    if clear > rays:
+        errors.append(
+            ScenarioError(
+                origin,
+                "training.dqn.hold_clear",
+                f"{clear:g} cells, but the rays see {rays} (sensing.ray_range): the hold "
+                "could never apply",
+            )
+        )
+    return errors
 
 
 def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:

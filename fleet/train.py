@@ -727,7 +727,14 @@ class Trainer:
 
     def _greedy(self) -> Policy:
         """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`)."""
-        return greedy_policy(self.learner.qnet, self.learner.device, self.learner.cfg.hold)
+        cfg = self.learner.cfg
+        return greedy_policy(
+            self.learner.qnet,
+            self.learner.device,
+            cfg.hold,
+            cfg.hold_clear,
+            self.scenario.final.sensing.ray_range,
+        )
 
     def _evaluate(self) -> EvalResult:
         n = self.settings.eval_episodes

@@ -404,6 +404,61 @@ def test_held_moves_keep_the_last_move_only_within_the_margin():
     assert held_moves(q, last, 1e-6).tolist() == [[north] * 4]
 
 
+def test_held_moves_keep_the_last_move_only_where_its_ray_is_clear():
+    east, north = action_of((1, 0, 0)), action_of((0, 1, 0))
+    q = torch.zeros(1, 3, N_ACTIONS)
+    q[..., north] = 1.0
+    q[..., east] = 0.95  # within the margin for every UAV
+    last = torch.tensor([[_move((1, 0, 0))] * 3])
+    rays = torch.ones(1, 3, N_ACTIONS - 1)
+    ray_east = east - (east > HOVER)  # rays list the 26 moves without hover
+    rays[0, 1, ray_east] = 0.5  # half the range free ahead: not enough
+    rays[0, 2, ray_east - 1] = 0.0  # another direction blocked: does not matter
+    assert held_moves(q, last, 0.1, rays, 1.0).tolist() == [[east, north, east]]
+    assert held_moves(q, last, 0.1, rays, 0.5).tolist() == [[east] * 3]
+
+
+def test_greedy_policy_reads_the_ray_along_the_last_move(run_dir):
+    """``hold_clear`` in cells: the policy keeps a move whose ray reads 8 of 8 cells free, and
+    flies its argmax where the ray reads 4; without ``hold_clear`` it keeps it everywhere."""
+    run = load_run(run_dir)
+    slices = InspectionEnv(run.scenario.final).obs_slices.slices
+    obs = np.zeros((1, 2, run.dims["obs_dim"]), dtype=np.float32)
+    obs[..., slices["rays"]] = 1.0
+    obs[..., slices["occupancy"]] = 0.0
+    best = int(greedy_policy(run.qnet)(obs)[0, 0])
+    move = next(a for a in range(N_ACTIONS) if a not in (best, HOVER))
+    offset = ((move // 9) - 1, (move // 3) % 3 - 1, move % 3 - 1)
+    assert action_of(offset) == move
+    obs[..., slices["last_move"]] = offset
+    obs[0, 1, slices["rays"].start + move - (move > HOVER)] = 0.5
+    held = greedy_policy(run.qnet, hold=100.0)(obs)
+    gated = greedy_policy(run.qnet, hold=100.0, hold_clear=8.0, ray_range=8)(obs)
+    assert held.tolist() == [[move, move]]
+    assert gated.tolist() == [[move, int(greedy_policy(run.qnet)(obs)[0, 1])]]
+    assert gated[0, 1] != move
+
+
+def test_a_hold_that_needs_more_cells_than_the_rays_see_is_one_line(run_dir, tmp_path, capsys):
+    fails_with_one_line(
+        ["eval", str(run_dir), "--hold", "0.1", "--hold-clear", "9"],
+        capsys,
+        "--hold-clear 9",
+        "sensing.ray_range",
+    )
+    data = yaml.safe_load(TINY.read_text())
+    data["training"]["dqn"].update(hold=0.04, hold_clear=9.0)
+    scenario = tmp_path / "far.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    fails_with_one_line(
+        ["train", str(scenario), "--out", str(tmp_path / "run")],
+        capsys,
+        "training.dqn.hold_clear",
+        "could never apply",
+    )
+    assert not (tmp_path / "run").exists()
+
+
 def test_eval_hold_flies_fewer_turns_and_says_so(run_dir, tmp_path):
     """The same run flown plain and with a hold larger than any Q gap: it turns only where its
     last move is masked, so less than the plain greedy flights; metrics.json records the hold."""
@@ -414,6 +469,7 @@ def test_eval_hold_flies_fewer_turns_and_says_so(run_dir, tmp_path):
         assert main([*args, "--quiet", "--no-oracle"]) == 0
         data = json.loads((out / "metrics.json").read_text())
         assert data["hold"] == float(hold)
+        assert data["hold_clear"] == 0.0
         turns[hold] = data["metrics"]["turns"]["value"]
     assert turns["10"] < turns["0"]
 
