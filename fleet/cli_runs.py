@@ -22,7 +22,7 @@ from fleet.cli import (
     positive_int,
     seed_int,
 )
-from fleet.settings import EvalSettings, TrainSettings
+from fleet.settings import EvalSettings, TrainSettings, hold_clear_problem
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
@@ -130,12 +130,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
     clear = run.hold_clear if args.hold_clear is None else args.hold_clear
-    if clear > scenario.final.sensing.ray_range:
-        raise CliError(
-            f"--hold-clear {clear:g}: the rays of {label} see "
-            f"{scenario.final.sensing.ray_range} cells (sensing.ray_range); the hold could "
-            "never apply"
-        )
+    unseen = hold_clear_problem(clear, scenario)
+    if unseen:
+        raise CliError(f"--hold-clear {unseen} ({label})")
     seed = run.seed if args.seed is None else args.seed
     out = args.out or (
         args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")

@@ -389,17 +389,21 @@ def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> l
                 "sensing.neighbors 0): set it to 0",
             )
         )
-    clear, rays = dqn.get("hold_clear", DQNConfig.hold_clear), scenario.sensing.ray_range
-    if clear > rays:
-        errors.append(
-            ScenarioError(
-                origin,
-                "training.dqn.hold_clear",
-                f"{clear:g} cells, but the rays see {rays} (sensing.ray_range): the hold "
-                "could never apply",
-            )
-        )
+    unseen = hold_clear_problem(dqn.get("hold_clear", DQNConfig.hold_clear), scenario)
+    if unseen:
+        errors.append(ScenarioError(origin, "training.dqn.hold_clear", unseen))
     return errors
+
+
+def hold_clear_problem(clear: float, scenario: Scenario) -> str | None:
+    """Why a hold that needs ``clear`` free cells ahead could never apply on ``scenario`` (its
+    rays see less far), or None."""
+    rays = scenario.final.sensing.ray_range
+    if clear <= rays:
+        return None
+    return (
+        f"{clear:g} cells, but the rays see {rays} (sensing.ray_range): the hold could never apply"
+    )
 
 
 def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:
