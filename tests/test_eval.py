@@ -439,32 +439,6 @@ def test_greedy_policy_reads_the_ray_along_the_last_move(run_dir):
     assert gated[0, 1] != move
 
 
-def test_a_run_trained_with_a_gated_hold_flies_with_it(tmp_path):
-    """``dqn.hold_clear`` in the scenario: model.pt keeps it, the run's own evaluation and
-    ``fleet eval`` fly with it, and ``--hold-clear 0`` flies other flights."""
-    data = yaml.safe_load(TINY.read_text())
-    data["training"]["dqn"].update(hold=10.0, hold_clear=8.0)
-    scenario = tmp_path / "gated.yaml"
-    scenario.write_text(yaml.safe_dump(data))
-    out = tmp_path / "run"
-    assert main(["train", str(scenario), "--steps", "200", "--out", str(out), "--quiet"]) == 0
-    assert load_run(out).hold_clear == 8.0
-    assert main(["eval", str(out), "--episodes", "4", "--quiet", "--no-oracle"]) == 0
-    gated = json.loads((out / "eval" / "metrics.json").read_text())
-    assert gated["hold_clear"] == 8.0
-    summary = json.loads((out / "summary.json").read_text())["eval"]
-    for key, value in gated["rates"].items():
-        assert summary[key] == pytest.approx(value), key
-    anywhere = tmp_path / "anywhere"
-    args = ["eval", str(out), "--episodes", "4", "--hold-clear", "0", "--out", str(anywhere)]
-    assert main([*args, "--quiet", "--no-oracle"]) == 0
-    rates = json.loads((anywhere / "metrics.json").read_text())["rates"]
-    assert (rates["mean_steps"], rates["mean_energy"]) != (
-        summary["mean_steps"],
-        summary["mean_energy"],
-    )
-
-
 def test_a_hold_that_needs_more_cells_than_the_rays_see_is_one_line(run_dir, tmp_path, capsys):
     fails_with_one_line(
         ["eval", str(run_dir), "--hold", "0.1", "--hold-clear", "9"],
@@ -504,24 +478,30 @@ def test_eval_rejects_a_negative_hold(run_dir, capsys):
     fails_with_one_line(["eval", str(run_dir), "--hold", "-1"], capsys, "--hold")
 
 
-def test_a_run_trained_with_a_hold_flies_with_it(tmp_path):
-    """``dqn.hold`` in the scenario: validation flies with it, model.pt keeps it, and ``fleet
-    eval`` uses it unless ``--hold`` says otherwise."""
+@pytest.mark.parametrize(
+    ("dqn", "option"),
+    [({"hold": 10.0}, ["--hold", "0"]), ({"hold": 10.0, "hold_clear": 8.0}, ["--hold-clear", "0"])],
+    ids=["hold", "hold_clear"],
+)
+def test_a_run_trained_with_a_hold_flies_with_it(tmp_path, dqn, option):
+    """``dqn.hold`` (and ``dqn.hold_clear``) in the scenario: validation flies with it, model.pt
+    keeps it, and ``fleet eval`` uses it unless the option says otherwise."""
     data = yaml.safe_load(TINY.read_text())
-    data["training"]["dqn"]["hold"] = 10.0
+    data["training"]["dqn"].update(dqn)
     scenario = tmp_path / "held.yaml"
     scenario.write_text(yaml.safe_dump(data))
     out = tmp_path / "run"
     assert main(["train", str(scenario), "--steps", "200", "--out", str(out), "--quiet"]) == 0
-    assert load_run(out).hold == 10.0
+    run = load_run(out)
+    assert (run.hold, run.hold_clear) == (dqn["hold"], dqn.get("hold_clear", 0.0))
     assert main(["eval", str(out), "--episodes", "4", "--quiet", "--no-oracle"]) == 0
     held = json.loads((out / "eval" / "metrics.json").read_text())
-    assert held["hold"] == 10.0
+    assert (held["hold"], held["hold_clear"]) == (run.hold, run.hold_clear)
     summary = json.loads((out / "summary.json").read_text())["eval"]  # the run's own, 4 plants
     for key, value in held["rates"].items():
         assert summary[key] == pytest.approx(value), key
     plain = tmp_path / "plain"
-    args = ["eval", str(out), "--episodes", "4", "--hold", "0", "--out", str(plain)]
+    args = ["eval", str(out), "--episodes", "4", *option, "--out", str(plain)]
     assert main([*args, "--quiet", "--no-oracle"]) == 0
     rates = json.loads((plain / "metrics.json").read_text())["rates"]  # other flights
     assert (rates["mean_steps"], rates["mean_energy"]) != (
