@@ -60,7 +60,9 @@ if stall_at:
             data = buf.getvalue()
             with open(f, "wb") as fh:
                 fh.write(data[: len(data) // 2])
-            pathlib.Path(os.environ["STALL_MARKER"]).write_text(str(f))
+            marker = pathlib.Path(os.environ["STALL_MARKER"])  # the test polls for it:
+            marker.with_suffix(".part").write_text(str(f))  # whole or absent, never empty
+            os.replace(marker.with_suffix(".part"), marker)
             time.sleep(600)
         return real_save(obj, f, *args, **kwargs)
     torch.save = save
