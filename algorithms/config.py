@@ -225,6 +225,33 @@ class DQNConfig:
         ),
     )
 
+    hold_angle: float = field(
+        default=0.0,
+        metadata=about(
+            "Degrees (0 = any direction): for ``hold`` to keep the last move, the UAV's flight "
+            "over ground along it (the commanded move plus the wind's drift, both read from the "
+            "observation) must also point within this angle of its target. The move is held "
+            "while it still brings the target nearer at that bearing, then the next one picked "
+            "(``direct``): a few long legs in a crosswind instead of a correction every step.",
+            ge=0.0,
+            le=180.0,
+        ),
+    )
+
+    direct: float = field(
+        default=0.0,
+        metadata=about(
+            "Direct tie-break in Q units (0 = plain argmax): among the moves within ``direct`` "
+            "of the best one (not masked, and with ``hold_clear`` free cells along their ray), "
+            "the greedy policy flies the one whose end, the commanded move plus the wind's "
+            "drift, lies nearest its target. Breaks the ties of the step cost (every "
+            "shortest-in-steps flight costs the same) towards the straight line. Where the "
+            "greedy policy flies only, like ``hold``.",
+            ge=0.0,
+            le=10.0,
+        ),
+    )
+
     eps_start: float = field(
         default=1.0, metadata=about("Exploration rate at env step 0.", ge=0.0, le=1.0)
     )

@@ -26,7 +26,7 @@ from fleet.settings import EvalSettings, TrainSettings, hold_clear_problem
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
-EVAL_OPTIONS = ("episodes", "n_envs", "oracle", "hold", "hold_clear")
+EVAL_OPTIONS = ("episodes", "n_envs", "oracle", "hold", "hold_clear", "hold_angle", "direct")
 #: the budget of each ``fleet compare`` run (fields of ``TrainSettings``, the scenario's unless
 #: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
 COMPARE_BUDGET = ("steps", "episodes", "n_envs")
@@ -129,8 +129,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
-    clear = run.hold_clear if args.hold_clear is None else args.hold_clear
-    unseen = hold_clear_problem(clear, scenario)
+    rule = run.rule.but(
+        hold=args.hold, hold_clear=args.hold_clear, hold_angle=args.hold_angle, direct=args.direct
+    )
+    unseen = hold_clear_problem(rule.hold_clear, scenario)
     if unseen:
         raise CliError(f"--hold-clear {unseen} ({label})")
     seed = run.seed if args.seed is None else args.seed
@@ -148,8 +150,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         n_envs=args.n_envs,
         oracle=args.oracle,
         keep=keep,
-        hold=args.hold,
-        hold_clear=args.hold_clear,
+        rule=rule,
     )
     meta = {
         "run": str(args.run_dir),
@@ -158,8 +159,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "train_seed": run.seed,
         "eval_seed": seed,
         "oracle": args.oracle,
-        "hold": run.hold if args.hold is None else args.hold,
-        "hold_clear": clear,
+        **rule.to_json(),
         "uav_step": scenario.uavs.step,
     }
     title = f"{label} — {run.learner} policy of {args.run_dir.name} — {args.episodes} episodes"

@@ -17,6 +17,7 @@ its per-agent dicts into ``(E, N, D)`` arrays for one batched forward pass.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -38,7 +39,7 @@ from fleet.envs import (
     outcome_name,
 )
 from fleet.envs.scenario import Scenario
-from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
+from fleet.envs.sensing import LOCAL_SCALE, NEIGHBOR_FIELDS, NEIGHBOR_SIZE, WIND_SCALE_KMH
 
 Policy = Callable[[np.ndarray], np.ndarray]  # (E, N, D) observations -> (E, N) actions
 
@@ -71,56 +72,185 @@ def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
     return ActionMask(occupancy.start, occupancy.stop, moves, teammates)
 
 
+@dataclass(frozen=True)
+class GreedyRule:
+    """How the greedy policy breaks the near-ties of its Q-values (``dqn.hold``,
+    ``dqn.hold_clear``, ``dqn.hold_angle``, ``dqn.direct``); all 0 is the plain argmax."""
+
+    hold: float = 0.0
+    """Keep the last move while it is within this of the best (Q units)."""
+    hold_clear: float = 0.0
+    """Free cells a held or direct move needs along its ray (0 = anywhere)."""
+    hold_angle: float = 0.0
+    """Keep the last move only while its flight over ground points within this many degrees of
+    the target (0 = any direction)."""
+    direct: float = 0.0
+    """Among the moves within this of the best (Q units), fly the one ending nearest the target."""
+
+    @classmethod
+    def of(cls, cfg: Any) -> GreedyRule:
+        """The rule of a :class:`fleet.algorithms.DQNConfig` (or anything with these fields)."""
+        return cls(**{f.name: float(getattr(cfg, f.name)) for f in dataclasses.fields(cls)})
+
+    def but(self, **overrides: float | None) -> GreedyRule:
+        """This rule with the ``overrides`` that are not None (a command line's options)."""
+        given = {k: float(v) for k, v in overrides.items() if v is not None}
+        return dataclasses.replace(self, **given)
+
+    def to_json(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class PlantScale:
+    """What turns observation columns back into cells on one scenario: the world's bounds
+    (``target_vector``), the step, the drift per unit of the ``wind`` column and the rays'
+    range."""
+
+    bounds: tuple[float, float, float]
+    step: float
+    drift_per_wind: float
+    ray_range: int
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> PlantScale:
+        scn = scenario.final
+        return cls(
+            tuple(float(b) for b in scn.world.bounds),
+            float(scn.uavs.step),
+            WIND_SCALE_KMH * float(scn.wind.drift_gain),
+            int(scn.sensing.ray_range),
+        )
+
+
 def greedy_policy(
     qnet: QNet,
     device: torch.device | str = "cpu",
-    hold: float = 0.0,
-    hold_clear: float = 0.0,
-    ray_range: int = 8,
+    rule: GreedyRule = GreedyRule(),
+    scale: PlantScale | None = None,
 ) -> Policy:
     """Greedy actions ``(E, N)`` for observations ``(E, N, D)``: each UAV's best action by
-    ``qnet`` (on ``device``), blocked actions masked as when acting. What training validates and
-    evaluates, and what ``fleet eval`` / ``fleet render`` fly. ``hold`` > 0: the last move is
-    kept while it is within ``hold`` of the best (:func:`held_moves`, ``dqn.hold``) and, with
-    ``hold_clear`` > 0, while the ray along it reads at least ``hold_clear`` free cells out of
-    the scenario's ``ray_range`` (``dqn.hold_clear``)."""
-    slices = ObsSlices(0).slices  # last_move and rays: the same columns whatever the neighbours
-    last_move, rays = slices["last_move"], slices["rays"]
-    clear = hold_clear / ray_range - 1e-6  # rays are float32 fractions of the range
+    ``qnet`` (on ``device``), blocked actions masked as when acting, with ``rule``'s
+    tie-breaks (:func:`tie_broken_moves`) read on the plant of ``scale`` (needed unless the
+    rule is the plain argmax). What training validates and evaluates, and what
+    ``fleet eval`` / ``fleet render`` fly."""
+    if rule == GreedyRule():
+
+        def argmax(obs: np.ndarray) -> np.ndarray:
+            return qnet.q_values(torch.from_numpy(obs).to(device)).argmax(dim=-1).cpu().numpy()
+
+        return argmax
+    if scale is None:
+        raise ValueError("greedy_policy: a tie-breaking rule needs the plant's scale")
+    tables = _MoveTables(scale, device)
 
     def policy(obs: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(obs).to(device)
-        q = qnet.q_values(x)
-        if hold > 0:
-            ahead = x[..., rays] if hold_clear > 0 else None
-            return held_moves(q, x[..., last_move], hold, ahead, clear).cpu().numpy()
-        return q.argmax(dim=-1).cpu().numpy()
+        return tie_broken_moves(qnet.q_values(x), x, rule, tables).cpu().numpy()
 
     return policy
+
+
+_COLS = ObsSlices(0).slices  # the head and the rays: the same columns whatever the neighbours
+
+
+class _MoveTables:
+    """The 27 commanded moves (cells) and the observation's scales, as tensors on a device."""
+
+    def __init__(self, scale: PlantScale, device: torch.device | str) -> None:
+        self.scale = scale
+        self.moves = torch.tensor(ACTION_OFFSETS * scale.step, dtype=torch.float32, device=device)
+        self.bounds = torch.tensor(scale.bounds, dtype=torch.float32, device=device)
+
+    def target_offsets(self, x: torch.Tensor) -> torch.Tensor:
+        """Each UAV's target less its position ``(..., 3)`` cells: from ``target_local`` where
+        it is not clipped (fine near the target), else from ``target_vector``."""
+        local = x[..., _COLS["target_local"]]
+        far = x[..., _COLS["target_vector"]] * self.bounds
+        return torch.where(local.abs() < 1.0 - 1e-4, local * LOCAL_SCALE, far)
+
+    def ground_moves(self, x: torch.Tensor) -> torch.Tensor:
+        """Each action's flight over ground ``(..., 27, 3)``: commanded move plus the drift of
+        the wind the UAV reads."""
+        drift = x[..., _COLS["wind"]] * self.scale.drift_per_wind
+        return self.moves + drift.unsqueeze(-2)
+
+    def clear(self, x: torch.Tensor, cells: float) -> torch.Tensor:
+        """``(..., 27)`` True where the action's ray reads at least ``cells`` free (hover: True)."""
+        rays = x[..., _COLS["rays"]] >= cells / self.scale.ray_range - 1e-6
+        hover = torch.ones_like(rays[..., :1])
+        return torch.cat([rays[..., :HOVER], hover, rays[..., HOVER:]], dim=-1)
+
+
+def tie_broken_moves(
+    q: torch.Tensor, x: torch.Tensor, rule: GreedyRule, tables: _MoveTables
+) -> torch.Tensor:
+    """The greedy actions of ``q`` ``(..., A)`` for observations ``x`` under ``rule``:
+
+    1. ``direct``: among the moves within ``direct`` of the best (and clear for ``hold_clear``
+       cells), the one whose end (move plus drift) lies nearest the target; else the argmax;
+    2. ``hold``: the last move instead, where :func:`held_moves` keeps it (within ``hold``,
+       clear for ``hold_clear`` cells and, with ``hold_angle``, still pointing within that
+       angle of the target over ground).
+    """
+    clear = tables.clear(x, rule.hold_clear) if rule.hold_clear > 0 else None
+    near = None
+    if rule.direct > 0 or rule.hold_angle > 0:
+        offset = tables.target_offsets(x)
+        ground = tables.ground_moves(x)
+    best = q.argmax(dim=-1)
+    if rule.direct > 0:
+        miss = (offset.unsqueeze(-2) - ground).norm(dim=-1)  # distance left after each action
+        best = direct_moves(q, miss, rule.direct, clear)
+    if rule.hold <= 0:
+        return best
+    if rule.hold_angle > 0:
+        near = _cosines(ground, offset) >= math.cos(math.radians(rule.hold_angle))
+    return held_moves(q, x[..., _COLS["last_move"]], rule.hold, clear, near, best)
+
+
+def _cosines(ground: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
+    """``(..., 27)`` cosine of the angle between each action's flight and the target offset."""
+    dot = (ground * offset.unsqueeze(-2)).sum(-1)
+    return dot / (ground.norm(dim=-1) * offset.norm(dim=-1, keepdim=True)).clamp_min(1e-9)
+
+
+def direct_moves(
+    q: torch.Tensor, miss: torch.Tensor, margin: float, clear: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Among the actions within ``margin`` of the best of ``q`` ``(..., A)`` (and ``clear``,
+    ``(..., A)`` bool, where given), the one with the least ``miss`` ``(..., A)`` (distance to
+    the target after it); the argmax where none qualifies. A masked action (``MASKED_Q``)
+    never comes within the margin."""
+    ok = q >= q.max(dim=-1, keepdim=True).values - margin
+    if clear is not None:
+        ok &= clear
+    pick = torch.where(ok, miss, torch.full_like(miss, math.inf)).argmin(dim=-1)
+    return torch.where(ok.any(dim=-1), pick, q.argmax(dim=-1))
 
 
 def held_moves(
     q: torch.Tensor,
     last_move: torch.Tensor,
     hold: float,
-    rays: torch.Tensor | None = None,
-    clear: float = 0.0,
+    clear: torch.Tensor | None = None,
+    toward: torch.Tensor | None = None,
+    otherwise: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """The greedy actions of ``q`` ``(..., A)``, except where the last commanded move
-    ``last_move`` ``(..., 3)`` (offsets in {-1, 0, 1}) is worth at least the best less ``hold``:
-    there the move is kept. Hover (also what the first step's zero ``last_move`` reads as) is
-    never held, and a masked move (``MASKED_Q``) never comes within ``hold``. With ``rays``
-    ``(..., 26)`` (the observation's, one per move in :data:`fleet.envs.ACTION_OFFSETS` order
-    without hover, 1 = clear to the ray's range) a move is only kept where its ray reads at
-    least ``clear``."""
+    """The actions ``otherwise`` (default: the greedy actions of ``q`` ``(..., A)``), except
+    where the last commanded move ``last_move`` ``(..., 3)`` (offsets in {-1, 0, 1}) is worth
+    at least the best less ``hold``: there the move is kept. Hover (also what the first
+    step's zero ``last_move`` reads as) is never held, and a masked move (``MASKED_Q``) never
+    comes within ``hold``. With ``clear`` / ``toward`` (``(..., A)`` bool: the action's ray
+    is clear enough / it points near the target) the move must also be marked there."""
     last = action_of(last_move.round().long().unbind(-1))
     best = q.max(dim=-1)
-    q_last = q.gather(-1, last.unsqueeze(-1)).squeeze(-1)
-    keep = (last != HOVER) & (q_last >= best.values - hold)
-    if rays is not None:
-        ray = (last - (last > HOVER).long()).clamp(0, rays.shape[-1] - 1)  # hover has no ray
-        keep &= rays.gather(-1, ray.unsqueeze(-1)).squeeze(-1) >= clear
-    return torch.where(keep, last, best.indices)
+    at_last = last.unsqueeze(-1)
+    keep = (last != HOVER) & (q.gather(-1, at_last).squeeze(-1) >= best.values - hold)
+    for mark in (clear, toward):
+        if mark is not None:
+            keep &= mark.gather(-1, at_last).squeeze(-1)
+    return torch.where(keep, last, best.indices if otherwise is None else otherwise)
 
 
 @dataclass

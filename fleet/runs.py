@@ -9,7 +9,7 @@ Shared by ``fleet eval``, ``fleet compare`` (every run it trains is evaluated he
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
-from fleet.collect import Policy, action_mask, greedy_policy
+from fleet.collect import GreedyRule, PlantScale, Policy, action_mask, greedy_policy
 from fleet.envs import InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
@@ -36,10 +36,9 @@ class LoadedRun:
     settings: dict[str, Any]
     dims: dict[str, int]
     qnet: QNet
-    hold: float = 0.0
-    """The greedy hysteresis it was trained and validated with (``dqn.hold``)."""
-    hold_clear: float = 0.0
-    """The free cells ahead its hold needed (``dqn.hold_clear``)."""
+    rule: GreedyRule = field(default_factory=GreedyRule)
+    """The greedy tie-breaks it was trained and validated with (``dqn.hold``, ``hold_clear``,
+    ``hold_angle``, ``direct``)."""
 
     @property
     def seed(self) -> int:
@@ -49,21 +48,14 @@ class LoadedRun:
     def learner(self) -> str:
         return str(self.settings.get("learner", "shared"))
 
-    def policy(
-        self,
-        hold: float | None = None,
-        hold_clear: float | None = None,
-        scenario: Scenario | None = None,
-    ) -> Policy:
+    def policy(self, rule: GreedyRule | None = None, scenario: Scenario | None = None) -> Policy:
         """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates:
-        :func:`fleet.collect.greedy_policy`), with the run's ``dqn.hold`` and
-        ``dqn.hold_clear`` unless ``hold`` / ``hold_clear``, on ``scenario`` (default: the
-        run's own, whose ``sensing.ray_range`` scales the rays)."""
+        :func:`fleet.collect.greedy_policy`), with the run's tie-breaks unless ``rule``, read on
+        ``scenario`` (default: the run's own, whose scales turn observations into cells)."""
         return greedy_policy(
             self.qnet,
-            hold=self.hold if hold is None else hold,
-            hold_clear=self.hold_clear if hold_clear is None else hold_clear,
-            ray_range=(scenario or self.scenario).final.sensing.ray_range,
+            rule=self.rule if rule is None else rule,
+            scale=PlantScale.of(scenario or self.scenario),
         )
 
     def check_scenario(self, scenario: Scenario, name: str) -> None:
@@ -108,7 +100,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None
     qnet.eval()
-    return LoadedRun(run_dir, scenario, settings, dims, qnet, cfg.hold, cfg.hold_clear)
+    return LoadedRun(run_dir, scenario, settings, dims, qnet, GreedyRule.of(cfg))
 
 
 def evaluate_run(
@@ -119,17 +111,16 @@ def evaluate_run(
     n_envs: int = 8,
     oracle: bool = True,
     keep: int = 4,
-    hold: float | None = None,
-    hold_clear: float | None = None,
+    rule: GreedyRule | None = None,
 ) -> EvalResult:
     """Greedy flights of ``run``'s policy on ``scenario`` (default: the run's own, at its last
     curriculum stage), on the unseen evaluation seeds of ``seed`` (default: the run's seed,
-    the same plants as the run's own final evaluation); ``hold`` / ``hold_clear``: instead of
-    the run's ``dqn.hold`` / ``dqn.hold_clear``."""
+    the same plants as the run's own final evaluation); ``rule``: greedy tie-breaks instead of
+    the run's own."""
     scn = (scenario or run.scenario).final
     run.check_scenario(scn, scn.source if scenario is not None else str(run.run_dir))
     return evaluate(
-        run.policy(hold, hold_clear, scn),
+        run.policy(rule, scn),
         scn,
         episodes,
         run.seed if seed is None else seed,

@@ -324,8 +324,14 @@ class EvalSettings(BaseModel):
     """Fly with this greedy hysteresis instead of the run's ``dqn.hold`` (Q units; 0 = plain
     argmax): the last move is kept while it is within ``hold`` of the best."""
     hold_clear: Real | None = Field(None, ge=0, le=32)
-    """Keep the held move only where this many cells ahead along it are free (0 = anywhere).
+    """Free cells a held (or direct) move needs ahead along its ray (0 = anywhere).
     Instead of the run's ``dqn.hold_clear``; the ray in that direction tells."""
+    hold_angle: Real | None = Field(None, ge=0, le=180)
+    """Keep the held move only while it flies within this many degrees of the target.
+    0 = any direction; over ground, the wind's drift included. Instead of ``dqn.hold_angle``."""
+    direct: Real | None = Field(None, ge=0, le=10)
+    """Among the moves within this of the best, fly the one ending nearest the target.
+    Q units, 0 = plain argmax; the wind's drift included. Instead of the run's ``dqn.direct``."""
 
 
 # ---------------------------------------------------------------------- a scenario's training:

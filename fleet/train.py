@@ -51,6 +51,8 @@ from fleet.algorithms.mixing import mixer_needs_state
 from fleet.collect import (
     Collector,
     EpisodeRecord,
+    GreedyRule,
+    PlantScale,
     Policy,
     action_mask,
     describe_rates,
@@ -727,13 +729,11 @@ class Trainer:
 
     def _greedy(self) -> Policy:
         """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`)."""
-        cfg = self.learner.cfg
         return greedy_policy(
             self.learner.qnet,
             self.learner.device,
-            cfg.hold,
-            cfg.hold_clear,
-            self.scenario.final.sensing.ray_range,
+            GreedyRule.of(self.learner.cfg),
+            PlantScale.of(self.scenario),
         )
 
     def _evaluate(self) -> EvalResult:

@@ -21,7 +21,15 @@ from conftest import fails_with_one_line
 from fleet.algorithms import DQNLearner
 from fleet.algorithms.qnet import MASKED_Q
 from fleet.cli import main
-from fleet.collect import Collector, action_mask, greedy_policy, held_moves
+from fleet.collect import (
+    Collector,
+    GreedyRule,
+    PlantScale,
+    action_mask,
+    direct_moves,
+    greedy_policy,
+    held_moves,
+)
 from fleet.envs import HOVER, N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
 from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
@@ -404,39 +412,119 @@ def test_held_moves_keep_the_last_move_only_within_the_margin():
     assert held_moves(q, last, 1e-6).tolist() == [[north] * 4]
 
 
-def test_held_moves_keep_the_last_move_only_where_its_ray_is_clear():
+def test_held_moves_keep_the_last_move_only_where_it_is_marked():
     east, north = action_of((1, 0, 0)), action_of((0, 1, 0))
     q = torch.zeros(1, 3, N_ACTIONS)
     q[..., north] = 1.0
     q[..., east] = 0.95  # within the margin for every UAV
     last = torch.tensor([[_move((1, 0, 0))] * 3])
-    rays = torch.ones(1, 3, N_ACTIONS - 1)
-    ray_east = east - (east > HOVER)  # rays list the 26 moves without hover
-    rays[0, 1, ray_east] = 0.5  # half the range free ahead: not enough
-    rays[0, 2, ray_east - 1] = 0.0  # another direction blocked: does not matter
-    assert held_moves(q, last, 0.1, rays, 1.0).tolist() == [[east, north, east]]
-    assert held_moves(q, last, 0.1, rays, 0.5).tolist() == [[east] * 3]
+    clear = torch.ones(1, 3, N_ACTIONS, dtype=torch.bool)
+    clear[0, 1, east] = False  # its ray too short: not held
+    clear[0, 2, east - 1] = False  # another direction: does not matter
+    assert held_moves(q, last, 0.1, clear).tolist() == [[east, north, east]]
+    toward = torch.ones_like(clear)
+    toward[0, 0, east] = False  # pointing away from the target: not held either
+    assert held_moves(q, last, 0.1, clear, toward).tolist() == [[north, north, east]]
+    otherwise = torch.full((1, 3), HOVER)  # where the move is not kept: what the caller says
+    assert held_moves(q, last, 0.1, clear, toward, otherwise).tolist() == [[HOVER, HOVER, east]]
+
+
+def test_direct_moves_take_the_nearest_end_among_the_near_best():
+    east, north, up = action_of((1, 0, 0)), action_of((0, 1, 0)), action_of((0, 0, 1))
+    q = torch.zeros(1, 4, N_ACTIONS)
+    q[..., north] = 1.0  # the best move of every UAV
+    q[..., east] = 0.95  # within 0.1: it ends nearest the target, so it flies
+    q[0, 1, east] = 0.8  # not within 0.1: the best
+    q[0, 2, east] = MASKED_Q  # masked: never
+    miss = torch.full((1, 4, N_ACTIONS), 5.0)
+    miss[..., east] = 1.0
+    miss[..., up] = 0.5  # nearer still, but far from the best Q
+    clear = torch.ones(1, 4, N_ACTIONS, dtype=torch.bool)
+    assert direct_moves(q, miss, 0.1).tolist() == [[east, north, north, east]]
+    clear[0, 3, east] = False  # its ray too short: the next nearest within the margin
+    assert direct_moves(q, miss, 0.1, clear).tolist() == [[east, north, north, north]]
+    clear[0, 3, north] = False  # nothing within the margin is clear: the argmax
+    assert direct_moves(q, miss, 0.1, clear).tolist() == [[east, north, north, north]]
+
+
+def _open_obs(run, offset: tuple[float, float, float], wind: tuple[float, float, float]):
+    """The observation (1, N, D) of each of the run's N UAVs in open air: every ray clear, the
+    target ``offset`` cells away and the ``wind`` column as given."""
+    slices = InspectionEnv(run.scenario.final).obs_slices.slices
+    obs = np.zeros((1, run.dims["n_agents"], run.dims["obs_dim"]), dtype=np.float32)
+    obs[..., slices["rays"]] = 1.0
+    obs[..., slices["target_local"]] = np.array(offset) / 8.0
+    bounds = np.array(run.scenario.final.world.bounds)
+    obs[..., slices["target_vector"]] = np.array(offset) / bounds
+    obs[..., slices["wind"]] = wind
+    return obs, slices
+
+
+def test_the_direct_policy_flies_at_the_target_and_aims_off_against_the_drift(run_dir):
+    """With every move within the margin, the direct policy flies the move that ends nearest
+    the target: straight at it in calm air, and, where the observed wind drifts the UAV 0.6
+    cells a step sideways, the diagonal that cancels most of it (0.4 cells left, not 0.6)."""
+    run = load_run(run_dir)
+    scale = PlantScale.of(run.scenario)
+    policy = greedy_policy(run.qnet, rule=GreedyRule(direct=1e6), scale=scale)
+    calm, _ = _open_obs(run, (5.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    n = run.dims["n_agents"]
+    assert policy(calm).tolist() == [[action_of((1, 0, 0))] * n]
+    push = 0.6 / scale.drift_per_wind  # the wind column that drifts 0.6 cells a step
+    assert push <= 1.0
+    windy, _ = _open_obs(run, (5.0, 0.0, 0.0), (0.0, push, 0.0))
+    assert policy(windy).tolist() == [[action_of((1, -1, 0))] * n]
+    far, _ = _open_obs(run, (-20.0, 0.0, 3.0), (0.0, 0.0, 0.0))  # target_local clipped
+    assert policy(far).tolist() == [[action_of((-1, 0, 1))] * n]
+
+
+def test_hold_angle_keeps_a_move_only_while_it_points_near_the_target(run_dir):
+    """A last move east, with the target 45° north of east: a hold of 50° keeps it, a hold of
+    40° does not and the direct move (the diagonal) flies; 0 keeps it in any direction."""
+    run = load_run(run_dir)
+    scale = PlantScale.of(run.scenario)
+    obs, slices = _open_obs(run, (4.0, 4.0, 0.0), (0.0, 0.0, 0.0))
+    obs[..., slices["last_move"]] = (1.0, 0.0, 0.0)
+    east, diagonal = action_of((1, 0, 0)), action_of((1, 1, 0))
+
+    def fly(angle: float) -> int:
+        rule = GreedyRule(hold=1e6, hold_angle=angle, direct=1e6)
+        actions = greedy_policy(run.qnet, rule=rule, scale=scale)(obs)
+        assert len(set(actions.ravel().tolist())) == 1  # the same for every UAV
+        return int(actions[0, 0])
+
+    assert fly(50.0) == east
+    assert fly(40.0) == diagonal
+    assert fly(0.0) == east  # 0: any direction
 
 
 def test_greedy_policy_reads_the_ray_along_the_last_move(run_dir):
     """``hold_clear`` in cells: the policy keeps a move whose ray reads 8 of 8 cells free, and
     flies its argmax where the ray reads 4; without ``hold_clear`` it keeps it everywhere."""
     run = load_run(run_dir)
+    scale = PlantScale.of(run.scenario)
+    assert scale.ray_range == 8
     slices = InspectionEnv(run.scenario.final).obs_slices.slices
     obs = np.zeros((1, 2, run.dims["obs_dim"]), dtype=np.float32)
     obs[..., slices["rays"]] = 1.0
     obs[..., slices["occupancy"]] = 0.0
-    best = int(greedy_policy(run.qnet)(obs)[0, 0])
+    plain = greedy_policy(run.qnet)
+    best = int(plain(obs)[0, 0])
     move = next(a for a in range(N_ACTIONS) if a not in (best, HOVER))
     offset = ((move // 9) - 1, (move // 3) % 3 - 1, move % 3 - 1)
     assert action_of(offset) == move
     obs[..., slices["last_move"]] = offset
     obs[0, 1, slices["rays"].start + move - (move > HOVER)] = 0.5
-    held = greedy_policy(run.qnet, hold=100.0)(obs)
-    gated = greedy_policy(run.qnet, hold=100.0, hold_clear=8.0, ray_range=8)(obs)
+    held = greedy_policy(run.qnet, rule=GreedyRule(hold=100.0), scale=scale)(obs)
+    gated = greedy_policy(run.qnet, rule=GreedyRule(hold=100.0, hold_clear=8.0), scale=scale)
     assert held.tolist() == [[move, move]]
-    assert gated.tolist() == [[move, int(greedy_policy(run.qnet)(obs)[0, 1])]]
-    assert gated[0, 1] != move
+    assert gated(obs).tolist() == [[move, int(plain(obs)[0, 1])]]
+    assert gated(obs)[0, 1] != move
+
+
+def test_a_tie_breaking_policy_needs_the_plants_scale(run_dir):
+    with pytest.raises(ValueError, match="scale"):
+        greedy_policy(load_run(run_dir).qnet, rule=GreedyRule(direct=0.1))
 
 
 def test_a_hold_that_needs_more_cells_than_the_rays_see_is_one_line(run_dir, tmp_path, capsys):
@@ -480,12 +568,17 @@ def test_eval_rejects_a_negative_hold(run_dir, capsys):
 
 @pytest.mark.parametrize(
     ("dqn", "option"),
-    [({"hold": 10.0}, ["--hold", "0"]), ({"hold": 10.0, "hold_clear": 8.0}, ["--hold-clear", "0"])],
-    ids=["hold", "hold_clear"],
+    [
+        ({"hold": 10.0}, ["--hold", "0"]),
+        ({"hold": 10.0, "hold_clear": 8.0}, ["--hold-clear", "0"]),
+        ({"direct": 10.0, "hold": 10.0, "hold_angle": 30.0}, ["--direct", "0", "--hold", "0"]),
+    ],
+    ids=["hold", "hold_clear", "direct"],
 )
 def test_a_run_trained_with_a_hold_flies_with_it(tmp_path, dqn, option):
-    """``dqn.hold`` (and ``dqn.hold_clear``) in the scenario: validation flies with it, model.pt
-    keeps it, and ``fleet eval`` uses it unless the option says otherwise."""
+    """``dqn.hold`` (and ``hold_clear``, ``direct``, ``hold_angle``) in the scenario: validation
+    flies with it, model.pt keeps it, and ``fleet eval`` uses it unless the options say
+    otherwise."""
     data = yaml.safe_load(TINY.read_text())
     data["training"]["dqn"].update(dqn)
     scenario = tmp_path / "held.yaml"
@@ -493,10 +586,10 @@ def test_a_run_trained_with_a_hold_flies_with_it(tmp_path, dqn, option):
     out = tmp_path / "run"
     assert main(["train", str(scenario), "--steps", "200", "--out", str(out), "--quiet"]) == 0
     run = load_run(out)
-    assert (run.hold, run.hold_clear) == (dqn["hold"], dqn.get("hold_clear", 0.0))
+    assert run.rule == GreedyRule(**dqn)
     assert main(["eval", str(out), "--episodes", "4", "--quiet", "--no-oracle"]) == 0
     held = json.loads((out / "eval" / "metrics.json").read_text())
-    assert (held["hold"], held["hold_clear"]) == (run.hold, run.hold_clear)
+    assert GreedyRule(**{k: held[k] for k in GreedyRule().to_json()}) == run.rule
     summary = json.loads((out / "summary.json").read_text())["eval"]  # the run's own, 4 plants
     for key, value in held["rates"].items():
         assert summary[key] == pytest.approx(value), key
