@@ -25,7 +25,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from fleet.algorithms import ActionMask, QNet, TeammateMask
+from fleet.algorithms import ActionMask, DQNConfig, QNet, TeammateMask
 from fleet.envs import (
     ACTION_OFFSETS,
     CRASH_KINDS,
@@ -88,8 +88,8 @@ class GreedyRule:
     """Among the moves within this of the best (Q units), fly the one ending nearest the target."""
 
     @classmethod
-    def of(cls, cfg: Any) -> GreedyRule:
-        """The rule of a :class:`fleet.algorithms.DQNConfig` (or anything with these fields)."""
+    def of(cls, cfg: DQNConfig) -> GreedyRule:
+        """The rule a learner's settings ask for."""
         return cls(**{f.name: float(getattr(cfg, f.name)) for f in dataclasses.fields(cls)})
 
     def but(self, **overrides: float | None) -> GreedyRule:
