@@ -187,8 +187,9 @@ def tie_broken_moves(
 ) -> torch.Tensor:
     """The greedy actions of ``q`` ``(..., A)`` for observations ``x`` under ``rule``:
 
-    1. ``direct``: among the moves within ``direct`` of the best (and clear for ``hold_clear``
-       cells), the one whose end (move plus drift) lies nearest the target; else the argmax;
+    1. ``direct``: among the moves (not hover) within ``direct`` of the best (and clear for
+       ``hold_clear`` cells), the one whose end (move plus drift) lies nearest the target;
+       else the argmax;
     2. ``hold``: the last move instead, where :func:`held_moves` keeps it (within ``hold``,
        clear for ``hold_clear`` cells and, with ``hold_angle``, still pointing within that
        angle of the target over ground).
@@ -218,11 +219,13 @@ def _cosines(ground: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
 def direct_moves(
     q: torch.Tensor, miss: torch.Tensor, margin: float, clear: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """Among the actions within ``margin`` of the best of ``q`` ``(..., A)`` (and ``clear``,
+    """Among the moves within ``margin`` of the best of ``q`` ``(..., A)`` (and ``clear``,
     ``(..., A)`` bool, where given), the one with the least ``miss`` ``(..., A)`` (distance to
-    the target after it); the argmax where none qualifies. A masked action (``MASKED_Q``)
-    never comes within the margin."""
+    the target after it); the argmax where none qualifies. Hover is no move (it never
+    advances, and a UAV drifting towards its target would hover there on every step), and a
+    masked action (``MASKED_Q``) never comes within the margin."""
     ok = q >= q.max(dim=-1, keepdim=True).values - margin
+    ok[..., HOVER] = False
     if clear is not None:
         ok &= clear
     pick = torch.where(ok, miss, torch.full_like(miss, math.inf)).argmin(dim=-1)

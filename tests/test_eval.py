@@ -439,6 +439,8 @@ def test_direct_moves_take_the_nearest_end_among_the_near_best():
     miss = torch.full((1, 4, N_ACTIONS), 5.0)
     miss[..., east] = 1.0
     miss[..., up] = 0.5  # nearer still, but far from the best Q
+    q[0, 0, HOVER] = 1.0  # as good as the best and ending nearest: hover is no direct move
+    miss[0, 0, HOVER] = 0.1
     clear = torch.ones(1, 4, N_ACTIONS, dtype=torch.bool)
     assert direct_moves(q, miss, 0.1).tolist() == [[east, north, north, east]]
     clear[0, 3, east] = False  # its ray too short: the next nearest within the margin
