@@ -268,6 +268,12 @@ class TrainSettings(BaseModel):
     """Which weights are validated and can become model.pt: the online Q-network, or its
     target network (with ``dqn.target_update: soft``, a Polyak average of the online weights
     over about 1 / ``tau`` gradient steps, which swings less from one update to the next)."""
+    validate_tie_breaks: StrictBool = True
+    """Validate with the greedy tie-breaks of ``dqn:`` (``hold``, ``direct``, …), as the
+    evaluation flies; false = the validations that pick the kept model fly the plain argmax,
+    and the tie-breaks only the evaluation, ``fleet eval`` and ``fleet render``. The argmax is
+    the harder test of a Q-network: where the tie-breaks lift every validation near 100 % of
+    100 plants, picking the best of them is mostly luck."""
     quality_success: Real = Field(0.95, ge=0, le=1)
     quality_crashed: Real = Field(0.02, ge=0, le=1)
     """The bar of "time to quality": summary.json names the first validation whose success

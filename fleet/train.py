@@ -613,7 +613,7 @@ class Trainer:
             self._next_validation += s.validate_every
         with self._model_weights():
             rates = evaluate(
-                self._greedy(),
+                self._greedy(tie_breaks=s.validate_tie_breaks),
                 self.scenario.final,
                 s.validate_episodes,
                 s.seed,
@@ -727,12 +727,13 @@ class Trainer:
             self.out / "model.pt",
         )
 
-    def _greedy(self) -> Policy:
-        """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`)."""
+    def _greedy(self, tie_breaks: bool = True) -> Policy:
+        """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`), with the
+        tie-breaks of ``dqn:`` unless ``tie_breaks`` is false (the plain argmax)."""
         return greedy_policy(
             self.learner.qnet,
             self.learner.device,
-            GreedyRule.of(self.learner.cfg),
+            GreedyRule.of(self.learner.cfg) if tie_breaks else GreedyRule(),
             PlantScale.of(self.scenario),
         )
 

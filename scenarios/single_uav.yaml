@@ -101,6 +101,7 @@ training:                         # settings for `fleet train` (README "Training
   n_envs: 8
   eval_episodes: 200
   validate_episodes: 100          # greedy episodes per validation (held-out plants)
+  validate_tie_breaks: false      # validations pick the kept model by the plain argmax; the tie-breaks below fly the evaluation
   dqn:
     hidden: [256, 256]
     gamma: 0.95

@@ -603,3 +603,26 @@ def test_a_run_trained_with_a_hold_flies_with_it(tmp_path, dqn, option):
         summary["mean_steps"],
         summary["mean_energy"],
     )
+
+
+def test_validations_can_pick_the_model_by_the_plain_argmax(tmp_path):
+    """``training.validate_tie_breaks: false``: the validations fly the plain argmax, so a run
+    with a hold keeps the model a run without one keeps (training does not depend on the
+    tie-breaks), while a run that validates held flies other validations."""
+
+    def train(name: str, dqn: dict, **training) -> dict:
+        data = yaml.safe_load(TINY.read_text())
+        data["training"]["dqn"].update(dqn)
+        data["training"].update(validate_every=100, validate_episodes=4, **training)
+        scenario = tmp_path / f"{name}.yaml"
+        scenario.write_text(yaml.safe_dump(data))
+        out = tmp_path / name
+        assert main(["train", str(scenario), "--steps", "400", "--out", str(out), "--quiet"]) == 0
+        return json.loads((out / "summary.json").read_text())
+
+    plain = train("plain", {})
+    argmax = train("argmax", {"hold": 10.0}, validate_tie_breaks=False)
+    held = train("held", {"hold": 10.0})
+    assert len(plain["validations"]) >= 2
+    assert argmax["model"] == plain["model"]  # the same validations, the same kept model
+    assert held["model"]["validation"] != plain["model"]["validation"]
