@@ -646,7 +646,7 @@ class Trainer:
             mark = "  (best so far)" if improved else ""
             what = success_name(self.scenario.final.targets.mode)
             print(
-                f"validation at {self.learner.env_steps} steps: {what} "
+                f"validation{self._validation_kind()} at {self.learner.env_steps} steps: {what} "
                 f"{rates['success_rate']:.0%}, flights crashed {rates['crashed_rate']:.0%}"
                 f"{mark}",
                 flush=True,
@@ -727,6 +727,11 @@ class Trainer:
             self.out / "model.pt",
         )
 
+    def _validation_kind(self) -> str:
+        """`` (plain argmax)`` where the validations leave out the run's tie-breaks, else ""."""
+        tied = GreedyRule.of(self.learner.cfg) != GreedyRule()
+        return " (plain argmax)" if tied and not self.settings.validate_tie_breaks else ""
+
     def _greedy(self, tie_breaks: bool = True) -> Policy:
         """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`), with the
         tie-breaks of ``dqn:`` unless ``tie_breaks`` is false (the plain argmax)."""
@@ -765,7 +770,7 @@ class Trainer:
             "model": {
                 "env_steps": self.best["env_steps"],
                 "validation": self.best["rates"],
-                "chosen_by": "best greedy validation (success - crashes)"
+                "chosen_by": f"best greedy validation{self._validation_kind()} (success - crashes)"
                 if self.best["env_steps"] is not None
                 else "last weights",
             },

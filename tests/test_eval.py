@@ -624,5 +624,7 @@ def test_validations_can_pick_the_model_by_the_plain_argmax(tmp_path):
     argmax = train("argmax", {"hold": 10.0}, validate_tie_breaks=False)
     held = train("held", {"hold": 10.0})
     assert len(plain["validations"]) >= 2
+    chosen = argmax["model"].pop("chosen_by")
+    assert "plain argmax" in chosen and "plain argmax" not in plain["model"].pop("chosen_by")
     assert argmax["model"] == plain["model"]  # the same validations, the same kept model
     assert held["model"]["validation"] != plain["model"]["validation"]
