@@ -206,7 +206,8 @@ class DQNConfig:
             "Greedy hysteresis in Q units (0 = plain argmax): a UAV keeps its last commanded move "
             "(the observation's ``last_move``) while that move's Q-value is within ``hold`` of "
             "the best one and not masked; a tie-break against zig-zags between near-equal moves. "
-            "Applies where the greedy policy flies: validation, evaluation, rendering; not in "
+            "Applies where the greedy policy flies: validation (unless "
+            "``training.validate_tie_breaks`` is false), evaluation, rendering; not in "
             "exploration or the TD target.",
             ge=0.0,
             le=10.0,

@@ -117,7 +117,7 @@ training:                         # settings for `fleet train` (README "Training
     tau: 0.005
     eps_anneal_steps: 15000
     reward_scale: 0.01            # rewards enter the replay buffer as reward x 0.01
-    # how the greedy policy breaks near-ties of Q (validation, evaluation, rendering; README "How it flies")
+    # how the greedy policy breaks near-ties of Q (evaluation, rendering; README "How it flies")
     direct: 0.16                  # among moves within 0.16 of the best, the one ending nearest the target (drift included)
     hold: 0.32                    # keep the last move while within 0.32 of the best ...
     hold_angle: 45.0              # ... and flying within 45 degrees of the target ...
