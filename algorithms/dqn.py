@@ -94,7 +94,7 @@ class DQNLearner:
         self.loss_module = self._make_loss()
         self.target_updater = self._make_target_updater()
         self._params = list(self.loss_module.parameters())  # the online net's, once each
-        self.optimizer = torch.optim.Adam(self._params, lr=self.cfg.lr)
+        self.optimizer = torch.optim.Adam(self._params, lr=self.cfg.lr, foreach=True)
         self._sample_gen = torch.Generator(device=device).manual_seed(self.seed + 1)
         self.buffer = self._make_buffer()
         self.exploration = self._make_exploration()

@@ -26,7 +26,16 @@ from fleet.settings import EvalSettings, TrainSettings, hold_clear_problem
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
-EVAL_OPTIONS = ("episodes", "n_envs", "oracle", "hold", "hold_clear", "hold_angle", "direct")
+EVAL_OPTIONS = (
+    "episodes",
+    "n_envs",
+    "oracle",
+    "hold",
+    "hold_clear",
+    "hold_angle",
+    "hold_ahead",
+    "direct",
+)
 #: the budget of each ``fleet compare`` run (fields of ``TrainSettings``, the scenario's unless
 #: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
 COMPARE_BUDGET = ("steps", "episodes", "n_envs")
@@ -116,6 +125,7 @@ def _add_eval(sub) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from fleet.collect import GreedyRule
     from fleet.envs.scenario import load_scenario
     from fleet.runs import evaluate_run, export_trajectories, load_run, write_eval
 
@@ -129,9 +139,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
-    rule = run.rule.but(
-        hold=args.hold, hold_clear=args.hold_clear, hold_angle=args.hold_angle, direct=args.direct
-    )
+    rule = run.rule.but(**{name: getattr(args, name) for name in GreedyRule.names()})
     unseen = hold_clear_problem(rule.hold_clear, scenario)
     if unseen:
         raise CliError(f"--hold-clear {unseen} ({label})")

@@ -75,7 +75,8 @@ def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
 @dataclass(frozen=True)
 class GreedyRule:
     """How the greedy policy breaks the near-ties of its Q-values (``dqn.hold``,
-    ``dqn.hold_clear``, ``dqn.hold_angle``, ``dqn.direct``); all 0 is the plain argmax."""
+    ``dqn.hold_clear``, ``dqn.hold_angle``, ``dqn.hold_ahead``, ``dqn.direct``); all 0 is the
+    plain argmax."""
 
     hold: float = 0.0
     """Keep the last move while it is within this of the best (Q units)."""
@@ -84,13 +85,21 @@ class GreedyRule:
     hold_angle: float = 0.0
     """Keep the last move only while its flight over ground points within this many degrees of
     the target (0 = any direction)."""
+    hold_ahead: float = 0.0
+    """Keep the last move only while the target lies at least this many cells ahead on every
+    axis the move flies along (0 = off)."""
     direct: float = 0.0
     """Among the moves within this of the best (Q units), fly the one ending nearest the target."""
 
     @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The settings' names, each also a ``DQNConfig`` field and a ``fleet eval`` option."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
     def of(cls, cfg: DQNConfig) -> GreedyRule:
         """The rule a learner's settings ask for."""
-        return cls(**{f.name: float(getattr(cfg, f.name)) for f in dataclasses.fields(cls)})
+        return cls(**{name: float(getattr(cfg, name)) for name in cls.names()})
 
     def but(self, **overrides: float | None) -> GreedyRule:
         """This rule with the ``overrides`` that are not None (a command line's options)."""
@@ -191,12 +200,12 @@ def tie_broken_moves(
        ``hold_clear`` cells), the one whose end (move plus drift) lies nearest the target;
        else the argmax;
     2. ``hold``: the last move instead, where :func:`held_moves` keeps it (within ``hold``,
-       clear for ``hold_clear`` cells and, with ``hold_angle``, still pointing within that
-       angle of the target over ground).
+       clear for ``hold_clear`` cells, with ``hold_angle`` still pointing within that angle
+       of the target over ground, and with ``hold_ahead`` the target still that many cells
+       ahead on each of its axes).
     """
     clear = tables.clear(x, rule.hold_clear) if rule.hold_clear > 0 else None
-    near = None
-    if rule.direct > 0 or rule.hold_angle > 0:
+    if rule.direct > 0 or rule.hold_angle > 0 or rule.hold_ahead > 0:
         offset = tables.target_offsets(x)
         ground = tables.ground_moves(x)
     best = q.argmax(dim=-1)
@@ -205,9 +214,21 @@ def tie_broken_moves(
         best = direct_moves(q, miss, rule.direct, clear)
     if rule.hold <= 0:
         return best
+    toward = None
     if rule.hold_angle > 0:
-        near = _cosines(ground, offset) >= math.cos(math.radians(rule.hold_angle))
-    return held_moves(q, x[..., _COLS["last_move"]], rule.hold, clear, near, best)
+        toward = _cosines(ground, offset) >= math.cos(math.radians(rule.hold_angle))
+    if rule.hold_ahead > 0:
+        ahead = ahead_moves(tables.moves, offset, rule.hold_ahead)
+        toward = ahead if toward is None else toward & ahead
+    return held_moves(q, x[..., _COLS["last_move"]], rule.hold, clear, toward, best)
+
+
+def ahead_moves(moves: torch.Tensor, offset: torch.Tensor, cells: float) -> torch.Tensor:
+    """``(..., A)`` True where the target ``offset`` ``(..., 3)`` lies at least ``cells`` ahead
+    on every axis that the commanded move (``moves``, ``(A, 3)``) flies along: the move
+    carries no coordinate past the target (hover: True)."""
+    along = moves.sign() * offset.unsqueeze(-2)  # how far ahead on each axis, per move
+    return ((along >= cells) | (moves == 0)).all(dim=-1)
 
 
 def _cosines(ground: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:

@@ -38,7 +38,7 @@ class LoadedRun:
     qnet: QNet
     rule: GreedyRule = field(default_factory=GreedyRule)
     """The greedy tie-breaks it was trained with and evaluates with (``dqn.hold``,
-    ``hold_clear``, ``hold_angle``, ``direct``)."""
+    ``hold_clear``, ``hold_angle``, ``hold_ahead``, ``direct``)."""
 
     @property
     def seed(self) -> int:

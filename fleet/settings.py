@@ -335,6 +335,10 @@ class EvalSettings(BaseModel):
     hold_angle: Real | None = Field(None, ge=0, le=180)
     """Keep the held move only while it flies within this many degrees of the target.
     0 = any direction; over ground, the wind's drift included. Instead of ``dqn.hold_angle``."""
+    hold_ahead: Real | None = Field(None, ge=0, le=32)
+    """Keep the held move only while the target is this many cells ahead on each of its axes.
+    0 = off; a held move then carries no coordinate past the target. Instead of
+    ``dqn.hold_ahead``."""
     direct: Real | None = Field(None, ge=0, le=10)
     """Among the moves within this of the best, fly the one ending nearest the target.
     Q units, 0 = plain argmax; the wind's drift included. Instead of the run's ``dqn.direct``."""

@@ -6,6 +6,7 @@ episodes, a 32-32 Q-network); one 300-step run is trained for the whole module.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import json
@@ -16,9 +17,9 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from conftest import fails_with_one_line
+from conftest import fails_with_one_line, make_scenario
 
-from fleet.algorithms import DQNLearner
+from fleet.algorithms import DQNConfig, DQNLearner
 from fleet.algorithms.qnet import MASKED_Q
 from fleet.cli import main
 from fleet.collect import (
@@ -26,6 +27,7 @@ from fleet.collect import (
     GreedyRule,
     PlantScale,
     action_mask,
+    ahead_moves,
     direct_moves,
     greedy_policy,
     held_moves,
@@ -498,6 +500,65 @@ def test_hold_angle_keeps_a_move_only_while_it_points_near_the_target(run_dir):
     assert fly(50.0) == east
     assert fly(40.0) == diagonal
     assert fly(0.0) == east  # 0: any direction
+
+
+def test_ahead_moves_mark_the_moves_that_carry_no_coordinate_past_the_target():
+    moves = torch.tensor([(1, 0, 0), (1, 1, 0), (-1, 0, 0), (0, 0, 1), (0, 0, 0), (1, -1, 0)])
+    offset = torch.tensor([[3.0, 0.4, 0.0]])  # 3 cells east, 0.4 north, level
+    assert ahead_moves(moves.float(), offset, 0.5).tolist() == [
+        [True, False, False, False, True, False]  # east; not north (0.4 < 0.5), back, up or south
+    ]
+    assert ahead_moves(moves.float(), offset, 0.25)[0, 1]  # 0.4 ahead is enough for 0.25
+
+
+def test_hold_ahead_lets_go_of_a_diagonal_once_the_target_is_level_with_it(run_dir):
+    """A last move north-east, the target 4 cells due east: 45° off, so a hold of 50° alone
+    keeps the diagonal (and would carry the UAV north past the target); with ``hold_ahead``
+    the target is not ahead to the north, and the direct move (east) flies."""
+    run = load_run(run_dir)
+    scale = PlantScale.of(run.scenario)
+    obs, slices = _open_obs(run, (4.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    obs[..., slices["last_move"]] = (1.0, 1.0, 0.0)
+    policy = greedy_policy(
+        run.qnet, rule=GreedyRule(hold=1e6, hold_angle=50.0, direct=1e6), scale=scale
+    )
+    assert set(policy(obs).ravel().tolist()) == {action_of((1, 1, 0))}
+    ahead = GreedyRule(hold=1e6, hold_angle=50.0, hold_ahead=0.5, direct=1e6)
+    policy = greedy_policy(run.qnet, rule=ahead, scale=scale)
+    assert set(policy(obs).ravel().tolist()) == {action_of((1, 0, 0))}
+
+
+def _calm_flight(rule: GreedyRule) -> list[int]:
+    """The moves of one UAV flown by ``rule`` with every move within its margins (an untrained
+    network: the rule alone decides) in calm, empty air from (5.5, 5.5, 5.5) to a target
+    30 east, 12 north and 4 up, until it reaches the target."""
+    scn = make_scenario(targets={"points": [[35.5, 17.5, 9.5]]})
+    env = InspectionEnv(scn)
+    learner = DQNLearner(env.obs_slices.dim, N_ACTIONS, 1, DQNConfig(hidden=(8,)))
+    policy = greedy_policy(learner.qnet, rule=rule, scale=PlantScale.of(scn))
+    obs, _ = env.reset(seed=0)
+    moves = []
+    while env.agents:
+        action = int(policy(obs["uav_0"][None, None])[0, 0])
+        moves.append(action)
+        obs, _, _, _, info = env.step({"uav_0": action})
+    assert outcome_name(info["uav_0"]["outcome"]) == "reached"
+    return moves
+
+
+def test_the_held_direct_rule_flies_calm_air_in_the_fewest_legs():
+    """In calm air the direct move with the angle hold and ``hold_ahead`` flies the shortest
+    lattice flight with the fewest turns: 4 body diagonals (the height done), 8 face
+    diagonals (north done), then east: two turns. Without ``hold_ahead`` the 45° hold keeps
+    each diagonal one step too long and zig-zags back (the known defect it fixes)."""
+    rule = GreedyRule(hold=1e6, hold_angle=45.0, direct=1e6)
+    moves = _calm_flight(dataclasses.replace(rule, hold_ahead=0.5))
+    legs = [(m, len(list(g))) for m, g in itertools.groupby(moves)]
+    diagonal, face, east = action_of((1, 1, 1)), action_of((1, 1, 0)), action_of((1, 0, 0))
+    assert [m for m, _ in legs] == [diagonal, face, east]
+    assert [n for _, n in legs][:2] == [4, 8]
+    zigzag = _calm_flight(rule)
+    assert sum(a != b for a, b in itertools.pairwise(zigzag)) > 2
 
 
 def test_greedy_policy_reads_the_ray_along_the_last_move(run_dir):
