@@ -226,6 +226,19 @@ class DQNConfig:
         ),
     )
 
+    hold_side: float = field(
+        default=0.0,
+        metadata=about(
+            "Cells (0 = off): where a crosswind drifts the UAV at least 0.1 cells a step across "
+            "a held or direct move, the ray of that move's diagonal towards the side it drifts "
+            "to must also read this many free cells (else the move is not held, nor picked "
+            "as direct). ``hold_clear`` looks along the move only, and a UAV held level past a "
+            "building drifts into its side. At most ``sensing.ray_range``.",
+            ge=0.0,
+            le=32.0,
+        ),
+    )
+
     hold_angle: float = field(
         default=0.0,
         metadata=about(

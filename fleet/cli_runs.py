@@ -32,6 +32,7 @@ EVAL_OPTIONS = (
     "oracle",
     "hold",
     "hold_clear",
+    "hold_side",
     "hold_angle",
     "hold_ahead",
     "direct",
@@ -140,9 +141,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
     rule = run.rule.but(**{name: getattr(args, name) for name in GreedyRule.names()})
-    unseen = hold_clear_problem(rule.hold_clear, scenario)
-    if unseen:
-        raise CliError(f"--hold-clear {unseen} ({label})")
+    for option, cells in (("--hold-clear", rule.hold_clear), ("--hold-side", rule.hold_side)):
+        unseen = hold_clear_problem(cells, scenario)
+        if unseen:
+            raise CliError(f"{option} {unseen} ({label})")
     seed = run.seed if args.seed is None else args.seed
     out = args.out or (
         args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")

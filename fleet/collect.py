@@ -75,13 +75,16 @@ def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
 @dataclass(frozen=True)
 class GreedyRule:
     """How the greedy policy breaks the near-ties of its Q-values (``dqn.hold``,
-    ``dqn.hold_clear``, ``dqn.hold_angle``, ``dqn.hold_ahead``, ``dqn.direct``); all 0 is the
-    plain argmax."""
+    ``dqn.hold_clear``, ``dqn.hold_side``, ``dqn.hold_angle``, ``dqn.hold_ahead``,
+    ``dqn.direct``); all 0 is the plain argmax."""
 
     hold: float = 0.0
     """Keep the last move while it is within this of the best (Q units)."""
     hold_clear: float = 0.0
     """Free cells a held or direct move needs along its ray (0 = anywhere)."""
+    hold_side: float = 0.0
+    """Free cells a held or direct move needs along its diagonal towards the side a crosswind
+    drifts it to (0 = anywhere)."""
     hold_angle: float = 0.0
     """Keep the last move only while its flight over ground points within this many degrees of
     the target (0 = any direction)."""
@@ -151,7 +154,7 @@ def greedy_policy(
         return argmax
     if scale is None:
         raise ValueError("greedy_policy: a tie-breaking rule needs the plant's scale")
-    tables = _MoveTables(scale, device)
+    tables = MoveTables(scale, device)
 
     def policy(obs: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(obs).to(device)
@@ -163,13 +166,14 @@ def greedy_policy(
 _COLS = ObsSlices(0).slices  # the head and the rays: the same columns whatever the neighbours
 
 
-class _MoveTables:
+class MoveTables:
     """The 27 commanded moves (cells) and the observation's scales, as tensors on a device."""
 
     def __init__(self, scale: PlantScale, device: torch.device | str) -> None:
         self.scale = scale
         self.moves = torch.tensor(ACTION_OFFSETS * scale.step, dtype=torch.float32, device=device)
         self.bounds = torch.tensor(scale.bounds, dtype=torch.float32, device=device)
+        self.sides = torch.tensor(_side_actions(), device=device)
 
     def target_offsets(self, x: torch.Tensor) -> torch.Tensor:
         """Each UAV's target less its position ``(..., 3)`` cells: from ``target_local`` where
@@ -184,15 +188,56 @@ class _MoveTables:
         drift = x[..., _COLS["wind"]] * self.scale.drift_per_wind
         return self.moves + drift.unsqueeze(-2)
 
-    def clear(self, x: torch.Tensor, cells: float) -> torch.Tensor:
-        """``(..., 27)`` True where the action's ray reads at least ``cells`` free (hover: True)."""
+    def free(self, x: torch.Tensor) -> torch.Tensor:
+        """``(..., 27)`` free cells along each action's ray (hover: the rays' range)."""
+        rays = x[..., _COLS["rays"]] * self.scale.ray_range
+        hover = torch.full_like(rays[..., :1], float(self.scale.ray_range))
+        return torch.cat([rays[..., :HOVER], hover, rays[..., HOVER:]], dim=-1)
+
+    def clear(self, x: torch.Tensor, cells: float, side: float = 0.0) -> torch.Tensor:
+        """``(..., 27)`` True where the action's ray reads at least ``cells`` free (hover: True)
+        and, with ``side``, so does its diagonal towards each side that the wind drifts the UAV
+        across the move by at least :data:`SIDE_DRIFT` cells a step."""
         rays = x[..., _COLS["rays"]] >= cells / self.scale.ray_range - 1e-6
         hover = torch.ones_like(rays[..., :1])
-        return torch.cat([rays[..., :HOVER], hover, rays[..., HOVER:]], dim=-1)
+        ok = torch.cat([rays[..., :HOVER], hover, rays[..., HOVER:]], dim=-1)
+        if side <= 0:
+            return ok
+        free = self.free(x)
+        drift = x[..., _COLS["wind"]] * self.scale.drift_per_wind  # (..., 3) cells a step
+        for axis in range(3):
+            d = drift[..., axis]
+            towards = torch.where(
+                (d > 0).unsqueeze(-1), self.sides[:, axis, 1], self.sides[:, axis, 0]
+            )
+            across = (d.abs() >= SIDE_DRIFT).unsqueeze(-1) & (self.moves[:, axis] == 0)
+            ok &= ~across | (free.gather(-1, towards) >= side - 1e-4)
+        return ok
+
+
+#: cells a step of drift across a move from which ``hold_side`` looks at that side
+SIDE_DRIFT = 0.1
+
+
+def _side_actions() -> list[list[list[int]]]:
+    """``[a][axis][0 | 1]``: the action of move ``a`` plus one cell down / up ``axis`` (its
+    diagonal towards that side), or hover where ``a`` already moves along ``axis``."""
+    table = []
+    for move in ACTION_OFFSETS.astype(int).tolist():
+        row = []
+        for axis in range(3):
+            pair = []
+            for sign in (-1, 1):
+                side = list(move)
+                side[axis] = sign
+                pair.append(HOVER if move[axis] else int(action_of(tuple(side))))
+            row.append(pair)
+        table.append(row)
+    return table
 
 
 def tie_broken_moves(
-    q: torch.Tensor, x: torch.Tensor, rule: GreedyRule, tables: _MoveTables
+    q: torch.Tensor, x: torch.Tensor, rule: GreedyRule, tables: MoveTables
 ) -> torch.Tensor:
     """The greedy actions of ``q`` ``(..., A)`` for observations ``x`` under ``rule``:
 
@@ -204,7 +249,9 @@ def tie_broken_moves(
        of the target over ground, and with ``hold_ahead`` the target still that many cells
        ahead on each of its axes).
     """
-    clear = tables.clear(x, rule.hold_clear) if rule.hold_clear > 0 else None
+    clear = None
+    if rule.hold_clear > 0 or rule.hold_side > 0:
+        clear = tables.clear(x, rule.hold_clear, rule.hold_side)
     if rule.direct > 0 or rule.hold_angle > 0 or rule.hold_ahead > 0:
         offset = tables.target_offsets(x)
         ground = tables.ground_moves(x)

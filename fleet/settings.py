@@ -332,6 +332,10 @@ class EvalSettings(BaseModel):
     hold_clear: Real | None = Field(None, ge=0, le=32)
     """Free cells a held (or direct) move needs ahead along its ray (0 = anywhere).
     Instead of the run's ``dqn.hold_clear``; the ray in that direction tells."""
+    hold_side: Real | None = Field(None, ge=0, le=32)
+    """Free cells a held (or direct) move needs along its diagonal towards the drift's side.
+    0 = anywhere; looked at where the wind drifts the UAV 0.1 cells a step or more across the
+    move. Instead of the run's ``dqn.hold_side``."""
     hold_angle: Real | None = Field(None, ge=0, le=180)
     """Keep the held move only while it flies within this many degrees of the target.
     0 = any direction; over ground, the wind's drift included. Instead of ``dqn.hold_angle``."""
@@ -405,9 +409,10 @@ def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> l
                 "sensing.neighbors 0): set it to 0",
             )
         )
-    unseen = hold_clear_problem(dqn.get("hold_clear", DQNConfig.hold_clear), scenario)
-    if unseen:
-        errors.append(ScenarioError(origin, "training.dqn.hold_clear", unseen))
+    for key in ("hold_clear", "hold_side"):
+        unseen = hold_clear_problem(dqn.get(key, getattr(DQNConfig, key)), scenario)
+        if unseen:
+            errors.append(ScenarioError(origin, f"training.dqn.{key}", unseen))
     return errors
 
 

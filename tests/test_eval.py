@@ -25,6 +25,7 @@ from fleet.cli import main
 from fleet.collect import (
     Collector,
     GreedyRule,
+    MoveTables,
     PlantScale,
     action_mask,
     ahead_moves,
@@ -585,26 +586,62 @@ def test_greedy_policy_reads_the_ray_along_the_last_move(run_dir):
     assert gated(obs)[0, 1] != move
 
 
+def test_hold_side_looks_at_the_side_the_crosswind_drifts_the_uav_to(run_dir):
+    """A last move east, the target due east, a wind that drifts the UAV 0.33 cells a step
+    north, and a building 2 cells away along the north-east diagonal (its ray reads 2 free
+    cells; every other ray is clear). Without ``hold_side`` the hold keeps flying east, along
+    the building's side; with 3 cells the east move is not clear, and the direct move among
+    the clear ones, south-east against the drift, flies. With 2 cells, or in calm air, east
+    is held again; and a move already flying north or south is never looked at sideways."""
+    run = load_run(run_dir)
+    scale = PlantScale.of(run.scenario)
+    push = 0.33 / scale.drift_per_wind
+    obs, slices = _open_obs(run, (5.0, 0.0, 0.0), (0.0, push, 0.0))
+    obs[..., slices["last_move"]] = (1.0, 0.0, 0.0)
+    north_east = action_of((1, 1, 0))
+    obs[..., slices["rays"].start + north_east - (north_east > HOVER)] = 2.0 / scale.ray_range
+    east, south_east = action_of((1, 0, 0)), action_of((1, -1, 0))
+
+    def fly(side: float, x: np.ndarray = obs) -> int:
+        rule = GreedyRule(hold=1e6, hold_side=side, direct=1e6)
+        actions = greedy_policy(run.qnet, rule=rule, scale=scale)(x)
+        assert len(set(actions.ravel().tolist())) == 1  # the same for every UAV
+        return int(actions[0, 0])
+
+    assert fly(0.0) == east
+    assert fly(3.0) == south_east
+    assert fly(2.0) == east
+    calm = obs.copy()
+    calm[..., slices["wind"]] = 0.0
+    assert fly(3.0, calm) == east
+    tables = MoveTables(scale, "cpu")
+    clear = tables.clear(torch.from_numpy(obs), 0.0, 3.0)[0, 0]
+    assert not clear[east] and clear[south_east] and clear[north_east]
+    assert clear[action_of((0, 1, 0))] and clear[action_of((0, -1, 0))]
+
+
 def test_a_tie_breaking_policy_needs_the_plants_scale(run_dir):
     with pytest.raises(ValueError, match="scale"):
         greedy_policy(load_run(run_dir).qnet, rule=GreedyRule(direct=0.1))
 
 
-def test_a_hold_that_needs_more_cells_than_the_rays_see_is_one_line(run_dir, tmp_path, capsys):
+@pytest.mark.parametrize("key", ["hold_clear", "hold_side"])
+def test_a_hold_that_needs_more_cells_than_the_rays_see_is_one_line(run_dir, tmp_path, capsys, key):
+    option = "--" + key.replace("_", "-")
     fails_with_one_line(
-        ["eval", str(run_dir), "--hold", "0.1", "--hold-clear", "9"],
+        ["eval", str(run_dir), "--hold", "0.1", option, "9"],
         capsys,
-        "--hold-clear 9",
+        f"{option} 9",
         "sensing.ray_range",
     )
     data = yaml.safe_load(TINY.read_text())
-    data["training"]["dqn"].update(hold=0.04, hold_clear=9.0)
+    data["training"]["dqn"].update({"hold": 0.04, key: 9.0})
     scenario = tmp_path / "far.yaml"
     scenario.write_text(yaml.safe_dump(data))
     fails_with_one_line(
         ["train", str(scenario), "--out", str(tmp_path / "run")],
         capsys,
-        "training.dqn.hold_clear",
+        f"training.dqn.{key}",
         "could never apply",
     )
     assert not (tmp_path / "run").exists()
