@@ -241,11 +241,12 @@ def tie_broken_moves(
 ) -> torch.Tensor:
     """The greedy actions of ``q`` ``(..., A)`` for observations ``x`` under ``rule``:
 
-    1. ``direct``: among the moves (not hover) within ``direct`` of the best (and clear for
-       ``hold_clear`` cells), the one whose end (move plus drift) lies nearest the target;
-       else the argmax;
+    1. ``direct``: among the moves (not hover) within ``direct`` of the best (and clear:
+       ``hold_clear`` cells along the move, ``hold_side`` along its diagonal towards the
+       drift's side, :meth:`MoveTables.clear`), the one whose end (move plus drift) lies
+       nearest the target; else the argmax;
     2. ``hold``: the last move instead, where :func:`held_moves` keeps it (within ``hold``,
-       clear for ``hold_clear`` cells, with ``hold_angle`` still pointing within that angle
+       clear as above, with ``hold_angle`` still pointing within that angle
        of the target over ground, and with ``hold_ahead`` the target still that many cells
        ahead on each of its axes).
     """

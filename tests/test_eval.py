@@ -465,6 +465,13 @@ def _open_obs(run, offset: tuple[float, float, float], wind: tuple[float, float,
     return obs, slices
 
 
+def _the_move(run, rule: GreedyRule, obs: np.ndarray) -> int:
+    """The one action that every UAV of ``run`` flies for ``obs`` under ``rule``."""
+    actions = greedy_policy(run.qnet, rule=rule, scale=PlantScale.of(run.scenario))(obs)
+    assert len(set(actions.ravel().tolist())) == 1  # the same for every UAV
+    return int(actions[0, 0])
+
+
 def test_the_direct_policy_flies_at_the_target_and_aims_off_against_the_drift(run_dir):
     """With every move within the margin, the direct policy flies the move that ends nearest
     the target: straight at it in calm air, and, where the observed wind drifts the UAV 0.6
@@ -487,16 +494,12 @@ def test_hold_angle_keeps_a_move_only_while_it_points_near_the_target(run_dir):
     """A last move east, with the target 45° north of east: a hold of 50° keeps it, a hold of
     40° does not and the direct move (the diagonal) flies; 0 keeps it in any direction."""
     run = load_run(run_dir)
-    scale = PlantScale.of(run.scenario)
     obs, slices = _open_obs(run, (4.0, 4.0, 0.0), (0.0, 0.0, 0.0))
     obs[..., slices["last_move"]] = (1.0, 0.0, 0.0)
     east, diagonal = action_of((1, 0, 0)), action_of((1, 1, 0))
 
     def fly(angle: float) -> int:
-        rule = GreedyRule(hold=1e6, hold_angle=angle, direct=1e6)
-        actions = greedy_policy(run.qnet, rule=rule, scale=scale)(obs)
-        assert len(set(actions.ravel().tolist())) == 1  # the same for every UAV
-        return int(actions[0, 0])
+        return _the_move(run, GreedyRule(hold=1e6, hold_angle=angle, direct=1e6), obs)
 
     assert fly(50.0) == east
     assert fly(40.0) == diagonal
@@ -603,10 +606,7 @@ def test_hold_side_looks_at_the_side_the_crosswind_drifts_the_uav_to(run_dir):
     east, south_east = action_of((1, 0, 0)), action_of((1, -1, 0))
 
     def fly(side: float, x: np.ndarray = obs) -> int:
-        rule = GreedyRule(hold=1e6, hold_side=side, direct=1e6)
-        actions = greedy_policy(run.qnet, rule=rule, scale=scale)(x)
-        assert len(set(actions.ravel().tolist())) == 1  # the same for every UAV
-        return int(actions[0, 0])
+        return _the_move(run, GreedyRule(hold=1e6, hold_side=side, direct=1e6), x)
 
     assert fly(0.0) == east
     assert fly(3.0) == south_east
