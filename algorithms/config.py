@@ -257,7 +257,7 @@ class DQNConfig:
         metadata=about(
             "Cells (0 = off): for ``hold`` to keep the last move, the target must also lie at "
             "least this far ahead on every axis the move flies along, so that a held move "
-            "never carries a coordinate past the target (by more than one step less this). "
+            "carries no coordinate past the target. "
             "Without it the angle hold zig-zags in calm air: a diagonal is held past the point "
             "where the next lattice move points straight at the target, and the UAV turns back.",
             ge=0.0,

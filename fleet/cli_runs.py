@@ -22,7 +22,7 @@ from fleet.cli import (
     positive_int,
     seed_int,
 )
-from fleet.settings import EvalSettings, TrainSettings, hold_clear_problem
+from fleet.settings import RAY_SETTINGS, EvalSettings, TrainSettings, hold_clear_problem
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
@@ -141,10 +141,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
     rule = run.rule.but(**{name: getattr(args, name) for name in GreedyRule.names()})
-    for option, cells in (("--hold-clear", rule.hold_clear), ("--hold-side", rule.hold_side)):
-        unseen = hold_clear_problem(cells, scenario)
+    for key in RAY_SETTINGS:
+        unseen = hold_clear_problem(getattr(rule, key), scenario)
         if unseen:
-            raise CliError(f"{option} {unseen} ({label})")
+            raise CliError(f"--{key.replace('_', '-')} {unseen} ({label})")
     seed = run.seed if args.seed is None else args.seed
     out = args.out or (
         args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")

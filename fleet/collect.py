@@ -74,9 +74,8 @@ def action_mask(scenario: Scenario, slices: ObsSlices) -> ActionMask:
 
 @dataclass(frozen=True)
 class GreedyRule:
-    """How the greedy policy breaks the near-ties of its Q-values (``dqn.hold``,
-    ``dqn.hold_clear``, ``dqn.hold_side``, ``dqn.hold_angle``, ``dqn.hold_ahead``,
-    ``dqn.direct``); all 0 is the plain argmax."""
+    """How the greedy policy breaks the near-ties of its Q-values: the ``dqn:`` settings of the
+    same names (:meth:`names`); all 0 is the plain argmax."""
 
     hold: float = 0.0
     """Keep the last move while it is within this of the best (Q units)."""
@@ -195,22 +194,20 @@ class MoveTables:
         return torch.cat([rays[..., :HOVER], hover, rays[..., HOVER:]], dim=-1)
 
     def clear(self, x: torch.Tensor, cells: float, side: float = 0.0) -> torch.Tensor:
-        """``(..., 27)`` True where the action's ray reads at least ``cells`` free (hover: True)
-        and, with ``side``, so does its diagonal towards each side that the wind drifts the UAV
-        across the move by at least :data:`SIDE_DRIFT` cells a step."""
-        rays = x[..., _COLS["rays"]] >= cells / self.scale.ray_range - 1e-6
-        hover = torch.ones_like(rays[..., :1])
-        ok = torch.cat([rays[..., :HOVER], hover, rays[..., HOVER:]], dim=-1)
+        """``(..., 27)`` True where the action's ray reads at least ``cells`` free and, with
+        ``side``, so does its diagonal towards each side that the wind drifts the UAV across
+        the move by at least :data:`SIDE_DRIFT` cells a step (hover: True)."""
+        free = self.free(x)
+        ok = free >= cells - 1e-4
         if side <= 0:
             return ok
-        free = self.free(x)
         drift = x[..., _COLS["wind"]] * self.scale.drift_per_wind  # (..., 3) cells a step
         for axis in range(3):
             d = drift[..., axis]
             towards = torch.where(
                 (d > 0).unsqueeze(-1), self.sides[:, axis, 1], self.sides[:, axis, 0]
             )
-            across = (d.abs() >= SIDE_DRIFT).unsqueeze(-1) & (self.moves[:, axis] == 0)
+            across = (d.abs() >= SIDE_DRIFT).unsqueeze(-1) & (towards != HOVER)
             ok &= ~across | (free.gather(-1, towards) >= side - 1e-4)
         return ok
 
@@ -221,7 +218,8 @@ SIDE_DRIFT = 0.1
 
 def _side_actions() -> list[list[list[int]]]:
     """``[a][axis][0 | 1]``: the action of move ``a`` plus one cell down / up ``axis`` (its
-    diagonal towards that side), or hover where ``a`` already moves along ``axis``."""
+    diagonal towards that side), or hover where ``a`` already moves along ``axis`` or is
+    hover (no side to look at)."""
     table = []
     for move in ACTION_OFFSETS.astype(int).tolist():
         row = []
@@ -230,7 +228,8 @@ def _side_actions() -> list[list[list[int]]]:
             for sign in (-1, 1):
                 side = list(move)
                 side[axis] = sign
-                pair.append(HOVER if move[axis] else int(action_of(tuple(side))))
+                looked = any(move) and not move[axis]
+                pair.append(int(action_of(tuple(side))) if looked else HOVER)
             row.append(pair)
         table.append(row)
     return table

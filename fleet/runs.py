@@ -37,8 +37,8 @@ class LoadedRun:
     dims: dict[str, int]
     qnet: QNet
     rule: GreedyRule = field(default_factory=GreedyRule)
-    """The greedy tie-breaks it was trained with and evaluates with (``dqn.hold``,
-    ``hold_clear``, ``hold_angle``, ``hold_ahead``, ``direct``)."""
+    """The greedy tie-breaks it was trained with and evaluates with (its ``dqn:`` settings of
+    :meth:`GreedyRule.names`)."""
 
     @property
     def seed(self) -> int:

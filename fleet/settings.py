@@ -409,11 +409,15 @@ def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> l
                 "sensing.neighbors 0): set it to 0",
             )
         )
-    for key in ("hold_clear", "hold_side"):
+    for key in RAY_SETTINGS:
         unseen = hold_clear_problem(dqn.get(key, getattr(DQNConfig, key)), scenario)
         if unseen:
             errors.append(ScenarioError(origin, f"training.dqn.{key}", unseen))
     return errors
+
+
+#: the ``dqn:`` tie-break settings counted in cells along the observation's rays
+RAY_SETTINGS = ("hold_clear", "hold_side")
 
 
 def hold_clear_problem(clear: float, scenario: Scenario) -> str | None:

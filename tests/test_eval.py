@@ -618,6 +618,7 @@ def test_hold_side_looks_at_the_side_the_crosswind_drifts_the_uav_to(run_dir):
     clear = tables.clear(torch.from_numpy(obs), 0.0, 3.0)[0, 0]
     assert not clear[east] and clear[south_east] and clear[north_east]
     assert clear[action_of((0, 1, 0))] and clear[action_of((0, -1, 0))]
+    assert clear[HOVER]  # hover has no side to look at
 
 
 def test_a_tie_breaking_policy_needs_the_plants_scale(run_dir):
