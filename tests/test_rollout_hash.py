@@ -1,0 +1,53 @@
+"""The random-rollout hash of every shipped scenario is pinned: a change that alters any episode
+(an observation, a reward, an ending, an info value, the global state) fails here on purpose.
+
+If the change is meant to alter episodes, say so in its commit and the docs, and update
+:data:`DIGESTS` with ``python scripts/rollout_hash.py``."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from fleet.envs.scenario import shipped_scenarios
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "rollout_hash.py"
+
+#: ``python scripts/rollout_hash.py`` (3 episodes, seed 0) on commit 70946cb
+DIGESTS = {
+    "fleet_inspection": "df5e9b0c69ea8305f4f161dd8e4baee2fd42bfbebe5657ab7caf740b5581579e",
+    "mesh_plant": "39517a128996688dfb4162ef323f1bafc0756b15ceaf8f6fc569e8ae3a045ded",
+    "paper_fleet15": "146d9c4a2c8e6e49c8ebe0551f070d36409d42fef77151a48317bb318bf12e3c",
+    "paper_single_uav": "f181a1e7b168b5f467effa3ed2cf89239069b3fe257752615e4ff8f39169a1d1",
+    "single_uav": "3ce299efc6c632c294ae934df9f7c665bd1fcd6f2311adecdec2164867a9c48a",
+    "substation": "50fb272f675a64b58d2dc29128af2f7fc67d22d6d9d4d897a77a545486dcb46c",
+    "wind_field": "5b89c6ce17505ab87aa0e3ed37fe7021aedfdfd47ca575540b9006b260468214",
+}
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("rollout_hash", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_shipped_scenario_is_pinned():
+    assert sorted(shipped_scenarios()) == sorted(DIGESTS)
+
+
+@pytest.mark.parametrize("name", sorted(DIGESTS))
+def test_random_rollouts_are_bitwise_those_pinned(name):
+    assert _script().rollout_digest(name) == DIGESTS[name], (
+        f"{name}: random-action episodes changed; if meant, update DIGESTS "
+        "(python scripts/rollout_hash.py)"
+    )
+
+
+def test_the_digest_sees_a_changed_seed():
+    script = _script()
+    assert script.rollout_digest("single_uav", episodes=1, seed=1) != script.rollout_digest(
+        "single_uav", episodes=1, seed=0
+    )
