@@ -20,7 +20,8 @@ import gymnasium
 import numpy as np
 
 from .inspection_env import InspectionEnv
-from .scenario import Scenario, ScenarioError, as_scenario
+from .scenario import as_scenario
+from .schema import Scenario, ScenarioError
 
 #: the one agent of the parallel env behind the face
 AGENT = "uav_0"
@@ -46,9 +47,9 @@ class InspectionGymEnv(gymnasium.Env):
     is Gymnasium's generator, seeded alike, which the plant does not use.
 
     **Arguments** ``scenario``: a shipped scenario's name, a scenario file or a loaded
-    :class:`~fleet.envs.scenario.Scenario`; ``render_mode``; ``stage``: a curriculum stage to
+    :class:`~fleet.envs.schema.Scenario`; ``render_mode``; ``stage``: a curriculum stage to
     play. A scenario of more than one UAV is a one-line
-    :class:`~fleet.envs.scenario.ScenarioError` (``fleet.envs.make`` gives the PettingZoo env of
+    :class:`~fleet.envs.schema.ScenarioError` (``fleet.envs.make`` gives the PettingZoo env of
     a fleet).
     """
 

@@ -21,18 +21,33 @@ proposes some, else from ``targets.region``. If no such layout is found in ``max
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
 
 from . import geometry as geo
 from .geometry import ClearanceGrid, Obstacle
-from .plugins import LayoutResult
-from .scenario import Scenario, ScenarioError
+from .schema import Scenario, ScenarioError
 
 HALF_CELL = 0.5
 _CANDIDATES = 4096  # random candidate cells drawn per placement
+
+
+@dataclass(frozen=True)
+class LayoutResult:
+    """What a layout generator returns for one episode draw (the built-in ``random``, or a
+    plugin's: see :mod:`fleet.envs.plugins`).
+
+    ``obstacles``: the episode's obstacles beyond ``obstacles.fixed``
+    (:class:`fleet.envs.geometry.Obstacle`; build them with ``geometry.box``,
+    ``cylinder_from_base``, ``capsule``, ``sphere`` or ``mesh``). ``targets``: optional candidate
+    target points (M, 3) in cells (an array or nested lists, checked and converted), or None to
+    draw targets from ``targets.region``.
+    """
+
+    obstacles: list[Obstacle] = field(default_factory=list)
+    targets: np.ndarray | None = None
 
 
 class LayoutError(ScenarioError):

@@ -16,7 +16,8 @@ are the plugin's keyword arguments, checked against its signature when the scena
 a ``file`` or ``*_file`` string in them is a path relative to the scenario file (stored
 absolute).
 
-**Layout generator** ``generate(scenario, rng, **params) -> LayoutResult``. Called once per
+**Layout generator** ``generate(scenario, rng, **params) -> LayoutResult`` (the result type is
+:class:`fleet.envs.layout.LayoutResult`, importable from here too). Called once per
 episode draw with the env's ``numpy.random.Generator`` (draw everything from it: the same seed
 gives the same layout). It returns the episode's obstacles *beyond* ``obstacles.fixed`` (those
 are always there, and their clearance grid is cached) and optionally candidate target points
@@ -42,7 +43,7 @@ turns the wind into drift; the built-in ``power_law`` reads the other ``wind:`` 
 
 **Errors.** A plugin that cannot be found or imported, does not take the given params, raises,
 or returns something of the wrong type or shape, raises :class:`PluginError` (a
-:class:`~fleet.envs.scenario.ScenarioError`): one line naming the file, the key and the plugin, e.g.
+:class:`~fleet.envs.schema.ScenarioError`): one line naming the file, the key and the plugin, e.g.
 ``plant.yaml: layout.plugin: layout 'pipe_rack' (my_pkg:pipe_rack) returned targets of shape
 (4, 2), expected (M, 3)``; the CLI prints it and exits with code 2.
 
@@ -56,17 +57,40 @@ import functools
 import importlib
 import inspect
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING, Any, Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from .scenario import Scenario, ScenarioError
+from .geometry import Obstacle
+from .layout import LayoutResult, generate_layout
+from .schema import Scenario, ScenarioError
+from .wind import GustyWind
 
-if TYPE_CHECKING:
-    from .geometry import Obstacle
-    from .wind import GustyWind
+__all__ = [
+    "BUILTIN_LAYOUTS",
+    "BUILTIN_WIND",
+    "LAYOUT_GROUP",
+    "WIND_GROUP",
+    "CheckedLayout",
+    "CheckedWind",
+    "LayoutGenerator",
+    "LayoutResult",
+    "Plant",
+    "PluginError",
+    "PluginInfo",
+    "WindFactory",
+    "WindModel",
+    "dry_run",
+    "find",
+    "load",
+    "plugin_errors",
+    "registry",
+    "resolve_layout",
+    "resolve_plant",
+    "resolve_wind",
+]
 
 Kind = Literal["layout", "wind"]
 LAYOUT_GROUP = "fleet.layouts"
@@ -88,21 +112,6 @@ _WORD = {"layout": "layout", "wind": "wind model"}
 
 
 # ---------------------------------------------------------------- the protocol
-@dataclass(frozen=True)
-class LayoutResult:
-    """What a layout generator returns for one episode draw.
-
-    ``obstacles``: the episode's obstacles beyond ``obstacles.fixed``
-    (:class:`fleet.envs.geometry.Obstacle`; build them with ``geometry.box``,
-    ``cylinder_from_base``, ``capsule``, ``sphere`` or ``mesh``). ``targets``: optional candidate
-    target points (M, 3) in cells (an array or nested lists, checked and converted), or None to
-    draw targets from ``targets.region``.
-    """
-
-    obstacles: list[Obstacle] = field(default_factory=list)
-    targets: np.ndarray | None = None
-
-
 class LayoutGenerator(Protocol):
     def __call__(
         self, scenario: Scenario, rng: np.random.Generator, **params: Any
@@ -241,8 +250,6 @@ class CheckedLayout:
         return self.check(out)
 
     def check(self, out: Any) -> LayoutResult:
-        from .geometry import Obstacle
-
         if not isinstance(out, LayoutResult):
             raise self._error(
                 f"returned a {type(out).__name__}, expected a fleet.envs.plugins.LayoutResult"
@@ -335,8 +342,6 @@ class CheckedWind:
 
 def resolve_wind(scn: Scenario) -> GustyWind:
     """The scenario's wind model, built, with the gusts on top (what the env calls)."""
-    from .wind import GustyWind
-
     info, factory = _resolve(scn, "wind")
     name_key, params_key = _keys("wind")
     try:
@@ -390,8 +395,6 @@ def dry_run(scn: Scenario, seed: int = 0) -> list[ScenarioError]:
     """Build one episode of ``scn`` and of each curriculum stage (layout, then the wind at
     the starts and targets) and return what went wrong: plugins that raise or return bad
     shapes, layouts that cannot be made solvable."""
-    from .layout import generate_layout
-
     stages = [scn] + [scn.at_stage(i) for i in range(len(scn.curriculum.stages))]
     errors: list[ScenarioError] = []
     for i, staged in enumerate(stages):

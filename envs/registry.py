@@ -26,7 +26,8 @@ from typing import Any
 import yaml
 
 from .inspection_env import InspectionEnv
-from .scenario import Scenario, as_scenario, shipped_scenarios
+from .scenario import as_scenario, shipped_scenarios
+from .schema import Scenario
 
 #: the Gymnasium namespace of fleet's ids (``fleet/<name>-v0``)
 GYM_NAMESPACE = "fleet"

@@ -15,7 +15,7 @@ Its scene dict (``env.scene()``, trajectory export) is written by :meth:`Obstacl
 read back by :func:`obstacle_from_dict`, once for every shape: ``shape``, then the dataclass
 fields in order (the common ``center``, ``sizes``, ``yaw``, ``kind``, then the shape's own).
 A new shape is one such class, decorated with :func:`register_shape` (and, to be written in
-scenario files, its spec in :data:`fleet.envs.scenario.ObstacleSpec`).
+scenario files, its spec in :data:`fleet.envs.schema.ObstacleSpec`).
 
 Conventions: ``box`` sizes are full side lengths (lx, ly, lz) and ``yaw`` rotates the box about
 z (degrees); ``cylinder`` is upright, ``center`` is its middle, sizes (radius, height);
@@ -41,7 +41,7 @@ import fcl
 import numpy as np
 
 if TYPE_CHECKING:
-    from .scenario import BoxSpec, CapsuleSpec, CylinderSpec, MeshSpec, SphereSpec
+    from .schema import BoxSpec, CapsuleSpec, CylinderSpec, MeshSpec, SphereSpec
 
 MESH_SUFFIXES = (".stl", ".obj")
 _IDENTITY_Q = np.array([1.0, 0, 0, 0])

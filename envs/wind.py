@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .scenario import Scenario
+from .schema import Scenario
 
 _Z_MIN = 0.5  # the profile is held constant below half a cell
 _Z_MIN_0D = np.array(_Z_MIN)

@@ -21,7 +21,7 @@ from conftest import ROOT, make_scenario
 from pettingzoo.test import parallel_api_test
 
 from fleet.cli import main
-from fleet.envs import InspectionEnv
+from fleet.envs import InspectionEnv, layout
 from fleet.envs.plugins import (
     BUILTIN_LAYOUTS,
     BUILTIN_WIND,
@@ -157,6 +157,12 @@ def _plant(**over) -> dict:
 
 
 # ---------------------------------------------------------------- the registry
+def test_the_layout_result_is_the_layouts_own():
+    """The result type lives beside the layout; the registry hands the same class on."""
+    drawn = resolve_layout(make_scenario())(np.random.default_rng(0))
+    assert LayoutResult is layout.LayoutResult and type(drawn) is layout.LayoutResult
+
+
 def test_registry_holds_builtins_and_the_example_entry_points(example_package):
     layouts, winds = registry("layout"), registry("wind")
     assert set(BUILTIN_LAYOUTS) <= set(layouts) and set(BUILTIN_WIND) <= set(winds)

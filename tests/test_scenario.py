@@ -9,7 +9,8 @@ import pytest
 import yaml
 from conftest import SCENARIO_DIR, SCENARIO_FILES, make_scenario
 
-from fleet.envs import InspectionEnv
+import fleet.envs.scenario as scenario_module
+from fleet.envs import InspectionEnv, schema
 from fleet.envs.scenario import Scenario, ScenarioError, load_scenario, scenario_errors
 
 
@@ -196,6 +197,33 @@ def test_file_that_is_not_a_mapping(tmp_path: Path):
     with pytest.raises(ScenarioError) as info:
         load_scenario(path)
     _assert_one_line(info.value, path, None)
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ({"uavs": {"positions": [[500.0, 1.0, 1.0]]}}, "uavs.positions[0]"),  # a cross check
+        ({"layout": {"plugin": "no_such_layout"}}, "layout.plugin"),  # a plugin check
+    ],
+    ids=["cross-check", "plugin"],
+)
+def test_a_stage_is_checked_as_a_file_is(override, key):
+    """A hand-built scenario's stages are not checked when it is built; at_stage checks the
+    merged stage with the loader's checks, those beyond the schema included."""
+    scn = make_scenario(curriculum={"stages": [{"name": "s", "overrides": override}]})
+    with pytest.raises(ScenarioError) as info:
+        scn.at_stage(0)
+    assert info.value.key == f"curriculum.stages[0].overrides.{key}"
+
+
+def test_the_loader_re_exports_the_schema():
+    """``fleet.envs.scenario`` is the loader; the models are ``fleet.envs.schema``'s, the same
+    objects under both names."""
+    exported = {name: getattr(scenario_module, name) for name in scenario_module.__all__}
+    shared = {name for name in exported if hasattr(schema, name)}
+    assert {"Scenario", "ScenarioError", "Wind", "Targets", "Int", "Real", "MAX_SEED"} <= shared
+    assert all(exported[name] is getattr(schema, name) for name in shared)
+    assert not hasattr(schema, "load_scenario") and not hasattr(schema, "IntRange")
 
 
 def test_scenario_error_is_a_value_error():
