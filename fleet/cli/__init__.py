@@ -273,8 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_train(sub)
-    __import__("fleet.cli_runs", fromlist=["add_run_parsers"]).add_run_parsers(sub)
-    __import__("fleet.cli_scenarios", fromlist=["add_scenarios_parser"]).add_scenarios_parser(sub)
+    __import__("fleet.cli.runs", fromlist=["add_run_parsers"]).add_run_parsers(sub)
+    __import__("fleet.cli.scenarios", fromlist=["add_scenarios_parser"]).add_scenarios_parser(sub)
     return parser
 
 
