@@ -1,5 +1,6 @@
-"""A corpus of nasty inputs: each is one clear line and exit code 2 from both ``fleet scenarios
-validate`` and ``fleet train``, through the same checks, before anything is allocated.
+"""A corpus of nasty inputs: each is one clear line and exit code 2 from ``fleet scenarios
+validate``, ``fleet train`` and ``fleet settings``, through the same checks, before anything is
+allocated.
 
 Every case is ``tests/data/train_tiny.yaml`` with one fault. ``fleet train`` never trains here:
 :class:`fleet.train.Trainer` is replaced by one that fails the test, so a fault that slips
@@ -214,6 +215,8 @@ def test_bad_file_is_one_line_from_validate_and_train(tmp_path, capsys, case):
     assert line.count("(got ") <= 1, line
     train = fails_with_one_line(_train_argv(path, tmp_path), capsys, str(path), *words)
     assert train == f"fleet train: error: {line}"  # the same check, the same words
+    settings = fails_with_one_line(["settings", str(path)], capsys, str(path), *words)
+    assert settings == f"fleet settings: error: {line}"  # fleet settings checks as train does
     assert time.monotonic() - t0 < 20  # bounded: no alias expansion, no 36 TiB grid
     assert not (tmp_path / "run").exists()
 
@@ -310,8 +313,14 @@ def test_yaml_loader_limits_directly():
         (["train", str(DATA / "train_tiny.yaml"), "--seed", str(2**64)], ("--seed", "at most")),
         (["scenarios", "validate", str(DATA / "train_tiny.yaml"), "--seed", "-1"], ("--seed",)),
         (["scenarios", "show", str(DATA / "train_tiny.yaml"), "--seed", str(2**70)], ("--seed",)),
+        (["settings", str(DATA / "train_tiny.yaml"), "--seed", str(2**64)], ("--seed", "at most")),
     ],
-    ids=["train-seed-beyond-64-bits", "validate-negative-seed", "show-huge-seed"],
+    ids=[
+        "train-seed-beyond-64-bits",
+        "validate-negative-seed",
+        "show-huge-seed",
+        "settings-seed-beyond-64-bits",
+    ],
 )
 def test_seed_options_are_bounded(capsys, argv, words):
     fails_with_one_line(argv, capsys, *words)

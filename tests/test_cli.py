@@ -190,6 +190,59 @@ def test_top_level_help_in_process(capsys):
     assert "train" in capsys.readouterr().out
 
 
+def test_no_curriculum_help_says_what_the_flag_does(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert (
+        "--no-curriculum fly the scenario as written, no curriculum stages "
+        "(default: the scenario's training.curriculum, else on)"
+    ) in text
+
+
+def _switch_helps() -> dict[str, str]:
+    """``fleet COMMAND --no-X`` -> its help, for every such option of every command."""
+    from fleet.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return {
+        f"{command} {flag}": action.help
+        for command, parser in sub.choices.items()
+        for action in parser._actions
+        for flag in action.option_strings
+        if flag.startswith("--no-")
+    }
+
+
+def test_every_no_flag_reads_forwards():
+    """A ``--no-X`` option says what giving it does, not what X does when on."""
+    helps = _switch_helps()
+    assert {"train --no-curriculum", "eval --no-oracle", "compare --no-oracle"} <= set(helps)
+    for flag, text in helps.items():
+        assert "turns it off" not in text, (flag, text)
+        assert text.endswith("on)"), (flag, text)  # the setting is on unless the flag is given
+    assert helps["eval --no-oracle"].startswith("do not set the flights against the oracle")
+
+
+def test_the_cli_package_imports_no_command_from_another():
+    """The command modules import the common module, never each other nor the package."""
+    import ast
+
+    package = Path(__file__).resolve().parents[1] / "fleet" / "cli"
+    commands = {p.stem for p in package.glob("*.py")} - {"__init__", "__main__", "common"}
+    assert {"train", "runs", "scenarios", "settings"} <= commands
+    for name in commands:
+        tree = ast.parse((package / f"{name}.py").read_text())
+        imported = {
+            node.module
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module
+        } | {a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names}
+        cli = {m for m in imported if m == "fleet.cli" or m.startswith("fleet.cli.")}
+        assert cli <= {"fleet.cli.common"}, (name, cli)
+        assert "__import__" not in (package / f"{name}.py").read_text(), name
+
+
 # ---------------------------------------------------------------------- bad input
 def test_unknown_learner(tmp_path, capsys):
     line = fails_with_one_line(
@@ -412,3 +465,41 @@ def test_output_piped_into_a_reader_that_leaves_is_no_error():
     proc.stdout.close()  # the reader left before the first line
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0 and b"Traceback" not in err, err.decode()
+
+
+# ---------------------------------------------------------------------- pretrained:NAME
+#: a pretrained model shipped with fleet (fleet/pretrained/), the fastest to fly
+PRETRAINED = "single_uav"
+
+
+def test_eval_of_a_pretrained_model_writes_under_runs_not_into_the_package(
+    tmp_path, monkeypatch, capsys
+):
+    from fleet.pretrained import pretrained_run
+
+    shipped = pretrained_run(PRETRAINED)
+    before = sorted(p.name for p in shipped.rglob("*"))
+    monkeypatch.chdir(tmp_path)
+    argv = ["eval", f"pretrained:{PRETRAINED}", "--episodes", "2", "--n-envs", "1", "--no-oracle"]
+    assert main(argv) == 0
+    out = tmp_path / "runs" / f"pretrained__{PRETRAINED}" / "eval"
+    assert (out / "table.md").is_file(), capsys.readouterr().out
+    assert f"pretrained:{PRETRAINED}" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["run"] == f"pretrained:{PRETRAINED}"
+    assert sorted(p.name for p in shipped.rglob("*")) == before  # nothing written there
+
+
+def test_render_of_a_pretrained_model_writes_under_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    argv = ["render", f"pretrained:{PRETRAINED}", "--max-frames", "3", "--dpi", "30", "--quiet"]
+    assert main(argv) == 0
+    gif = tmp_path / "runs" / f"pretrained__{PRETRAINED}" / "flight.gif"
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+
+
+@pytest.mark.parametrize("command", ["eval", "render"])
+def test_an_unknown_pretrained_model_is_one_line(tmp_path, monkeypatch, capsys, command):
+    monkeypatch.chdir(tmp_path)
+    fails_with_one_line([command, "pretrained:no_such_model"], capsys, "no_such_model")
+    assert not (tmp_path / "runs").exists()

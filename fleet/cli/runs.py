@@ -1,7 +1,10 @@
 """``fleet eval``, ``fleet compare`` and ``fleet render``: commands on finished runs.
 
 Registered in :func:`fleet.cli.build_parser` by :func:`add_run_parsers`. Errors are
-:class:`fleet.train.RunError` / :class:`fleet.cli.CliError`: one line on stderr, exit code 2.
+:class:`fleet.errors.RunError` / :class:`fleet.cli.common.CliError`: one line on stderr, exit
+code 2. The run of ``fleet eval`` and ``fleet render`` is a run folder or ``pretrained:NAME``, a
+model shipped with fleet (:func:`fleet.pretrained.resolve_run_arg`), whose outputs go to
+``runs/pretrained__NAME/`` by default, never into the installed package.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from fleet.cli import (
+from fleet.cli.common import (
     LEARNERS,
     CliError,
     add_setting_options,
@@ -22,6 +25,7 @@ from fleet.cli import (
     positive_int,
     seed_int,
 )
+from fleet.pretrained import resolve_run_arg
 from fleet.settings import RAY_SETTINGS, EvalSettings, TrainSettings, hold_clear_problem
 
 _non_negative_int = int_at_least(0)
@@ -41,6 +45,8 @@ EVAL_OPTIONS = (
 #: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
 COMPARE_BUDGET = ("steps", "episodes", "n_envs")
 COMPARE_EVAL, COMPARE_RENAME = ("episodes", "oracle"), {"episodes": "--eval-episodes"}
+#: the help of the RUN_DIR argument of ``fleet eval`` and ``fleet render``
+RUN_HELP = "a finished run folder, or pretrained:NAME for a model shipped with fleet"
 
 
 def _seeds(text: str) -> list[int]:
@@ -96,7 +102,7 @@ def _add_eval(sub) -> None:
         "set against the oracle's shortest collision-free flights. Saved to "
         "RUN_DIR/eval/ (or --out).",
     )
-    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help=RUN_HELP)
     add_setting_options(p, EvalSettings, EVAL_OPTIONS)
     p.add_argument(
         "--seed",
@@ -113,7 +119,8 @@ def _add_eval(sub) -> None:
     p.add_argument(
         "--out",
         type=Path,
-        help="output folder (default RUN_DIR/eval, or RUN_DIR/eval__<scenario> with --scenario)",
+        help="output folder (default RUN_DIR/eval, or RUN_DIR/eval__<scenario> with --scenario; "
+        "runs/pretrained__NAME/ for pretrained:NAME)",
     )
     p.add_argument(
         "--export",
@@ -134,7 +141,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         _check_writable(args.export, "--export", folder=False)
     if args.out:
         _check_writable(args.out, "--out", folder=True)
-    run = load_run(args.run_dir)
+    run_dir, pretrained = resolve_run_arg(args.run_dir)
+    run = load_run(run_dir)
     scenario, label = run.scenario, run.scenario.name
     if args.scenario is not None:
         scenario = load_scenario(args.scenario)
@@ -147,7 +155,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise CliError(f"--{key.replace('_', '-')} {unseen} ({label})")
     seed = run.seed if args.seed is None else args.seed
     out = args.out or (
-        args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")
+        output_home(run_dir, pretrained)
+        / ("eval" if args.scenario is None else f"eval__{scenario.name}")
     )
     _check_writable(out, "--out", folder=True)
     t0 = time.monotonic()
@@ -192,6 +201,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
             + (f"; trajectories: {args.export}" if args.export else "")
         )
     return 0
+
+
+def output_home(run_dir: Path, pretrained: str | None) -> Path:
+    """Where a command's outputs go by default: the run folder, or ``runs/pretrained__NAME``
+    for the pretrained model ``NAME`` (never the installed package)."""
+    return Path("runs") / f"pretrained__{pretrained}" if pretrained else run_dir
 
 
 def _check_writable(path: Path, option: str, folder: bool) -> None:
@@ -349,11 +364,12 @@ def _add_render(sub) -> None:
         description="Fly one greedy episode of a run's policy and animate it: the plant, "
         "targets, UAVs with trails, and a caption with step, battery and wind.",
     )
-    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help=RUN_HELP)
     p.add_argument(
         "--out",
         type=Path,
-        help="picture to write: .gif, or .mp4 where ffmpeg exists (default RUN_DIR/flight.gif)",
+        help="picture to write: .gif, or .mp4 where ffmpeg exists (default RUN_DIR/flight.gif; "
+        "runs/pretrained__NAME/flight.gif for pretrained:NAME)",
     )
     which = p.add_mutually_exclusive_group()
     which.add_argument(
@@ -394,13 +410,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     from fleet.evaluate import eval_seed
     from fleet.runs import load_run
 
-    run = load_run(args.run_dir)
+    run_dir, pretrained = resolve_run_arg(args.run_dir)
+    run = load_run(run_dir)
     scenario, name = run.scenario.final, str(args.run_dir)
     if args.scenario is not None:
         scenario, name = load_scenario(args.scenario).final, str(args.scenario)
     run.check_scenario(scenario, name)
     seed = args.seed if args.seed is not None else eval_seed(run.seed, args.episode)
-    out = args.out or args.run_dir / "flight.gif"
+    out = args.out or output_home(run_dir, pretrained) / "flight.gif"
     t0 = time.monotonic()
     flight = fly(run.policy(scenario=scenario), scenario, seed)
     title = f"{scenario.name} — {run.learner} — seed {seed}"

@@ -23,7 +23,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from fleet.cli import seed_int
+from fleet.cli.common import EXIT_USAGE, CliError, seed_int
 from fleet.envs.scenario import (
     SCENARIO_PACKAGE,
     ScenarioError,
@@ -34,8 +34,6 @@ from fleet.envs.scenario import (
     shipped_scenarios,
 )
 from fleet.envs.yaml_safe import YamlError
-
-EXIT_USAGE = 2
 
 
 def add_scenarios_parser(subparsers: Any) -> None:
@@ -180,7 +178,6 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- show
 def cmd_show(args: argparse.Namespace) -> int:
-    from fleet.cli import CliError
     from fleet.envs import InspectionEnv
     from fleet.envs.render import figure_of_scene
     from fleet.envs.scenario import load_scenario
