@@ -113,6 +113,21 @@ def test_a_curriculum_stage_that_overrides_a_key_shows_its_value(tmp_path, capsy
     assert table[at + 1].split() == ["stage", "0", "(calm)", "1.0", "stage", "0"]
 
 
+def test_a_stage_that_adds_what_the_file_lacks(tmp_path, capsys):
+    """The file has no random obstacles; a stage adds a generator: rows of its own."""
+    generator = {"kind": "buildings", "count": [1, 1], "footprint": [2, 3], "height": [4, 5]}
+    curriculum = {"stages": [{"name": "one", "overrides": {"obstacles": {"random": [generator]}}}]}
+    path = _write(tmp_path, obstacles={"random": []}, curriculum=curriculum)
+    rows = _rows([str(path)], capsys)
+    assert rows["obstacles.random"]["value"] == []
+    assert rows["obstacles.random"]["stages"] == [{"stage": 0, "name": "one", "absent": True}]
+    count = rows["obstacles.random[0].count"]
+    assert count["absent"] and "value" not in count
+    assert count["stages"] == [{"stage": 0, "name": "one", "value": [1, 1]}]
+    assert main(["settings", str(path)]) == 0
+    assert "random[0].count" in capsys.readouterr().out
+
+
 def test_every_setting_is_listed(capsys):
     rows = _rows([str(TINY)], capsys)
     keys = set(rows)

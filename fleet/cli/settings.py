@@ -31,8 +31,15 @@ from fleet.settings import EvalSettings, TrainSettings, resolve_settings
 
 #: a key's path: field names, and list indices (``obstacles.random[0].count``)
 KeyPath = tuple[str | int, ...]
-#: no value: a field without a default, or a key a curriculum stage does not have
-MISSING: Any = type("Missing", (), {"__repr__": lambda self: "MISSING"})()
+
+
+class _Missing:
+    def __repr__(self) -> str:
+        return "MISSING"
+
+
+#: no value: a field without a default, or a key that the file or a curriculum stage lacks
+MISSING: Any = _Missing()
 #: keys shown elsewhere or not settings: the scenario's ``training:`` (the training rows), its
 #: ``source`` (not a key) and each stage's ``overrides`` (the stage rows)
 _SKIP = {("training",), ("source",)}
@@ -42,7 +49,7 @@ BUDGET = ("steps", "episodes")  # a budget on the command line replaces the file
 NOTES = """\
 sources: default = the code's default; scenario = written in the file; stage N = curriculum
 stage N overrides it (training flies each stage in turn, the evaluation the last one);
-command line = an option given here; — = the stage has no such key (a list it empties).
+command line = an option given here; — = no such key there (a list left empty, or emptied).
 "code default: X" marks a value that differs from the code's default.
 The code's defaults are the paper's neutral values; each shipped scenario writes its own tuned
 values in its file. single_uav's values are not the code's defaults because fleet_inspection
@@ -72,7 +79,8 @@ class Row:
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"section": self.section, "key": self.key}
-        out |= {"value": self.value, "source": self.source}
+        out |= {"absent": True} if self.value is MISSING else {"value": self.value}
+        out["source"] = self.source
         if self.default is not MISSING:
             out["default"] = self.default
         if self.stages:
