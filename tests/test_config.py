@@ -19,7 +19,8 @@ from pydantic import ValidationError
 from fleet.algorithms import DQNConfig
 from fleet.algorithms.config import LearnerKind
 from fleet.cli import LEARNERS, TRAIN_OPTIONS, build_parser, option_name
-from fleet.cli_runs import COMPARE_BUDGET, COMPARE_EVAL, COMPARE_RENAME, EVAL_OPTIONS
+from fleet.cli.common import switch_off_help
+from fleet.cli.runs import COMPARE_BUDGET, COMPARE_EVAL, COMPARE_RENAME, EVAL_OPTIONS
 from fleet.settings import (
     DQNSettings,
     EvalSettings,
@@ -101,10 +102,14 @@ def test_every_setting_has_one_option_with_the_fields_default(command, model, na
         action = options[flag]
         assert [a for a in options.values() if a.dest == action.dest] == [action], flag
         assert action.default == (None if layered else info.default), flag
+        switch = isinstance(info.default, bool)
         if info.default is not None:
-            shown = str(info.default).lower() if isinstance(info.default, bool) else info.default
+            shown = ("on" if info.default else "off") if switch else info.default
             assert action.help.endswith(f"{shown})"), (flag, action.help)
-        assert info.description.split(".")[0].replace("``", "") in action.help
+        if switch and flag.startswith("--no-"):
+            assert switch_off_help(name, info) in action.help, (flag, action.help)
+        else:
+            assert info.description.split(".")[0].replace("``", "") in action.help
         assert (f"training.{name}" in action.help) == layered
 
 
