@@ -197,8 +197,9 @@ def _add_train(sub) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from fleet.run_io import default_run_dir, load_run_config
     from fleet.settings import resolve_settings
-    from fleet.train import Trainer, default_run_dir, load_run_config
+    from fleet.train import Trainer, seed_everything
 
     overrides = {k: getattr(args, k) for k in TRAIN_OPTIONS}
     if args.resume:
@@ -226,6 +227,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"seed {settings.seed} -> {out}",
             flush=True,
         )
+    seed_everything(settings.seed)  # a resumed run then takes its checkpoint's RNG states
     trainer = Trainer(scenario, settings, out, resume=bool(args.resume), quiet=args.quiet)
     summary = trainer.run()
     if not args.quiet:

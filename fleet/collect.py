@@ -726,15 +726,3 @@ class Collector:
                 )
             if self.stage != env.stage:
                 env.set_stage(self.stage)  # from its next episode on, as when it was saved
-
-    def rng_states(self) -> list[dict]:
-        """Each copy's RNG state at the start of its current episode."""
-        return [dict(s) for s in self._rng_at_reset]
-
-    def restore(self, states: list[dict]) -> None:
-        """Restart each copy's current episode from its start (same layout), for checkpoints
-        without :meth:`state` (fleet before resume format 2): not the run's exact future."""
-        for e, state in enumerate(states):
-            self._seeded[e] = True
-            self.envs[e].rng_state = state
-            self._reset(e)

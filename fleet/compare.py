@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from fleet.envs.scenario import Scenario
-from fleet.train import RunError, atomic_write_bytes
+from fleet.run_io import RunError, atomic_write_bytes
 
 COMPARE_FILE = "compare.json"
 RAY_HINT = 'the Ray backend needs Ray: pip install "fleet-inspect[ray]" (or: pip install ray)'
@@ -73,7 +73,7 @@ def run_job(job: RunJob) -> dict[str, Any]:
     from fleet.envs.scenario import scenario_from_dict
     from fleet.runs import evaluate_run, load_run, write_eval
     from fleet.settings import resolve_settings
-    from fleet.train import Trainer
+    from fleet.train import Trainer, seed_everything
 
     t0 = time.monotonic()
     scenario = scenario_from_dict(job.scenario, source=job.source)
@@ -84,6 +84,7 @@ def run_job(job: RunJob) -> dict[str, Any]:
         resume = (out / "checkpoint.pt").exists()
         if not resume and out.exists():  # killed before its first checkpoint: start afresh
             shutil.rmtree(out)
+        seed_everything(settings.seed)  # a resumed run takes its checkpoint's RNG states
         Trainer(scenario, settings, out, resume=resume, quiet=True).run()
     run = load_run(out)
     result = evaluate_run(run, episodes=job.eval_episodes, oracle=job.oracle, keep=4)

@@ -21,7 +21,7 @@ from fleet.collect import GreedyRule, PlantScale, Policy, action_mask, greedy_po
 from fleet.envs import InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
-from fleet.train import RunError, atomic_write_bytes, load_run_config, load_saved
+from fleet.run_io import RunError, atomic_write_bytes, load_run_config, load_saved
 
 EXPORT_FORMAT = "fleet-trajectories"
 EXPORT_VERSION = 1

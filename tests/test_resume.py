@@ -353,43 +353,23 @@ def test_a_checkpoint_of_another_run_is_refused_in_one_line(tmp_path, capsys):
     assert len(ids) == 2
 
 
-def test_a_checkpoint_of_older_fleet_still_resumes(tmp_path, capsys):
-    """Resume format 1 (no run id, envs saved as RNG states only): the run goes on, its
-    episodes in progress restart, and it says so."""
+def test_a_checkpoint_of_resume_format_1_is_refused_in_one_line(tmp_path, capsys):
+    """A checkpoint of fleet before exact resume (no ``resume`` key) is refused in one line,
+    and nothing of the run is changed."""
     out = tmp_path / "run"
     assert _train_100(out) == 0
     state = _ckpt(out)
-    collector = json.loads(state["collector"])
-    for key in (
-        "resume",
-        "run_id",
-        "accumulator",
-        "collector",
-        "validated_at",
-        "last_update",
-        "cuda_rng",
-        "numpy_rng",
-        "python_rng",
-    ):
-        del state[key]
-    state["env_rng"] = json.dumps(collector["rng"])
-    state["stats"] = [
-        {
-            "return": r["returns"],
-            "outcome": r["outcomes"],
-            "crash": r["crashes"],
-            **{k: r[k] for k in ("energy", "inspected", "targets", "steps", "stage")},
-        }
-        for r in state["stats"]
-    ]
+    del state["resume"]
     torch.save(state, out / "checkpoint.pt")
-    config = json.loads((out / "config.json").read_text())
-    del config["run_id"]
-    (out / "config.json").write_text(json.dumps(config))
+    rows = (out / "metrics.jsonl").read_text()
     capsys.readouterr()
-    assert main(["train", "--resume", str(out), "--steps", "200", "--eval-episodes", "0"]) == 0
-    assert "written by an older fleet" in capsys.readouterr().out
-    assert json.loads((out / "summary.json").read_text())["env_steps"] == 200
+    fails_with_one_line(
+        ["train", "--resume", str(out), "--steps", "200"],
+        capsys,
+        "checkpoint.pt",
+        "resume format 1",
+    )
+    assert (out / "metrics.jsonl").read_text() == rows
 
 
 # ---------------------------------------------------------------------- the pieces

@@ -24,13 +24,9 @@ from fleet.cli import main
 from fleet.envs import N_ACTIONS
 from fleet.envs.scenario import load_scenario
 from fleet.evaluate import evaluate
-from fleet.train import (
-    CurriculumTracker,
-    MetricsLog,
-    RunError,
-    atomic_torch_save,
-    time_to_quality,
-)
+from fleet.progress import CurriculumTracker, MetricsLog
+from fleet.run_io import RunError, atomic_torch_save
+from fleet.selection import time_to_quality
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"
@@ -514,3 +510,116 @@ def test_value_decomposition_learners_train_checkpoint_and_evaluate(tmp_path, le
     assert evaluated["episodes"] == 4
     for key in ("success_rate", "crashed_rate", "mean_return_sum"):
         assert evaluated["rates"][key] == pytest.approx(summary["eval"][key]), key
+
+
+# ---------------------------------------------------------------------- the Trainer's parts
+def test_the_learner_registry_covers_exactly_learner_kind():
+    """Every name ``--learner`` offers (``LearnerKind``) has a registry entry, and no other."""
+    from typing import get_args
+
+    from fleet.algorithms.config import LearnerKind
+    from fleet.learners import LEARNERS
+
+    assert set(LEARNERS) == set(get_args(LearnerKind))
+    assert [name for name, spec in LEARNERS.items() if spec.needs_state] == ["qmix"]
+
+
+@pytest.mark.parametrize("learner", ["shared", "independent", "vdn", "qmix"])
+def test_each_registered_learner_acts_for_the_fleet(learner):
+    """The registry's learner for each name is sized by the env copies: greedy actions
+    ``(E, N)`` in range for their observations, and it reads the global state exactly where its
+    entry says so."""
+    from fleet.collect import Collector
+    from fleet.learners import LEARNERS, EnvInfo, make_learner
+    from fleet.settings import resolve_settings
+
+    scenario = load_scenario(DATA / "train_fleet.yaml")
+    settings = resolve_settings(scenario, {"learner": learner})
+    collector = Collector(scenario, [0, 1], with_state=LEARNERS[learner].needs_state)
+    collector.reset_all()
+    learner_ = make_learner(scenario, settings, EnvInfo.of(scenario, collector))
+    actions = learner_.act(torch.from_numpy(collector.obs), explore=False)
+    assert actions.shape == (2, scenario.n_agents)
+    assert int(actions.min()) >= 0 and int(actions.max()) < N_ACTIONS
+    assert getattr(learner_, "needs_state", False) == LEARNERS[learner].needs_state
+    assert learner_.cfg.learner == learner
+
+
+@pytest.mark.xfail(
+    strict=True, reason="fleet/algorithms/dqn.py still sets torchrl's level when imported"
+)
+def test_importing_fleet_train_leaves_the_log_levels_alone():
+    """``import fleet.train`` changes no logger's level (torchrl's included: it is quieted only
+    while a run trains)."""
+    code = (
+        "import logging, torchrl; "
+        "before = {n: logging.getLogger(n).level for n in ('torchrl', '')}; "
+        "import fleet.train; "
+        "after = {n: logging.getLogger(n).level for n in ('torchrl', '')}; "
+        "assert before == after, (before, after); print(before['torchrl'])"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env())
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().isdigit()
+
+
+def test_torchrl_is_quiet_while_a_run_trains_and_as_it_was_after(tmp_path):
+    import logging
+
+    from fleet.progress import torchrl_warnings_only
+    from fleet.settings import resolve_settings
+    from fleet.train import Trainer
+
+    logger = logging.getLogger("torchrl")
+    before = logger.level
+    try:
+        logger.setLevel(logging.INFO)
+        with torchrl_warnings_only():
+            assert logger.level == logging.WARNING
+        assert logger.level == logging.INFO
+        logger.setLevel(logging.ERROR)
+        with torchrl_warnings_only():
+            assert logger.level == logging.ERROR  # never made louder
+        logger.setLevel(logging.INFO)
+        scenario = load_scenario(TINY)
+        settings = resolve_settings(scenario, {"steps": 60, "eval_episodes": 0})
+        Trainer(scenario, settings, tmp_path / "run", quiet=True).run()
+        assert logger.level == logging.INFO
+    finally:
+        logger.setLevel(before)
+
+
+def test_a_trainer_leaves_the_global_rngs_alone(tmp_path):
+    """Building a Trainer neither seeds nor draws from torch's, numpy's or Python's global RNG:
+    the run's entry point seeds them (``seed_everything``)."""
+    import random
+
+    from fleet.settings import resolve_settings
+    from fleet.train import Trainer
+
+    torch.manual_seed(1234)
+    random.seed(1234)
+    np.random.seed(1234)
+    before = (torch.get_rng_state(), random.getstate(), np.random.get_state()[1].copy())
+    scenario = load_scenario(TINY)
+    Trainer(scenario, resolve_settings(scenario, {"steps": 60}), tmp_path / "run", quiet=True)
+    assert torch.equal(torch.get_rng_state(), before[0])
+    assert random.getstate() == before[1]
+    assert np.array_equal(np.random.get_state()[1], before[2])
+
+
+def test_train_is_fleet_train_without_the_command_line(tmp_path):
+    """``fleet.train.train`` seeds and trains: the same episodes and model as ``fleet train``."""
+    from fleet.settings import resolve_settings
+    from fleet.train import train
+
+    _train(TINY, "--steps 200 --eval-episodes 2", tmp_path / "cli")
+    scenario = load_scenario(TINY)
+    settings = resolve_settings(scenario, {"steps": 200, "eval_episodes": 2})
+    torch.manual_seed(99)  # whatever the process drew before, the run is the same
+    summary = train(scenario, settings, tmp_path / "api")
+    assert summary["env_steps"] == 200
+    assert _without_time(_rows(tmp_path / "api")) == _without_time(_rows(tmp_path / "cli"))
+    model = {p: torch.load(tmp_path / p / "model.pt", weights_only=True) for p in ("cli", "api")}
+    assert all(torch.equal(model["api"]["qnet"][k], v) for k, v in model["cli"]["qnet"].items())
+    assert summary["eval"] == _summary(tmp_path / "cli")["eval"]

@@ -1,0 +1,133 @@
+"""Run-folder I/O: atomic writes, fleet's saved files and a run's config.json.
+
+What ``fleet train`` writes into a run folder goes through a temp file and a rename, so a kill
+never leaves half a file; ``fleet eval``, ``fleet compare`` and ``fleet render`` read the folder
+back through :func:`load_run_config` and :func:`load_saved`. Errors a user can act on are
+:class:`RunError` (re-exported from :mod:`fleet.errors`) with a one-line message.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from fleet.envs.scenario import Scenario, ScenarioError, scenario_from_dict
+from fleet.errors import RunError
+from fleet.settings import TrainSettings
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "RunError",
+    "atomic_torch_save",
+    "atomic_write_bytes",
+    "default_run_dir",
+    "load_run_config",
+    "load_saved",
+    "remove_stale_temp_files",
+    "save_model",
+    "write_config",
+]
+
+#: the ``format`` of checkpoint.pt and model.pt (files fleet wrote, loaded weights_only)
+CHECKPOINT_FORMAT = 1
+#: the files of a run folder written through a temp file (``.<name>.tmp<pid>``)
+ATOMIC_FILES = ("checkpoint.pt", "model.pt", "config.json", "summary.json", "metrics.jsonl")
+
+
+def default_run_dir(scenario: Scenario, settings: TrainSettings, root: Path = Path("runs")) -> Path:
+    """``runs/<scenario>__<learner>__<seed>__<date-time>``."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return root / f"{scenario.name}__{settings.learner}__{settings.seed}__{stamp}"
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temp file, fsynced, then renamed over it."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    """``torch.save(obj, path)`` through a temp file, fsynced, then renamed over it."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def remove_stale_temp_files(folder: Path) -> None:
+    """Delete the temp files that killed atomic writes left behind (``.<name>.tmp<pid>``)."""
+    for name in ATOMIC_FILES:
+        for tmp in folder.glob(f".{name}.tmp*"):
+            tmp.unlink(missing_ok=True)
+
+
+def load_saved(path: Path, what: str, missing: str | None = None) -> dict[str, Any]:
+    """A ``checkpoint.pt`` or ``model.pt`` fleet wrote (``what``: "checkpoint" / "model"),
+    loaded weights_only onto the CPU; :class:`RunError` (one line, ``missing`` when there is no
+    such file) when it cannot be read or is no fleet file of :data:`CHECKPOINT_FORMAT`."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise RunError(missing or f"{path}: no such file") from None
+    except Exception as exc:  # a truncated or foreign file: say so in one line
+        raise RunError(f"{path}: unreadable {what} ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{path}: not a fleet {what} (format {CHECKPOINT_FORMAT})")
+    return state
+
+
+def save_model(out: Path, qnet: dict[str, Any], dims: dict[str, int], dqn: dict[str, Any]) -> None:
+    """``out/model.pt``: the greedy Q-network's weights ``qnet``, its ``dims`` (obs_dim,
+    n_actions, n_agents) and the learner settings ``dqn`` it was trained with."""
+    model = {"format": CHECKPOINT_FORMAT, "qnet": qnet, "dims": dims, "dqn": dqn}
+    atomic_torch_save(model, out / "model.pt")
+
+
+def write_config(out: Path, run_id: str, scenario: Scenario, settings: TrainSettings) -> None:
+    """``config.json``: the run id, the resolved scenario and settings, and the versions (a
+    resume reads this, not the YAML file)."""
+    import fleet
+
+    config = {
+        "run_id": run_id,  # each checkpoint carries it: one of another run is refused
+        "scenario": scenario.model_dump(mode="json", exclude={"source"}),
+        "scenario_file": scenario.source,
+        "settings": settings.model_dump(mode="json"),
+        "dqn": settings.dqn_config().to_dict(),
+        "learner": settings.learner,
+        "versions": {
+            "fleet": fleet.__version__,
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+            "python": sys.version.split()[0],
+        },
+    }
+    atomic_write_bytes(out / "config.json", json.dumps(config, indent=2).encode())
+
+
+def load_run_config(run_dir: Path) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario and settings a run was started with (from its config.json)."""
+    path = Path(run_dir) / "config.json"
+    try:
+        config = json.loads(path.read_text())
+    except (FileNotFoundError, NotADirectoryError):
+        raise RunError(f"{run_dir}: not a run folder (no config.json)") from None
+    except json.JSONDecodeError:
+        raise RunError(f"{path}: unreadable (not JSON)") from None
+    try:
+        scenario = scenario_from_dict(config["scenario"], source=str(path))
+    except (KeyError, ScenarioError) as exc:
+        raise RunError(f"{path}: bad scenario ({exc})") from None
+    return scenario, config["settings"]
