@@ -4,6 +4,20 @@ What ``fleet train`` writes into a run folder goes through a temp file and a ren
 never leaves half a file; ``fleet eval``, ``fleet compare`` and ``fleet render`` read the folder
 back through :func:`load_run_config` and :func:`load_saved`. Errors a user can act on are
 :class:`RunError` (re-exported from :mod:`fleet.errors`) with a one-line message.
+
+The run folder::
+
+    config.json         run id, resolved scenario + settings + versions (resume reads this,
+                        not YAML)
+    metrics.jsonl       one line per finished episode
+    checkpoint.pt       latest checkpoint (atomic: temp file + rename; torch.load weights_only):
+                        the run's whole state, so --resume continues it bitwise; the run id
+    model.pt            the greedy Q-network's weights, dims and settings (vdn / qmix: the
+                        agent network; the mixer only learns, it does not act)
+    summary.json        budget, time, greedy evaluation on unseen seeds
+    learning_curve.png  score per episode, moving average, success rate
+    paths.png           greedy flights through the plant
+    tb/                 TensorBoard scalars (when tensorboard is installed)
 """
 
 from __future__ import annotations
@@ -24,6 +38,7 @@ from fleet.settings import TrainSettings
 
 __all__ = [
     "CHECKPOINT_FORMAT",
+    "RATE_DEFINITIONS",
     "RunError",
     "atomic_torch_save",
     "atomic_write_bytes",
@@ -37,6 +52,19 @@ __all__ = [
 
 #: the ``format`` of checkpoint.pt and model.pt (files fleet wrote, loaded weights_only)
 CHECKPOINT_FORMAT = 1
+#: what each rate of summary.json is a rate of (written into it)
+RATE_DEFINITIONS = {
+    "<outcome>_rate (reached, crashed, battery, timeout)": "fraction of the UAV flights that "
+    "ended so (a flight: one UAV in one episode; in shared mode 'reached' means the fleet "
+    "inspected every point while the UAV flew)",
+    "crash_<cause>_rate": "fraction of the UAV flights that crashed by that cause (they sum to "
+    "crashed_rate)",
+    "success_rate": "common mode: fraction of the flights that reached the target; shared "
+    "mode: fraction of the points inspected, per episode",
+    "targets_inspected": "points inspected per episode (of the scenario's count)",
+    "inspected_rate": "fraction of the points inspected, per episode",
+    "mean_return": "return per UAV; mean_return_sum: the fleet's sum (the paper's score)",
+}
 #: the files of a run folder written through a temp file (``.<name>.tmp<pid>``)
 ATOMIC_FILES = ("checkpoint.pt", "model.pt", "config.json", "summary.json", "metrics.jsonl")
 

@@ -11,19 +11,7 @@ before and after each step; for the others it is never computed.
 A Trainer leaves the process's global RNGs alone: the run's entry point seeds them first
 (:func:`seed_everything`; :func:`train` does both).
 
-The run folder::
-
-    config.json         run id, resolved scenario + settings + versions (resume reads this,
-                        not YAML)
-    metrics.jsonl       one line per finished episode
-    checkpoint.pt       latest checkpoint (atomic: temp file + rename; torch.load weights_only):
-                        the run's whole state, so --resume continues it bitwise; the run id
-    model.pt            the greedy Q-network's weights, dims and settings (vdn / qmix: the
-                        agent network; the mixer only learns, it does not act)
-    summary.json        budget, time, greedy evaluation on unseen seeds
-    learning_curve.png  score per episode, moving average, success rate
-    paths.png           greedy flights through the plant
-    tb/                 TensorBoard scalars (when tensorboard is installed)
+What a run folder holds: :mod:`fleet.run_io`.
 """
 
 from __future__ import annotations
@@ -47,22 +35,9 @@ from fleet.envs.scenario import Scenario
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed
 from fleet.learners import LEARNERS, EnvInfo, make_learner
+from fleet.run_io import RATE_DEFINITIONS
 from fleet.selection import ModelSelection, time_to_quality, validate, validation_weights
 from fleet.settings import TrainSettings
-
-#: what each rate of summary.json is a rate of (written into it)
-RATE_DEFINITIONS = {
-    "<outcome>_rate (reached, crashed, battery, timeout)": "fraction of the UAV flights that "
-    "ended so (a flight: one UAV in one episode; in shared mode 'reached' means the fleet "
-    "inspected every point while the UAV flew)",
-    "crash_<cause>_rate": "fraction of the UAV flights that crashed by that cause (they sum to "
-    "crashed_rate)",
-    "success_rate": "common mode: fraction of the flights that reached the target; shared "
-    "mode: fraction of the points inspected, per episode",
-    "targets_inspected": "points inspected per episode (of the scenario's count)",
-    "inspected_rate": "fraction of the points inspected, per episode",
-    "mean_return": "return per UAV; mean_return_sum: the fleet's sum (the paper's score)",
-}
 
 
 def seed_everything(seed: int) -> None:
