@@ -27,7 +27,6 @@ path, to keep one call well under 0.3 ms.
 from __future__ import annotations
 
 import contextlib
-import logging
 import warnings
 from typing import Any
 
@@ -42,8 +41,6 @@ from .config import DQNConfig
 from .exploration import SeededEGreedy
 from .nstep import NStepAccumulator, Transitions
 from .qnet import ActionMask, QNet, make_qnet
-
-logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 STATE_FORMAT = "fleet.dqn/1"
 # Config fields that fix the parameter shapes: a checkpoint only loads where they match.

@@ -53,8 +53,9 @@ def add_train_parser(sub) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from fleet.run_io import default_run_dir, load_run_config
     from fleet.settings import resolve_settings
-    from fleet.train import Trainer, default_run_dir, load_run_config
+    from fleet.train import Trainer, seed_everything
 
     overrides = {k: getattr(args, k) for k in TRAIN_OPTIONS}
     if args.resume:
@@ -82,6 +83,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"seed {settings.seed} -> {out}",
             flush=True,
         )
+    seed_everything(settings.seed)  # a resumed run then takes its checkpoint's RNG states
     trainer = Trainer(scenario, settings, out, resume=bool(args.resume), quiet=args.quiet)
     summary = trainer.run()
     if not args.quiet:
