@@ -228,6 +228,10 @@ class Trainer:
 
     def run(self, on_episode: Callable[[int], None] | None = None) -> dict[str, Any]:
         """Train until the budget is spent; returns the summary (also in summary.json)."""
+        with progress.torchrl_warnings_only():  # the replay storage's INFO line on first add
+            return self._run(on_episode)
+
+    def _run(self, on_episode: Callable[[int], None] | None) -> dict[str, Any]:
         self._t0 = time.monotonic()
         self._last_checkpoint = time.monotonic()
         _, total, unit = self._progress_done()
