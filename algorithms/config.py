@@ -194,86 +194,8 @@ class DQNConfig:
             "Radius in cells (0 = off): never choose a move that ends within it of a teammate the "
             "observation lists (``sensing.neighbors``), at the teammate's position or where its "
             "last move takes it next. Masked where ``mask_blocked`` masks; hovering is never "
-            "masked.",
-            ge=0.0,
-            le=10.0,
-        ),
-    )
-
-    hold: float = field(
-        default=0.0,
-        metadata=about(
-            "Greedy hysteresis in Q units (0 = plain argmax): a UAV keeps its last commanded move "
-            "(the observation's ``last_move``) while that move's Q-value is within ``hold`` of "
-            "the best one and not masked; a tie-break against zig-zags between near-equal moves. "
-            "Applies where the greedy policy flies: validation (unless "
-            "``training.validate_tie_breaks`` is false), evaluation, rendering; not in "
-            "exploration or the TD target.",
-            ge=0.0,
-            le=10.0,
-        ),
-    )
-
-    hold_clear: float = field(
-        default=0.0,
-        metadata=about(
-            "Cells that must be free along the held move for ``hold`` to keep it: the "
-            "observation's ray in that direction (clear up to ``sensing.ray_range``) must read "
-            "at least this far. 0 = hold anywhere; at most ``sensing.ray_range``. Near an "
-            "obstacle the plain argmax flies.",
-            ge=0.0,
-            le=32.0,
-        ),
-    )
-
-    hold_side: float = field(
-        default=0.0,
-        metadata=about(
-            "Cells (0 = off): where a crosswind drifts the UAV at least 0.1 cells a step across "
-            "a held or direct move, the ray of that move's diagonal towards the side it drifts "
-            "to must also read this many free cells (else the move is not held, nor picked "
-            "as direct). ``hold_clear`` looks along the move only, and a UAV held level past a "
-            "building drifts into its side. At most ``sensing.ray_range``.",
-            ge=0.0,
-            le=32.0,
-        ),
-    )
-
-    hold_angle: float = field(
-        default=0.0,
-        metadata=about(
-            "Degrees (0 = any direction): for ``hold`` to keep the last move, the UAV's flight "
-            "over ground along it (the commanded move plus the wind's drift, both read from the "
-            "observation) must also point within this angle of its target. The move is held "
-            "while it still brings the target nearer at that bearing, then the next one picked "
-            "(``direct``): a few long legs in a crosswind instead of a correction every step.",
-            ge=0.0,
-            le=180.0,
-        ),
-    )
-
-    hold_ahead: float = field(
-        default=0.0,
-        metadata=about(
-            "Cells (0 = off): for ``hold`` to keep the last move, the target must also lie at "
-            "least this far ahead on every axis the move flies along, so that a held move "
-            "carries no coordinate past the target. "
-            "Without it the angle hold zig-zags in calm air: a diagonal is held past the point "
-            "where the next lattice move points straight at the target, and the UAV turns back.",
-            ge=0.0,
-            le=32.0,
-        ),
-    )
-
-    direct: float = field(
-        default=0.0,
-        metadata=about(
-            "Direct tie-break in Q units (0 = plain argmax): among the moves within ``direct`` "
-            "of the best one (not masked, and with ``hold_clear`` free cells along their ray), "
-            "the greedy policy flies the one whose end, the commanded move plus the wind's "
-            "drift, lies nearest its target. Breaks the ties of the step cost (every "
-            "shortest-in-steps flight costs the same) towards the straight line. Where the "
-            "greedy policy flies only, like ``hold``.",
+            'masked. The env\'s ``infos[agent]["action_mask"]`` rules out the same moves at '
+            "``fleet.envs.masks.TEAMMATE_MASK_CELLS``.",
             ge=0.0,
             le=10.0,
         ),

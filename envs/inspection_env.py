@@ -17,6 +17,7 @@ from . import kinematics as kin
 from . import wind as wnd
 from .collision import CollisionWorld
 from .layout import Layout, generate_layout
+from .masks import ActionMasker
 from .navigation import GeodesicField
 from .outcomes import CRASHED, EMPTY, NO_CRASH, REACHED, TIMEOUT
 from .plugins import resolve_plant
@@ -122,7 +123,9 @@ class InspectionEnv(ParallelEnv):
     UAV is done or every target is inspected (the rules: :mod:`fleet.envs.outcomes`).
     ``infos[agent]`` holds ``outcome`` (None while flying), ``crash`` (obstacle / uav / ground /
     out_of_bounds), ``battery`` (fraction), ``energy`` (used), ``clearance`` (cells),
-    ``inspected`` (targets this UAV inspected). Every info value is a number or a bool, so
+    ``inspected`` (targets this UAV inspected), ``action_mask`` (int8 over the 27 actions, 1 =
+    allowed: the moves its observation rules out are 0, see :mod:`fleet.envs.masks`; after
+    reset and step, not in :meth:`agent_info`). Every other info value is a number or a bool, so
     TorchRL's ``PettingZooWrapper`` can carry them: ``outcome`` and ``crash`` are codes (0 =
     none; :func:`~fleet.envs.outcome_name` and :func:`~fleet.envs.crash_name` give the words)
     and ``reached``, ``crashed``, ``battery_empty``, ``timeout`` are flags.
@@ -156,7 +159,7 @@ class InspectionEnv(ParallelEnv):
         self.possible_agents = [f"uav_{i}" for i in range(n)]
         self._names = frozenset(self.possible_agents)
         self.agents: list[str] = []
-        self.obs_slices = ObsSlices(min(self.scenario.sensing.neighbors, n - 1))
+        self.obs_slices = self._masker.slices
         self._obs_space = spaces.Box(-1.0, 1.0, (self.obs_slices.dim,), dtype=np.float32)
         self._act_space = spaces.Discrete(kin.N_ACTIONS)
         self._all_rows = np.arange(n)
@@ -201,6 +204,11 @@ class InspectionEnv(ParallelEnv):
         )
         self._energy = bat.EnergyModel(scn.battery, kin.ACTION_OFFSETS, scn.uavs.step)
         self._plant = resolve_plant(scn)  # the scenario's layout generator and wind model
+        self._masker = ActionMasker(
+            ObsSlices(min(scn.sensing.neighbors, scn.n_agents - 1)),
+            scn.uavs.step,
+            scn.sensing.neighbor_range,
+        )
         self.stage, self.scenario = stage, scn
 
     def set_stage(self, stage: int | None) -> None:
@@ -261,7 +269,7 @@ class InspectionEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._sense()
         obs = self._observations()
-        infos = self._infos(list(range(n)))
+        infos = self._infos(list(range(n)), self._masker(obs))
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}, infos
 
     # ---------------------------------------------------------------- step
@@ -550,13 +558,17 @@ class InspectionEnv(ParallelEnv):
             sensed, self.obs_slices, st.occupancy, self._head_affine, scn.sensing.neighbor_range
         )
 
-    def _infos(self, which: list[int]) -> dict[str, dict[str, Any]]:
+    def _infos(
+        self, which: list[int], masks: np.ndarray | None = None
+    ) -> dict[str, dict[str, Any]]:
+        """The info dicts of the UAVs ``which``; with ``masks`` (a row per UAV of ``which``:
+        its action mask, :mod:`fleet.envs.masks`) each also holds its ``action_mask``."""
         st = self._st
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
         reached, crashed, empty, timeout = REACHED, CRASHED, EMPTY, TIMEOUT
-        return {
+        out = {
             self.possible_agents[i]: {
                 "outcome": outcome[i],
                 "crash": crash[i],
@@ -572,6 +584,10 @@ class InspectionEnv(ParallelEnv):
             }
             for i in which
         }
+        if masks is not None:
+            for j, i in enumerate(which):
+                out[self.possible_agents[i]]["action_mask"] = masks[j]
+        return out
 
     def _pack(self, rows: list[int], reward: np.ndarray):
         st = self._st
@@ -585,7 +601,7 @@ class InspectionEnv(ParallelEnv):
             {a: rew[i] for a, i in zip(keys, rows, strict=True)},
             {a: terminated(out[i]) for a, i in zip(keys, rows, strict=True)},
             {a: truncated(out[i]) for a, i in zip(keys, rows, strict=True)},
-            self._infos(rows),
+            self._infos(rows, self._masker(obs)),
         )
         live = st.cache.live
         if len(self.agents) != len(live):

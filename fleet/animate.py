@@ -18,12 +18,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fleet.collect import Collector, EpisodeRecord, Policy
+from fleet.collect import Collector, EpisodeRecord
 from fleet.envs import InspectionEnv
 from fleet.envs.render import UAV_COLORS, draw_scene
 from fleet.envs.scenario import Scenario
 from fleet.envs.sensing import WIND_SCALE_KMH
 from fleet.errors import RunError
+from fleet.policy import Policy
 
 
 @dataclass

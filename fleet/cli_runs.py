@@ -22,21 +22,11 @@ from fleet.cli import (
     positive_int,
     seed_int,
 )
-from fleet.settings import RAY_SETTINGS, EvalSettings, TrainSettings, hold_clear_problem
+from fleet.settings import POLICY_OPTIONS, EvalSettings, TrainSettings, eval_rule, rule_problems
 
 _non_negative_int = int_at_least(0)
 #: the settings ``fleet eval`` options set (fields of ``EvalSettings``)
-EVAL_OPTIONS = (
-    "episodes",
-    "n_envs",
-    "oracle",
-    "hold",
-    "hold_clear",
-    "hold_side",
-    "hold_angle",
-    "hold_ahead",
-    "direct",
-)
+EVAL_OPTIONS = ("episodes", "n_envs", "oracle", *POLICY_OPTIONS)
 #: the budget of each ``fleet compare`` run (fields of ``TrainSettings``, the scenario's unless
 #: given) and how it evaluates each run (fields of ``EvalSettings``, ``--eval-episodes``)
 COMPARE_BUDGET = ("steps", "episodes", "n_envs")
@@ -126,7 +116,6 @@ def _add_eval(sub) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from fleet.collect import GreedyRule
     from fleet.envs.scenario import load_scenario
     from fleet.runs import evaluate_run, export_trajectories, load_run, write_eval
 
@@ -140,11 +129,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         run.check_scenario(scenario.final, str(args.scenario))
         label = scenario.name
-    rule = run.rule.but(**{name: getattr(args, name) for name in GreedyRule.names()})
-    for key in RAY_SETTINGS:
-        unseen = hold_clear_problem(getattr(rule, key), scenario)
-        if unseen:
-            raise CliError(f"--{key.replace('_', '-')} {unseen} ({label})")
+    rule = _flown_rule(run, args, scenario, label)
     seed = run.seed if args.seed is None else args.seed
     out = args.out or (
         args.run_dir / ("eval" if args.scenario is None else f"eval__{scenario.name}")
@@ -169,7 +154,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "train_seed": run.seed,
         "eval_seed": seed,
         "oracle": args.oracle,
-        **rule.to_json(),
+        "policy": rule.label(),
+        "greedy_rule": rule.to_json(),
         "uav_step": scenario.uavs.step,
     }
     title = f"{label} — {run.learner} policy of {args.run_dir.name} — {args.episodes} episodes"
@@ -192,6 +178,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
             + (f"; trajectories: {args.export}" if args.export else "")
         )
     return 0
+
+
+def _flown_rule(run, args: argparse.Namespace, scenario, label: str):
+    """The greedy rule a command flies (the run's, with the options of ``POLICY_OPTIONS``);
+    a tie-break that could never apply on ``scenario`` is a one-line error."""
+    rule = eval_rule(run.rule, vars(args))
+    for key, text in rule_problems(rule, scenario):
+        raise CliError(f"{option_name(EvalSettings, key)} {text} ({label})")
+    return rule
 
 
 def _check_writable(path: Path, option: str, folder: bool) -> None:
@@ -384,6 +379,7 @@ def _add_render(sub) -> None:
         "--fps", type=positive_int, default=10, help="frames per second (default %(default)s)"
     )
     p.add_argument("--dpi", type=positive_int, default=80, help="resolution (default %(default)s)")
+    add_setting_options(p, EvalSettings, POLICY_OPTIONS)
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=cmd_render)
 
@@ -402,7 +398,8 @@ def cmd_render(args: argparse.Namespace) -> int:
     seed = args.seed if args.seed is not None else eval_seed(run.seed, args.episode)
     out = args.out or args.run_dir / "flight.gif"
     t0 = time.monotonic()
-    flight = fly(run.policy(scenario=scenario), scenario, seed)
+    rule = _flown_rule(run, args, scenario, name)
+    flight = fly(run.policy(rule, scenario), scenario, seed)
     title = f"{scenario.name} — {run.learner} — seed {seed}"
     frames = animate(flight, out, title, fps=args.fps, max_frames=args.max_frames, dpi=args.dpi)
     if not args.quiet:

@@ -94,6 +94,7 @@ def run_job(job: RunJob) -> dict[str, Any]:
         "seed": job.seed,
         "eval_seed": job.seed,
         "oracle": job.oracle,
+        "policy": run.rule.label(),
     }
     write_eval(
         out / "eval",
@@ -120,6 +121,7 @@ def read_result(out: Path) -> dict[str, Any]:
         "seed": summary["seed"],
         "summary": summary,
         "metrics": evaluation["metrics"],
+        "policy": evaluation.get("policy"),  # the greedy policy that flew the evaluation
         "curve": rows,
     }
 
@@ -478,12 +480,14 @@ def _report_md(
         else "Nothing to compare (one learner)."
     )
     runs = _runs_table(results)
+    policy = " / ".join(sorted({str(r.get("policy") or "?") for r in results.values()}))
     return f"""# {name}: {" vs ".join(spec.learners)}
 
 Command: `{command}`
 
 Budget per run: {budget}; seeds {", ".join(map(str, spec.seeds))}; greedy evaluation on
-{spec.eval_episodes} unseen plants per run. Wall time of this invocation: {wall:.0f} s.
+{spec.eval_episodes} unseen plants per run, policy: {policy}. Wall time of this invocation:
+{wall:.0f} s.
 
 ![learning curves](learning_curves.png)
 

@@ -22,10 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from fleet.collect import Collector, EpisodeRecord, Policy, flight_rates
+from fleet.collect import Collector, EpisodeRecord, flight_rates
 from fleet.envs import CRASH_KINDS, OUTCOMES, InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.oracle import count_turns
+from fleet.policy import Policy
 
 EVAL_SEED_BASE = 1_000_000_007
 VALID_SEED_BASE = 2_000_000_011

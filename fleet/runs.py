@@ -17,10 +17,11 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
-from fleet.collect import GreedyRule, PlantScale, Policy, action_mask, greedy_policy
 from fleet.envs import InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
+from fleet.policy import GreedyPolicy, GreedyRule, action_mask, greedy_policy
+from fleet.settings import learner_keys, upgrade_run_settings
 from fleet.train import RunError, atomic_write_bytes, load_run_config, load_saved
 
 EXPORT_FORMAT = "fleet-trajectories"
@@ -37,8 +38,8 @@ class LoadedRun:
     dims: dict[str, int]
     qnet: QNet
     rule: GreedyRule = field(default_factory=GreedyRule)
-    """The greedy tie-breaks it was trained with and evaluates with (its ``dqn:`` settings of
-    :meth:`GreedyRule.names`)."""
+    """The greedy tie-breaks it was trained with and evaluates with (its ``training.greedy``;
+    a run folder of before issue 24 kept them in ``dqn:`` under their old names)."""
 
     @property
     def seed(self) -> int:
@@ -48,14 +49,18 @@ class LoadedRun:
     def learner(self) -> str:
         return str(self.settings.get("learner", "shared"))
 
-    def policy(self, rule: GreedyRule | None = None, scenario: Scenario | None = None) -> Policy:
+    def policy(
+        self, rule: GreedyRule | None = None, scenario: Scenario | None = None
+    ) -> GreedyPolicy:
         """Greedy actions ``(E, N)`` for observations ``(E, N, D)`` (what training evaluates:
-        :func:`fleet.collect.greedy_policy`), with the run's tie-breaks unless ``rule``, read on
+        :func:`fleet.policy.greedy_policy`), with the run's tie-breaks unless ``rule``, read on
         ``scenario`` (default: the run's own, whose scales turn observations into cells)."""
+        scenario = scenario or self.scenario
         return greedy_policy(
             self.qnet,
-            rule=self.rule if rule is None else rule,
-            scale=PlantScale.of(scenario or self.scenario),
+            scenario,
+            InspectionEnv(scenario.final).obs_slices,
+            self.rule if rule is None else rule,
         )
 
     def check_scenario(self, scenario: Scenario, name: str) -> None:
@@ -81,6 +86,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     if not run_dir.is_dir():
         raise RunError(f"{run_dir}: not a run folder (no such folder)")
     scenario, settings = load_run_config(run_dir)
+    settings = upgrade_run_settings(settings)
     path = run_dir / "model.pt"
     if not path.is_file():
         raise RunError(
@@ -90,7 +96,8 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     state = load_saved(path, "model")
     try:
         dims = {k: int(v) for k, v in state["dims"].items()}
-        cfg = DQNConfig(**state["dqn"])
+        cfg = DQNConfig(**learner_keys(state["dqn"]))
+        rule = GreedyRule.from_settings(settings.get("greedy") or {})
         with torch.random.fork_rng():  # initialisation draws are thrown away: keep torch's RNG
             mask = action_mask(scenario, InspectionEnv(scenario).obs_slices)
             qnet = make_qnet(
@@ -100,7 +107,7 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunError(f"{path}: does not hold a usable Q-network ({exc})") from None
     qnet.eval()
-    return LoadedRun(run_dir, scenario, settings, dims, qnet, GreedyRule.of(cfg))
+    return LoadedRun(run_dir, scenario, settings, dims, qnet, rule)
 
 
 def evaluate_run(
@@ -150,7 +157,8 @@ def eval_payload(
 def write_eval(
     out: Path, result: EvalResult, meta: dict[str, Any], title: str, shared: bool
 ) -> str:
-    """``out/metrics.json``, ``out/table.md`` and ``out/paths.png``; returns the table text."""
+    """``out/metrics.json``, ``out/table.md`` and ``out/paths.png``; returns the table text
+    (its first line names the policy that flew: ``meta["policy"]``)."""
     from fleet.plots import flight_grid
     from fleet.report import eval_table
 
@@ -158,6 +166,8 @@ def write_eval(
     metrics = result.metrics()
     payload = eval_payload(result, meta, metrics)
     table = eval_table(metrics, shared)
+    if meta.get("policy"):
+        table = f"Policy: {meta['policy']}\n\n{table}"
     atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1).encode())
     atomic_write_bytes(out / "table.md", f"# {title}\n\n{table}\n".encode())
     flights = [

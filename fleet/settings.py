@@ -15,6 +15,7 @@ import dataclasses
 import math
 import types
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Union, get_args, get_origin, get_type_hints
 
 from pydantic import (
@@ -81,6 +82,149 @@ def setting_problem(model: type[BaseModel], name: str, value: Any) -> str | None
     except ValidationError as exc:
         return next((problem(e)[1] for e in exc.errors() if e["loc"][:1] == (name,)), None)
     return None
+
+
+# ---------------------------------------------------------------------- the greedy rule
+def rule_field(default: float, *, unit: str, le: float, help: str) -> Any:
+    """A field of :class:`GreedyRule`: its ``default``, its ``unit`` (also the end of its
+    name), its bounds ``[0, le]`` and its ``help`` (a first sentence that sums it up)."""
+    return dataclasses.field(
+        default=default, metadata={"unit": unit, "ge": 0.0, "le": le, "help": help}
+    )
+
+
+@dataclass(frozen=True)
+class GreedyRule:
+    """How the greedy policy (:mod:`fleet.policy`) breaks the near-ties of its Q-values; all 0
+    is the plain argmax. Each field is defined here once: default, unit, bounds and help make
+    the model of a scenario's ``training.greedy:`` (:data:`GreedySettings`) and the
+    ``fleet eval`` / ``fleet render`` options (:data:`EvalSettings`). Applies where the greedy
+    policy flies: validation (unless ``training.validate_tie_breaks`` is false), evaluation,
+    rendering; never in exploration or the TD target."""
+
+    direct_q: float = rule_field(
+        0.0,
+        unit="Q",
+        le=10.0,
+        help="Among the moves within this of the best Q-value, fly the one ending nearest the "
+        "target (0 = plain argmax).\n\nThe end is the commanded move plus the wind's drift, "
+        "both read from the observation; masked moves, hover and moves without "
+        "``hold_clear_cells`` / ``hold_side_cells`` free never qualify. Breaks the ties of the "
+        "step cost (every shortest-in-steps flight costs the same) towards the straight line.",
+    )
+    hold_q: float = rule_field(
+        0.0,
+        unit="Q",
+        le=10.0,
+        help="Keep the last commanded move while its Q-value is within this of the best "
+        "(0 = off).\n\nA tie-break against zig-zags between near-equal moves; a masked move or "
+        "hover is never held, and the ``hold_*`` gates below must all let it through.",
+    )
+    hold_angle_deg: float = rule_field(
+        0.0,
+        unit="deg",
+        le=180.0,
+        help="Hold the last move only while its flight over ground points within this many "
+        "degrees of the target (0 = any direction).\n\nThe flight over ground is the commanded "
+        "move plus the wind's drift: a few long legs in a crosswind instead of a correction "
+        "every step.",
+    )
+    hold_ahead_cells: float = rule_field(
+        0.0,
+        unit="cells",
+        le=32.0,
+        help="Hold the last move only while the target lies at least this many cells ahead on "
+        "every axis the move flies along (0 = off).\n\nA held move then carries no coordinate "
+        "past the target; without it the angle hold zig-zags in calm air.",
+    )
+    hold_clear_cells: float = rule_field(
+        0.0,
+        unit="cells",
+        le=32.0,
+        help="Free cells a held or direct move needs along its ray (0 = anywhere).\n\nRead from "
+        "the observation's ray in that direction, so at most ``sensing.ray_range``; near an "
+        "obstacle the plain argmax flies.",
+    )
+    hold_side_cells: float = rule_field(
+        0.0,
+        unit="cells",
+        le=32.0,
+        help="Free cells a held or direct move needs along its diagonal towards the side a "
+        "crosswind drifts it to (0 = anywhere).\n\nLooked at where the wind drifts the UAV "
+        "at least 0.1 cells a step across the move; at most ``sensing.ray_range``.",
+    )
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The settings' names: keys of ``training.greedy:`` and ``fleet eval`` options."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_settings(cls, values: Mapping[str, Any] | BaseModel) -> GreedyRule:
+        """The rule of a ``training.greedy:`` section (a mapping or its model); keys left out
+        are the defaults."""
+        if isinstance(values, BaseModel):
+            values = values.model_dump()
+        return cls(**{k: float(v) for k, v in values.items() if k in cls.names() and v is not None})
+
+    def with_overrides(self, **overrides: float | None) -> GreedyRule:
+        """This rule with the ``overrides`` that are not None (a command line's options)."""
+        given = {k: float(v) for k, v in overrides.items() if v is not None}
+        return dataclasses.replace(self, **given)
+
+    @property
+    def is_plain(self) -> bool:
+        """Whether this rule is the plain argmax (every tie-break off)."""
+        return self == GreedyRule()
+
+    def label(self) -> str:
+        """The policy in words, as tables and summaries name it: ``plain argmax`` or
+        ``argmax + tie-breaks (direct_q 0.16, hold_q 0.32, ...)`` (the settings that are on)."""
+        on = [f"{k} {v:g}" for k, v in self.to_json().items() if v]
+        return f"argmax + tie-breaks ({', '.join(on)})" if on else PLAIN_ARGMAX
+
+    def to_json(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+#: how tables and summaries name the greedy policy without tie-breaks
+PLAIN_ARGMAX = "plain argmax"
+#: the ``GreedyRule`` settings counted in cells along the observation's rays
+RAY_SETTINGS = ("hold_clear_cells", "hold_side_cells")
+#: the greedy rule's keys of old (fields of ``training.dqn:`` until issue 24) -> its keys now
+#: (in ``training.greedy:``); old run folders are read through them
+LEGACY_RULE_KEYS = {
+    "hold": "hold_q",
+    "hold_clear": "hold_clear_cells",
+    "hold_side": "hold_side_cells",
+    "hold_angle": "hold_angle_deg",
+    "hold_ahead": "hold_ahead_cells",
+    "direct": "direct_q",
+}
+
+
+def _greedy_model(name: str, optional: bool, doc: str) -> type[BaseModel]:
+    """A pydantic model with a field per :class:`GreedyRule` field (its bounds and help; its
+    default, or None where ``optional``: an option that overrides a run's rule)."""
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(GreedyRule):
+        meta = f.metadata
+        text = meta["help"] + (
+            " Instead of the run's own (its training.greedy)." if optional else ""
+        )
+        kind = Real | None if optional else Real
+        fields[f.name] = (
+            kind,
+            Field(None if optional else f.default, ge=meta["ge"], le=meta["le"], description=text),
+        )
+    return create_model(
+        name, __config__=ConfigDict(extra="forbid", allow_inf_nan=False), __doc__=doc, **fields
+    )
+
+
+GreedySettings = _greedy_model(
+    "GreedySettings", False, "The greedy policy's tie-breaks: the fields of GreedyRule."
+)
 
 
 # ---------------------------------------------------------------------- dqn: from DQNConfig
@@ -201,9 +345,17 @@ def _at_the_top(value: Any, _data: Mapping[str, Any]) -> str:
     return "set 'learner' at the top of training:, not in dqn:"
 
 
+def _moved(new: str) -> Check:
+    def check(value: Any, _data: Mapping[str, Any]) -> str:
+        return f"the greedy tie-breaks moved out of dqn:: write training.greedy.{new}"
+
+    return check
+
+
 def _dqn_model() -> type[BaseModel]:
     """The model of ``training.dqn:``: a field per field of ``DQNConfig`` (its default, help and
-    checks), ``learner`` refused (it is set at the top of ``training:``)."""
+    checks), ``learner`` refused (it is set at the top of ``training:``), and the greedy rule's
+    old keys refused with their new one (:data:`LEGACY_RULE_KEYS`)."""
     hints = get_type_hints(DQNConfig)
     fields: dict[str, Any] = {}
     for name, f in _DQN_FIELDS.items():
@@ -212,6 +364,11 @@ def _dqn_model() -> type[BaseModel]:
         fields[name] = (
             Annotated[Any, _validator(check)],
             Field(default, description=f.metadata["help"]),
+        )
+    for old, new in LEGACY_RULE_KEYS.items():
+        fields[old] = (
+            Annotated[Any, _validator(_moved(new))],
+            Field(None, description=f"Moved: training.greedy.{new}.", exclude=True),
         )
     return create_model(
         "DQNSettings",
@@ -269,9 +426,9 @@ class TrainSettings(BaseModel):
     target network (with ``dqn.target_update: soft``, a Polyak average of the online weights
     over about 1 / ``tau`` gradient steps, which swings less from one update to the next)."""
     validate_tie_breaks: StrictBool = True
-    """Validate with the greedy tie-breaks of ``dqn:`` (``hold``, ``direct``, …), as the
-    evaluation flies; false = the validations that pick the kept model fly the plain argmax,
-    and the tie-breaks only the evaluation, ``fleet eval`` and ``fleet render``. The argmax is
+    """Validate with the greedy tie-breaks of ``greedy:``, as the evaluation flies; false = the
+    validations that pick the kept model fly the plain argmax, and the tie-breaks only the
+    evaluation, ``fleet eval`` and ``fleet render``. The argmax is
     the harder test of a Q-network: where the tie-breaks lift every validation near 100 % of
     100 plants, picking the best of them is mostly luck."""
     quality_success: Real = Field(0.95, ge=0, le=1)
@@ -291,6 +448,9 @@ class TrainSettings(BaseModel):
     dqn: DQNSettings = Field(default_factory=DQNSettings)  # type: ignore[valid-type]
     """Learner settings: the fields of DQNConfig but ``learner`` (gamma, lr, batch_size,
     n_step, double_dqn, ...)."""
+    greedy: GreedySettings = Field(default_factory=GreedySettings)  # type: ignore[valid-type]
+    """The greedy policy's tie-breaks: the fields of GreedyRule (direct_q, hold_q, ...; all 0
+    = the plain argmax)."""
 
     @field_validator("dqn", mode="before")
     @classmethod
@@ -304,6 +464,17 @@ class TrainSettings(BaseModel):
         """The ``dqn:`` keys that were set (the run's config.json keeps no defaults there)."""
         return dqn.model_dump(mode=info.mode, exclude_unset=True)
 
+    @field_validator("greedy", mode="before")
+    @classmethod
+    def _greedy_is_a_mapping(cls, value: Any) -> Any:
+        if not isinstance(value, (dict, BaseModel)):
+            raise ValueError("Input should be a valid dictionary")
+        return value
+
+    def greedy_rule(self) -> GreedyRule:
+        """The greedy policy's tie-breaks (``greedy:``)."""
+        return GreedyRule.from_settings(self.greedy)
+
     def dqn_config(self) -> DQNConfig:
         """The learner's settings: ``dqn:`` as written, with ``learner``."""
         return DQNConfig(**self.dqn.model_dump(exclude_unset=True), learner=self.learner)
@@ -315,7 +486,7 @@ class TrainSettings(BaseModel):
         return self.steps
 
 
-class EvalSettings(BaseModel):
+class _EvalBase(BaseModel):
     """How ``fleet eval`` flies a run's greedy policy (and ``fleet compare`` each of its runs)."""
 
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
@@ -326,26 +497,29 @@ class EvalSettings(BaseModel):
     """Env copies stepped together."""
     oracle: StrictBool = True
     """Set the flights against the oracle's shortest collision-free ones (the ratios)."""
-    hold: Real | None = Field(None, ge=0, le=10)
-    """Fly with this greedy hysteresis instead of the run's ``dqn.hold`` (Q units; 0 = plain
-    argmax): the last move is kept while it is within ``hold`` of the best."""
-    hold_clear: Real | None = Field(None, ge=0, le=32)
-    """Free cells a held (or direct) move needs ahead along its ray (0 = anywhere).
-    Instead of the run's ``dqn.hold_clear``; the ray in that direction tells."""
-    hold_side: Real | None = Field(None, ge=0, le=32)
-    """Free cells a held (or direct) move needs along its diagonal towards the drift's side.
-    0 = anywhere; looked at where the wind drifts the UAV 0.1 cells a step or more across the
-    move. Instead of the run's ``dqn.hold_side``."""
-    hold_angle: Real | None = Field(None, ge=0, le=180)
-    """Keep the held move only while it flies within this many degrees of the target.
-    0 = any direction; over ground, the wind's drift included. Instead of ``dqn.hold_angle``."""
-    hold_ahead: Real | None = Field(None, ge=0, le=32)
-    """Keep the held move only while the target is this many cells ahead on each of its axes.
-    0 = off; a held move then carries no coordinate past the target. Instead of
-    ``dqn.hold_ahead``."""
-    direct: Real | None = Field(None, ge=0, le=10)
-    """Among the moves within this of the best, fly the one ending nearest the target.
-    Q units, 0 = plain argmax; the wind's drift included. Instead of the run's ``dqn.direct``."""
+    plain_argmax: StrictBool = False
+    """Fly the plain argmax, whatever tie-breaks the run has (its masks stay)."""
+
+
+EvalSettings = create_model(
+    "EvalSettings",
+    __base__=_EvalBase,
+    __doc__=_EvalBase.__doc__ + " The tie-break options are the fields of GreedyRule.",
+    **{
+        name: (info.annotation, info)
+        for name, info in _greedy_model("_Overrides", True, "").model_fields.items()
+    },
+)
+#: the settings that fly a run's greedy policy, as ``fleet eval`` and ``fleet render`` offer them
+POLICY_OPTIONS = ("plain_argmax", *GreedyRule.names())
+
+
+def eval_rule(run_rule: GreedyRule, options: Mapping[str, Any]) -> GreedyRule:
+    """The rule a command flies: the plain argmax with ``options["plain_argmax"]``, else the
+    run's ``run_rule`` with the options of :data:`POLICY_OPTIONS` that were given."""
+    if options.get("plain_argmax"):
+        return GreedyRule()
+    return run_rule.with_overrides(**{k: options.get(k) for k in GreedyRule.names()})
 
 
 # ---------------------------------------------------------------------- a scenario's training:
@@ -394,7 +568,7 @@ def settings_errors(
 def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> list[ScenarioError]:
     """The errors of valid settings that do not fit ``scenario`` (its ``training:`` with the
     command line's ``overrides``): a teammate mask where the observation lists no teammates,
-    a hold that needs more free cells than the rays see."""
+    a tie-break that needs more free cells than the rays see."""
     data, cli = _merged(scenario.training or {}, overrides or {})
     dqn = data.get("dqn") or {}
     origin = "command line" if "dqn" in cli else scenario.source
@@ -409,26 +583,43 @@ def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> l
                 "sensing.neighbors 0): set it to 0",
             )
         )
-    for key in RAY_SETTINGS:
-        unseen = hold_clear_problem(dqn.get(key, getattr(DQNConfig, key)), scenario)
-        if unseen:
-            errors.append(ScenarioError(origin, f"training.dqn.{key}", unseen))
+    rule = GreedyRule.from_settings(data.get("greedy") or {})
+    for key, text in rule_problems(rule, scenario):
+        errors.append(ScenarioError(scenario.source, f"training.greedy.{key}", text))
     return errors
 
 
-#: the ``dqn:`` tie-break settings counted in cells along the observation's rays
-RAY_SETTINGS = ("hold_clear", "hold_side")
-
-
-def hold_clear_problem(clear: float, scenario: Scenario) -> str | None:
-    """Why a hold that needs ``clear`` free cells ahead could never apply on ``scenario`` (its
-    rays see less far), or None."""
+def rule_problems(rule: GreedyRule, scenario: Scenario) -> list[tuple[str, str]]:
+    """``(setting, problem)`` for each tie-break of ``rule`` that could never apply on
+    ``scenario``: it needs more free cells along a ray than the rays see."""
     rays = scenario.final.sensing.ray_range
-    if clear <= rays:
-        return None
-    return (
-        f"{clear:g} cells, but the rays see {rays} (sensing.ray_range): the hold could never apply"
-    )
+    return [
+        (
+            key,
+            f"{cells:g} cells, but the rays see {rays} (sensing.ray_range): "
+            "the tie-break could never apply",
+        )
+        for key in RAY_SETTINGS
+        if (cells := getattr(rule, key)) > rays
+    ]
+
+
+def upgrade_run_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's saved ``settings`` (config.json) with the greedy rule's old ``dqn:`` keys
+    (:data:`LEGACY_RULE_KEYS`, runs before issue 24) moved to ``greedy:`` under their new
+    names; settings without them come back as they were."""
+    out = dict(settings)
+    dqn = dict(out.get("dqn") or {})
+    moved = {new: dqn.pop(old) for old, new in LEGACY_RULE_KEYS.items() if old in dqn}
+    if moved:
+        out["dqn"], out["greedy"] = dqn, {**moved, **(out.get("greedy") or {})}
+    return out
+
+
+def learner_keys(dqn: Mapping[str, Any]) -> dict[str, Any]:
+    """A saved ``dqn`` dict (model.pt, config.json) without the greedy rule's old keys: the
+    fields of ``DQNConfig``."""
+    return {k: v for k, v in dqn.items() if k not in LEGACY_RULE_KEYS}
 
 
 def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:

@@ -48,22 +48,13 @@ import torch
 from fleet.algorithms import DQNLearner, MixerLearner
 from fleet.algorithms.config import MIXER_LEARNERS
 from fleet.algorithms.mixing import mixer_needs_state
-from fleet.collect import (
-    Collector,
-    EpisodeRecord,
-    GreedyRule,
-    PlantScale,
-    Policy,
-    action_mask,
-    describe_rates,
-    flight_rates,
-    greedy_policy,
-)
+from fleet.collect import Collector, EpisodeRecord, describe_rates, flight_rates
 from fleet.envs import N_ACTIONS
 from fleet.envs.outcomes import success_name
 from fleet.envs.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.errors import RunError
 from fleet.evaluate import EvalResult, evaluate, train_seed, valid_seed
+from fleet.policy import GreedyRule, Policy, action_mask, greedy_policy
 from fleet.settings import TrainSettings
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)
@@ -729,18 +720,15 @@ class Trainer:
 
     def _validation_kind(self) -> str:
         """`` (plain argmax)`` where the validations leave out the run's tie-breaks, else ""."""
-        tied = GreedyRule.of(self.learner.cfg) != GreedyRule()
+        tied = not self.settings.greedy_rule().is_plain
         return " (plain argmax)" if tied and not self.settings.validate_tie_breaks else ""
 
     def _greedy(self, tie_breaks: bool = True) -> Policy:
-        """The learner's Q-network, greedy (:func:`fleet.collect.greedy_policy`), with the
-        tie-breaks of ``dqn:`` unless ``tie_breaks`` is false (the plain argmax)."""
-        return greedy_policy(
-            self.learner.qnet,
-            self.learner.device,
-            GreedyRule.of(self.learner.cfg) if tie_breaks else GreedyRule(),
-            PlantScale.of(self.scenario),
-        )
+        """The learner's Q-network, greedy (:func:`fleet.policy.greedy_policy`), with the
+        tie-breaks of ``greedy:`` unless ``tie_breaks`` is false (the plain argmax)."""
+        rule = self.settings.greedy_rule() if tie_breaks else GreedyRule()
+        slices = self.collector.envs[0].obs_slices
+        return greedy_policy(self.learner.qnet, self.scenario, slices, rule, self.learner.device)
 
     def _evaluate(self) -> EvalResult:
         n = self.settings.eval_episodes
@@ -783,6 +771,8 @@ class Trainer:
             # None when the run was not evaluated (eval_episodes 0: `fleet compare` evaluates
             # it itself, into eval/): never a table of zeros that reads as 0 % reached
             "eval": {"scenario_stage": "final", **result.rates()} if result.episodes else None,
+            "policy": s.greedy_rule().label(),  # the greedy policy that flew "eval"
+            "greedy_rule": s.greedy_rule().to_json(),
             "definitions": RATE_DEFINITIONS,
         }
 
