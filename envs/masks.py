@@ -28,6 +28,7 @@ from .sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE, ObsSlices
 TEAMMATE_MASK_CELLS = 1.5
 #: the 26 moves, in action order (hover left out): the columns of ``occupancy``
 MOVES = np.array([a for a in range(N_ACTIONS) if a != HOVER])
+_ONES = np.ones(3, dtype=np.float32)
 
 
 class ActionMasker:
@@ -52,26 +53,49 @@ class ActionMasker:
         self._present = NEIGHBOR_FIELDS["present"]
         self._scale = np.float32(neighbor_range)
         self._step = np.float32(step)
-        # each move's end (26, 1, 3) cells, float32 as the learners' mask computes it
-        self._ends = (ACTION_OFFSETS[MOVES] * step).astype(np.float32)[:, None, :]
+        # each move's end in cells, float32 as the learners' mask computes it: 3 x (26, 1)
+        self._ends_by_axis = tuple((ACTION_OFFSETS[MOVES] * step).astype(np.float32).T[:, :, None])
         self._r2 = float(teammate_cells) * float(teammate_cells)
+        # a teammate farther than this on some axis can block no move: a move ends at most
+        # sqrt(3) step away, and the teammate's own move takes it at most as far (in units of
+        # the observed offsets, neighbor_range cells)
+        reach = float(teammate_cells) + 2.0 * np.sqrt(3.0) * float(step) + 0.01
+        self._reach2 = (reach / float(neighbor_range)) ** 2
+        # the columns of the teammates' offsets (k x 3), then of their present flags (k)
+        first = self._neighbors.start
+        blocks = first + NEIGHBOR_SIZE * np.arange(slices.k)
+        offset = [b + c for b in blocks for c in range(self._offset.start, self._offset.stop)]
+        self._listed = np.array(offset + list(blocks + self._present))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        allowed = np.ones((len(obs), N_ACTIONS), dtype=np.int8)
-        blocked = obs[:, self._occupancy] > 0.5  # (M, 26)
-        if self._k:
-            blocked |= self._near_teammates(obs)
-        allowed[:, MOVES] = ~blocked
-        return allowed
+        m = len(obs)
+        allowed = np.empty((m, N_ACTIONS), dtype=bool)
+        occupancy = obs[:, self._occupancy]  # column j: move MOVES[j]
+        np.less_equal(occupancy[:, :HOVER], 0.5, out=allowed[:, :HOVER])
+        allowed[:, HOVER] = True
+        np.less_equal(occupancy[:, HOVER:], 0.5, out=allowed[:, HOVER + 1 :])
+        near = self._near_teammates(obs) if self._k else None
+        if near is not None:
+            allowed[:, :HOVER] &= ~near[:, :HOVER]
+            allowed[:, HOVER + 1 :] &= ~near[:, HOVER:]
+        return allowed.view(np.int8)
 
-    def _near_teammates(self, obs: np.ndarray) -> np.ndarray:
+    def _near_teammates(self, obs: np.ndarray) -> np.ndarray | None:
         """``(M, 26)`` bool: the moves that end within the radius of a listed teammate, at its
-        position or that position plus its last move."""
-        nb = obs[:, self._neighbors].reshape(len(obs), self._k, NEIGHBOR_SIZE)
-        here = nb[:, :, self._offset] * self._scale  # (M, k, 3) cells
+        position or that position plus its last move; None where no listed teammate is near
+        enough to rule out any."""
+        m = len(obs)
+        listed = obs.take(self._listed, axis=1)  # (M, 4k): offsets (3k), present (k); one copy
+        offsets = listed[:, : 3 * self._k].reshape(m, self._k, 3)  # / neighbor_range
+        present = listed[:, 3 * self._k :] > 0.5  # (M, k)
+        square = (offsets * offsets).reshape(-1, 3) @ _ONES  # (M k,) squared offsets
+        if not ((square < self._reach2) & present.ravel()).any():
+            return None
+        nb = obs[:, self._neighbors].reshape(m, self._k, NEIGHBOR_SIZE)
+        here = offsets * self._scale  # (M, k, 3) cells
         points = np.concatenate((here, here + nb[:, :, self._move] * self._step), axis=1)
-        present = nb[:, :, self._present] > 0.5  # (M, k)
-        d = self._ends - points[:, None, :, :]  # (M, 26, 2k, 3)
-        d2 = d * d
-        near = d2[..., 0] + d2[..., 1] + d2[..., 2] < self._r2  # (M, 26, 2k)
-        return (near & np.concatenate((present, present), axis=1)[:, None, :]).any(axis=-1)
+        px, py, pz = points.reshape(-1, 3).T  # each (M 2k,): coordinate-major, long loops
+        ex, ey, ez = self._ends_by_axis  # each (26, 1)
+        dx, dy, dz = ex - px, ey - py, ez - pz  # (26, M 2k)
+        near = (dx * dx + dy * dy + dz * dz < self._r2).reshape(len(MOVES), m, 2 * self._k)
+        return (near & np.concatenate((present, present), axis=1)).any(axis=-1).T

@@ -21,10 +21,14 @@ from fleet.algorithms.config import LearnerKind
 from fleet.cli import LEARNERS, TRAIN_OPTIONS, build_parser, option_name
 from fleet.cli_runs import COMPARE_BUDGET, COMPARE_EVAL, COMPARE_RENAME, EVAL_OPTIONS
 from fleet.settings import (
+    LEGACY_RULE_KEYS,
     DQNSettings,
     EvalSettings,
+    GreedyRule,
+    GreedySettings,
     TrainSettings,
     problem,
+    setting_problem,
     settings_errors,
 )
 
@@ -56,7 +60,8 @@ def _dqn_problems(dqn: dict) -> list[tuple[str, str]]:
 # ---------------------------------------------------------------------- one definition
 def test_the_dqn_model_is_made_of_dqnconfigs_fields():
     fields = dataclasses.fields(DQNConfig)
-    assert list(DQNSettings.model_fields) == [f.name for f in fields]
+    # and the greedy rule's old keys, refused with their new names (training.greedy)
+    assert list(DQNSettings.model_fields) == [f.name for f in fields] + list(LEGACY_RULE_KEYS)
     for f in fields:
         model = DQNSettings.model_fields[f.name]
         assert model.description == f.metadata["help"]
@@ -64,6 +69,22 @@ def test_the_dqn_model_is_made_of_dqnconfigs_fields():
     learner = TrainSettings.model_fields["learner"]
     assert (learner.default, learner.description) == (DQNConfig.learner, fields[0].metadata["help"])
     assert get_args(learner.annotation) == get_args(LearnerKind) == LEARNERS
+
+
+def test_the_greedy_model_is_made_of_the_rules_fields():
+    """``training.greedy`` and the ``fleet eval`` options are the fields of GreedyRule: the
+    same names, defaults (None for an option: the run's own), bounds and help."""
+    fields = dataclasses.fields(GreedyRule)
+    assert list(GreedySettings.model_fields) == [f.name for f in fields] == list(GreedyRule.names())
+    for f in fields:
+        model, option = GreedySettings.model_fields[f.name], EvalSettings.model_fields[f.name]
+        assert model.default == f.default and option.default is None
+        assert model.description == f.metadata["help"]
+        assert option.description.startswith(f.metadata["help"])
+        assert f.name.endswith({"Q": "_q", "deg": "_deg", "cells": "_cells"}[f.metadata["unit"]])
+        for value, ok in ((f.metadata["le"], True), (f.metadata["le"] + 1, False), (-0.1, False)):
+            assert (setting_problem(GreedySettings, f.name, value) is None) == ok
+    assert TrainSettings(greedy={"hold_q": 0.5}).greedy_rule() == GreedyRule(hold_q=0.5)
 
 
 def test_defaults_reach_the_learner_unchanged():

@@ -17,7 +17,7 @@ from conftest import (
     random_actions,
 )
 
-from fleet.collect import action_mask
+from fleet.policy import action_mask
 from fleet.envs import ACTION_OFFSETS, HOVER, N_ACTIONS, InspectionEnv, action_of, crash_name
 from fleet.envs.allocation import SPARE, matching, nearest
 from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE

@@ -142,6 +142,35 @@ def test_the_env_mask_rules_out_blocked_cells_only_without_teammates():
         np.testing.assert_array_equal(mask[moves], (o[occupancy] <= 0.5).astype(np.int8))
 
 
+def test_the_env_mask_rules_out_the_moves_that_end_near_a_listed_teammate():
+    """A teammate listed 1 cell east whose last move was north: the moves ending within
+    TEAMMATE_MASK_CELLS of it (or of where it goes next) are 0, as the learners' mask has
+    them; an absent (padding) teammate rules out nothing."""
+    scenario = load_scenario(SCENARIO_DIR / "fleet_inspection.yaml").final
+    env = InspectionEnv(scenario)
+    slices = env.obs_slices
+    obs = np.zeros((2, slices.dim), dtype=np.float32)  # no blocked cell anywhere
+    first = slices.slices["neighbors"].start
+    mate = obs[0, first : first + 8]
+    mate[0:3] = np.array([1.0, 0.0, 0.0]) / scenario.sensing.neighbor_range
+    mate[3:6] = (0.0, 1.0, 0.0)
+    mate[7] = 1.0  # present
+    masks = env._masker(obs)
+    step = scenario.uavs.step
+    ends = {a: np.array(((a // 9) - 1, (a // 3) % 3 - 1, a % 3 - 1)) * step for a in range(27)}
+    near = {
+        a
+        for a, e in ends.items()
+        if a != HOVER and min(np.linalg.norm(e - (1, 0, 0)), np.linalg.norm(e - (1, 1, 0))) < 1.5
+    }
+    assert near and TEAMMATE_MASK_CELLS == 1.5
+    assert {a for a in range(N_ACTIONS) if masks[0, a] == 0} == near
+    assert masks[1].all()  # nothing listed: everything allowed
+    learner = action_mask(scenario, slices).configured(True, TEAMMATE_MASK_CELLS)
+    blocked = learner.blocked(torch.from_numpy(obs), N_ACTIONS)
+    np.testing.assert_array_equal(masks, (~blocked).numpy().astype(np.int8))
+
+
 # ---------------------------------------------------------------------- two faces, one policy
 @pytest.mark.parametrize("rule", [GreedyRule(), SINGLE_UAV_RULE], ids=["plain", "tie_breaks"])
 def test_the_torchrl_stack_and_the_numpy_face_fly_the_same_actions(rule):
