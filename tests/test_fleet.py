@@ -17,10 +17,10 @@ from conftest import (
     random_actions,
 )
 
-from fleet.policy import action_mask
 from fleet.envs import ACTION_OFFSETS, HOVER, N_ACTIONS, InspectionEnv, action_of, crash_name
 from fleet.envs.allocation import SPARE, matching, nearest
 from fleet.envs.sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE
+from fleet.policy import action_mask
 
 EAST, WEST = action_of((1, 0, 0)), action_of((-1, 0, 0))
 
