@@ -24,9 +24,10 @@ from fleet.algorithms import DQNConfig, DQNLearner, MixerLearner
 from fleet.algorithms.config import LearnerKind
 from fleet.algorithms.mixing import mixer_needs_state
 from fleet.algorithms.qnet import ActionMask
-from fleet.collect import Collector, action_mask
+from fleet.collect import Collector
 from fleet.envs import N_ACTIONS
 from fleet.envs.scenario import Scenario
+from fleet.policy import action_mask
 from fleet.settings import TrainSettings
 
 

@@ -14,10 +14,10 @@ from typing import Any
 
 import torch
 
-from fleet.collect import Policy
 from fleet.envs.scenario import Scenario
 from fleet.evaluate import evaluate, valid_seed
 from fleet.learners import Learner
+from fleet.policy import Policy
 from fleet.settings import TrainSettings
 
 

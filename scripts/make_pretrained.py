@@ -24,8 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fleet.collect import GreedyRule
 from fleet.envs.scenario import load_scenario
+from fleet.policy import GreedyRule
 from fleet.pretrained import FILES, MANIFEST_FORMAT, scenario_sha256, sha256_file
 from fleet.runs import LoadedRun, evaluate_run, load_run
 
@@ -52,12 +52,11 @@ def _rules(run: LoadedRun, scenario_rules: bool) -> list[tuple[str, GreedyRule, 
     before the rules existed)."""
     plain = GreedyRule()
     rows = [("plain argmax", plain, "none")]
-    if run.rule != plain:
+    if not run.rule.is_plain:
         rows.append(("argmax + tie-breaks", run.rule, "run settings"))
     elif scenario_rules:
-        dqn = load_scenario(run.scenario.name).training.get("dqn", {})
-        rule = plain.but(**{k: dqn.get(k) for k in GreedyRule.names()})
-        if rule != plain:
+        rule = GreedyRule.from_settings(load_scenario(run.scenario.name).training.get("greedy", {}))
+        if not rule.is_plain:
             rows.append(("argmax + tie-breaks", rule, "scenario file"))
     return rows
 
