@@ -406,6 +406,7 @@ def test_nstep_target_uses_gamma_to_the_k_and_the_target_net(double_dqn):
     assert metrics["td_error"] == pytest.approx((q_taken - target).abs().mean().item(), rel=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("learner", ["shared", "independent"])
 def test_dqn_learns_a_contextual_bandit(learner):
     """Each UAV sees one of C contexts (one-hot); only action best[c] pays 1."""
@@ -441,6 +442,7 @@ def test_dqn_learns_a_contextual_bandit(learner):
     assert accuracy > 0.9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_step", [1, 2])
 def test_dqn_learns_a_delayed_reward(n_step):
     """Two-step episodes: at the start, action ``best`` leads to the good state; whatever is done

@@ -206,6 +206,7 @@ def _train_argv(path: Path, tmp_path: Path) -> list[str]:
     return ["train", str(path), "--quiet", "--out", str(tmp_path / "run")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_bad_file_is_one_line_from_validate_and_train(tmp_path, capsys, case):
     text, words = CASES[case]

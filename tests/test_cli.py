@@ -120,6 +120,7 @@ def _check_run_folder(out: Path, learner: str, steps: int, n_uavs: int = 1) -> N
 
 
 # ---------------------------------------------------------------------- smoke runs
+@pytest.mark.slow
 def test_train_smoke_in_process(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(_argv(TINY, "--steps 300", out)) == 0
@@ -129,6 +130,7 @@ def test_train_smoke_in_process(tmp_path, capsys):
     assert printed.err == ""
 
 
+@pytest.mark.slow
 def test_train_smoke_subprocess_independent_fleet(tmp_path):
     """``python -m fleet.cli`` in a fresh interpreter: 3 UAVs, one Q-network each."""
     scenario = _write_scenario(
@@ -409,6 +411,7 @@ def test_device_that_torch_does_not_know(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_bad_input_in_a_subprocess_has_no_traceback(tmp_path):
     """The same guarantee through a real interpreter and the console script."""
     proc = subprocess.run(
@@ -453,6 +456,7 @@ def test_final_line_says_what_each_rate_is_a_rate_of():
     assert "points" not in single and "UAV–UAV" not in single
 
 
+@pytest.mark.slow
 def test_output_piped_into_a_reader_that_leaves_is_no_error():
     """``fleet scenarios list | head -1``: the pipe closes early; exit 0, no traceback."""
     proc = subprocess.Popen(

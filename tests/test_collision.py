@@ -43,6 +43,7 @@ def _around_obstacles(rng: np.random.Generator, layout, bounds: np.ndarray, n: i
         yield end - rng.uniform(-1.0, 1.0, (n, 3)), end, rng.uniform(size=n) < 0.9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [1, 8])
 @pytest.mark.parametrize("name", ["fleet_inspection", "substation", "mesh_plant"])
 def test_filtered_sweep_finds_exactly_the_contacts_fcl_finds_for_every_capsule(name: str, n: int):

@@ -59,6 +59,7 @@ def _stamps(out: Path) -> dict[str, tuple[int, int]]:
     }
 
 
+@pytest.mark.slow
 def test_compare_writes_the_report(report):
     for name in ("report.md", "table.md", "results.json", "learning_curves.png", "compare.json"):
         assert (report / name).is_file(), name
@@ -99,6 +100,7 @@ def test_compare_writes_the_report(report):
         assert cells[-3:] == [str(s["env_steps"]), str(s["episodes"]), f"{s['wall_seconds']:.0f}"]
 
 
+@pytest.mark.slow
 def test_compare_takes_the_value_decomposition_learners(tmp_path):
     """``--learners vdn,qmix``: each trains, is evaluated and has its column."""
     out = tmp_path / "report"
@@ -131,6 +133,7 @@ def test_compare_takes_the_value_decomposition_learners(tmp_path):
     assert "vdn" in report and "qmix" in report
 
 
+@pytest.mark.slow
 def test_rerun_skips_finished_runs(report, capsys):
     before, metrics = _stamps(report), _metrics(report)
     assert main([*BASE[:-1], "--seeds", "2", "--out", str(report)]) == 0
@@ -139,6 +142,7 @@ def test_rerun_skips_finished_runs(report, capsys):
     assert _metrics(report) == metrics
 
 
+@pytest.mark.slow
 def test_rerun_resumes_a_run_without_summary(report):
     """A run killed after its last checkpoint: no summary; the rerun resumes it."""
     metrics = _metrics(report)
@@ -156,6 +160,7 @@ def test_rerun_resumes_a_run_without_summary(report):
     assert _metrics(report) == metrics  # the resumed run ends where it was
 
 
+@pytest.mark.slow
 def test_rerun_with_another_budget_is_refused(report, capsys):
     fails_with_one_line(
         [*BASE[:4], "--steps", "400", "--seeds", "2", "--out", str(report)],
@@ -165,6 +170,7 @@ def test_rerun_with_another_budget_is_refused(report, capsys):
     )
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_numbers(report, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "ray"
@@ -231,6 +237,7 @@ def _alive(pid: int) -> bool:
     return "\nState:\tZ" not in status  # a zombie has exited
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc (Linux)")
 def test_workers_stop_when_the_compare_is_killed(tmp_path):
     import signal

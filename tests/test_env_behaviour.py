@@ -525,6 +525,7 @@ def _pairwise(points: np.ndarray) -> np.ndarray:
     return d[np.triu_indices(len(points), 1)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["single_uav", "fleet_inspection"])
 def test_env__generated_layouts_are_solvable(name: str):
     """Over 30 seeds: starts and targets where the scenario asks, with clearance (FCL), and a

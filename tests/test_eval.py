@@ -47,6 +47,7 @@ def _write_scenario(path: Path, **changes) -> Path:
 
 
 # ---------------------------------------------------------------------- the table
+@pytest.mark.slow
 def test_eval_table_is_consistent(run_dir, tmp_path, capsys):
     out = tmp_path / "ev"
     assert main(["eval", str(run_dir), "--episodes", "6", "--out", str(out)]) == 0
@@ -74,6 +75,7 @@ def test_eval_table_is_consistent(run_dir, tmp_path, capsys):
     assert (out / "paths.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_eval_repeats_the_runs_own_evaluation(run_dir, tmp_path):
     """Same policy, same unseen plants (training.eval_episodes = 4): the same rates."""
     out = tmp_path / "ev"
@@ -140,6 +142,7 @@ def test_evaluation_episodes_are_lone_env_and_training_episodes():
 
 
 # ---------------------------------------------------------------------- export
+@pytest.mark.slow
 def test_export_round_trips_and_replays(run_dir, tmp_path):
     traj = tmp_path / "traj.json"
     assert (
@@ -338,6 +341,7 @@ def _brute_force(lat: Lattice, start: int, goals: set[int]) -> tuple[float, int]
     return math.inf, 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_oracle_matches_a_brute_force_search(seed):
     rng = np.random.default_rng(seed)

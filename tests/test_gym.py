@@ -47,6 +47,7 @@ def _both(scenario, seed: int, actions) -> tuple[list, list]:
 
 
 # ---------------------------------------------------------------- Gymnasium's contract
+@pytest.mark.slow
 @pytest.mark.parametrize("render_mode", [None, "rgb_array"])
 def test_gymnasium_env_checker_passes(render_mode):
     """Gymnasium's checker, render modes included (it makes the env by id for each one)."""

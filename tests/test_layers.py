@@ -272,11 +272,13 @@ def import_cycles(mods: dict[str, Path], found: list[Import]) -> list[list[str]]
     return cycles
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layer", list(LAYERS))
 def test_the_repository_keeps_its_layers(layer):
     assert violations(ROOT, layer=layer) == []
 
 
+@pytest.mark.slow
 def test_the_checker_sees_the_whole_tree():
     mods, found = _graph(ROOT, LAYERS)
     assert {"fleet.envs.inspection_env", "fleet.algorithms.dqn", "fleet.train"} <= set(mods)

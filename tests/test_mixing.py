@@ -572,6 +572,7 @@ def play(agent, game: CoordinationGame, rounds: int = 200) -> list[list[int]]:
     return agent.act(torch.eye(2)[:, None, :].expand(2, 2, 2), explore=False).tolist()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("mixer", "n_step", "updates"), [("vdn", 1, 1), ("qmix", 2, 2)])
 def test_learns_a_cooperative_game_that_needs_both_uavs(mixer, n_step, updates):
     """Seeds 1-24 all learn it (measured); the test plays seed 1."""
@@ -580,6 +581,7 @@ def test_learns_a_cooperative_game_that_needs_both_uavs(mixer, n_step, updates):
     assert play(agent, CoordinationGame(16)) == [list(g) for g in CoordinationGame.GOOD]
 
 
+@pytest.mark.slow
 def test_the_game_is_not_learned_from_the_uavs_own_rewards():
     """The same budget for a shared DQN on each UAV's own reward: UAV 1 is never paid, so it
     does not learn its part (seeds 0-7 all fail, measured)."""

@@ -209,6 +209,7 @@ def test_example_plugin_env_contract_and_determinism(example_package):
     assert abs(wind[1]) > 0 and abs(wind[0]) < 1e-9  # the valley runs along +y (axis 90)
 
 
+@pytest.mark.slow
 def test_train_a_few_hundred_steps_on_the_example_plugins(example_package, tmp_path: Path):
     out = tmp_path / "run"
     assert (

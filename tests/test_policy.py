@@ -603,6 +603,7 @@ def test_eval_rejects_a_negative_hold(run_dir, capsys):
     fails_with_one_line(["eval", str(run_dir), "--hold-q", "-1"], capsys, "--hold-q")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("greedy", "option"),
     [
@@ -641,6 +642,7 @@ def test_a_run_trained_with_a_hold_flies_with_it(tmp_path, greedy, option):
     )
 
 
+@pytest.mark.slow
 def test_validations_can_pick_the_model_by_the_plain_argmax(tmp_path):
     """``training.validate_tie_breaks: false``: the validations fly the plain argmax, so a run
     with a hold keeps the model a run without one keeps (training does not depend on the

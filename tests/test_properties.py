@@ -470,6 +470,7 @@ def _outcome(fn, *args) -> tuple[str, Any]:
         return "error", err
 
 
+@pytest.mark.slow
 @ci(max_examples=600)
 @given(data=scenario_dicts())
 def test_drawn_scenario_dict_loads_or_fails_with_one_line(data):
@@ -517,6 +518,7 @@ def _roundtrips(data: dict) -> bool:
         return False
 
 
+@pytest.mark.slow
 @ci(max_examples=300)
 @given(data=scenario_dicts())
 def test_drawn_scenario_as_yaml_text_loads_or_fails_with_one_line(tmp_path_factory, data):
@@ -597,6 +599,7 @@ def corpus_files(draw) -> tuple[str, bytes]:
     return case, text
 
 
+@pytest.mark.slow
 @ci(max_examples=300)
 @given(drawn=corpus_files())
 def test_edited_corpus_files_fail_with_one_line_in_bounded_time(tmp_path_factory, drawn):
@@ -903,6 +906,7 @@ def check_step(env: InspectionEnv, before: dict, result) -> None:
         assert env.agents == [], f"{where}: flying beyond max_steps={max_steps}"
 
 
+@pytest.mark.slow
 @ci(max_examples=200)
 @given(
     env=envs(),
@@ -925,6 +929,7 @@ def _strict_json(scene: dict) -> dict:
     return json.loads(text)
 
 
+@pytest.mark.slow
 @ci(max_examples=100)
 @given(
     env=envs(),
@@ -985,6 +990,7 @@ def check_arrivals(env: InspectionEnv, before: dict, result) -> None:
         )
 
 
+@pytest.mark.slow
 @ci(max_examples=200)
 @given(
     env=st.one_of(envs(easy=True), envs()),
@@ -1013,6 +1019,7 @@ def _same(a: Any, b: Any, where: str = "") -> None:
         assert a == b and type(a) is type(b), f"{where}: {a!r} != {b!r}"
 
 
+@pytest.mark.slow
 @ci(max_examples=100)
 @given(
     env=envs(),

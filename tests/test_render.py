@@ -41,6 +41,7 @@ def run_dir(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_render_writes_an_animated_gif(run_dir, tmp_path, capsys):
     out = tmp_path / "flight.gif"
     assert (

@@ -217,6 +217,7 @@ class _Child:
         assert self.proc.returncode == 0, err.decode()[-2000:]
 
 
+@pytest.mark.slow
 @RUNS
 def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path, base, learner):
     """Four SIGKILLs of a real run (between checkpoints with rows written after the last one,
@@ -279,6 +280,7 @@ def test_a_run_killed_again_and_again_resumes_bitwise(tmp_path, base, learner):
     _assert_same_run(whole, out)
 
 
+@pytest.mark.slow
 @RUNS
 def test_checkpoints_at_every_iteration_change_nothing(tmp_path, base, learner):
     """A checkpoint's content does not depend on when it is taken, and taking one does not
@@ -294,6 +296,7 @@ def test_checkpoints_at_every_iteration_change_nothing(tmp_path, base, learner):
     _assert_same_run(runs["rare"], runs["every"])
 
 
+@pytest.mark.slow
 def test_a_resume_from_any_checkpoint_is_the_same_run(tmp_path, monkeypatch):
     """Checkpoints copied aside at several points of one run with a checkpoint every iteration
     (the third: just after the curriculum's promotion, with the env copies on the first stage
@@ -335,6 +338,7 @@ def test_a_resume_from_any_checkpoint_is_the_same_run(tmp_path, monkeypatch):
         _assert_same_run(whole, copy)
 
 
+@pytest.mark.slow
 def test_a_checkpoint_of_another_run_is_refused_in_one_line(tmp_path, capsys):
     mine, other = tmp_path / "mine", tmp_path / "other"
     for out in (mine, other):

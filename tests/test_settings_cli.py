@@ -14,7 +14,7 @@ import yaml
 from conftest import fails_with_one_line
 
 from fleet.cli import main
-from fleet.settings import EvalSettings, TrainSettings
+from fleet.settings import LEGACY_RULE_KEYS, EvalSettings, GreedyRule, TrainSettings
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "train_tiny.yaml"
@@ -135,7 +135,10 @@ def test_every_setting_is_listed(capsys):
         nested = [k for k in keys if k.startswith(f"training.{name}.")]
         assert f"training.{name}" in keys or nested, f"training.{name} missing"
     dqn = TrainSettings.model_fields["dqn"].annotation.model_fields
-    assert {f"training.dqn.{n}" for n in dqn if n != "learner"} <= keys
+    refused = {"learner", *LEGACY_RULE_KEYS}
+    assert {f"training.dqn.{n}" for n in dqn if n not in refused} <= keys
+    assert not {f"training.dqn.{n}" for n in refused} & keys
+    assert {f"training.greedy.{n}" for n in GreedyRule.names()} <= keys
     assert {f"eval.{n}" for n in EvalSettings.model_fields} <= keys
     for section in ("world", "uavs", "targets", "wind", "battery", "rewards", "episode"):
         assert any(k.startswith(f"{section}.") for k in keys), section

@@ -90,6 +90,7 @@ def _assert_numbered(rows: list[dict]) -> None:
 
 
 # ---------------------------------------------------------------------- determinism
+@pytest.mark.slow
 def test_same_seed_gives_identical_metrics(tmp_path):
     runs = {}
     for name, seed in (("a", "5"), ("b", "5"), ("c", "6")):
@@ -115,6 +116,7 @@ def test_episode_budget(tmp_path):
 
 
 # ---------------------------------------------------------------------- resume
+@pytest.mark.slow
 def test_resume_after_sigkill(tmp_path):
     """Kill a real run between two checkpoints, resume it, and find one clean history."""
     out, steps = tmp_path / "run", 2000
@@ -175,6 +177,7 @@ def test_resume_after_sigkill(tmp_path):
     assert stray == []
 
 
+@pytest.mark.slow
 def test_resume_of_a_run_killed_before_its_first_checkpoint_starts_it_afresh(tmp_path):
     """A kill after config.json and before the first checkpoint: --resume runs the whole
     budget from the start, and gives what an uninterrupted run gives."""
@@ -189,6 +192,7 @@ def test_resume_of_a_run_killed_before_its_first_checkpoint_starts_it_afresh(tmp
     assert _summary(killed)["env_steps"] == 300
 
 
+@pytest.mark.slow
 def test_resume_removes_the_temp_files_of_killed_writes(tmp_path):
     out = tmp_path / "run"
     _train(TINY, "--steps 100 --eval-episodes 0", out)
@@ -203,6 +207,7 @@ def test_resume_removes_the_temp_files_of_killed_writes(tmp_path):
     assert _summary(out)["env_steps"] == 200
 
 
+@pytest.mark.slow
 def test_resume_after_finish_extends_the_budget(tmp_path):
     out = tmp_path / "run"
     _train(TINY, "--steps 300 --eval-episodes 0", out)
@@ -227,6 +232,7 @@ def test_resume_after_finish_extends_the_budget(tmp_path):
     assert config["settings"]["seed"] == 0 and config["learner"] == "shared"
 
 
+@pytest.mark.slow
 def test_resume_of_a_finished_run_without_budget_does_nothing_more(tmp_path):
     out = tmp_path / "run"
     _train(TINY, "--steps 100 --eval-episodes 0", out)
@@ -266,6 +272,7 @@ def test_curriculum_promotes_on_a_full_window():
 
 
 # ---------------------------------------------------------------------- curriculum
+@pytest.mark.slow
 def test_curriculum_promotes_and_logs_the_stage(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(_argv(CURRICULUM, "--steps 200 --eval-episodes 0", out)) == 0
@@ -284,6 +291,7 @@ def test_curriculum_promotes_and_logs_the_stage(tmp_path, capsys):
     assert saved["curriculum"]["stage"] == 1
 
 
+@pytest.mark.slow
 def test_no_curriculum_plays_the_scenario_as_written(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(_argv(CURRICULUM, "--steps 200 --eval-episodes 0 --no-curriculum", out)) == 0
@@ -296,6 +304,7 @@ def test_no_curriculum_plays_the_scenario_as_written(tmp_path, capsys):
     assert json.loads((out / "config.json").read_text())["settings"]["curriculum"] is False
 
 
+@pytest.mark.slow
 def test_a_run_not_evaluated_has_no_evaluation_in_its_summary(tmp_path, capsys):
     """--eval-episodes 0 (what `fleet compare` asks for; it evaluates into eval/ itself): the
     summary says "not evaluated", not an evaluation of zeros that reads as 0 % reached."""
@@ -349,6 +358,7 @@ def test_learns_a_trivially_easy_plant(tmp_path):
     assert trained["reached_rate"] >= baseline + 0.5
 
 
+@pytest.mark.slow
 def test_validation_picks_the_model(tmp_path: Path):
     """With validations during training, model.pt holds the Q-network that validated best
     (not simply the last weights), and summary.json says which one it is."""
@@ -390,6 +400,7 @@ def test_validation_picks_the_model(tmp_path: Path):
     assert json.loads(checkpoint["validations"]) == rows
 
 
+@pytest.mark.slow
 def test_model_weights_target_validates_and_keeps_the_target_network(tmp_path: Path):
     """``model_weights: target``: each validation flies the target network (a Polyak average of
     the online one) and model.pt holds its weights; the online weights are untouched."""
@@ -472,6 +483,7 @@ def test_a_tiny_fleet_learns_to_share_its_points(tmp_path, learner):
 
 
 # ---------------------------------------------------------------------- VDN and QMIX
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("learner", "dqn"),
     [("vdn", {}), ("qmix", {}), ("qmix", {"mixer_shared": False, "n_step": 2})],
@@ -545,6 +557,7 @@ def test_each_registered_learner_acts_for_the_fleet(learner):
     assert learner_.cfg.learner == learner
 
 
+@pytest.mark.slow
 def test_importing_fleet_train_leaves_the_log_levels_alone():
     """``import fleet.train`` changes no logger's level (torchrl's included: it is quieted only
     while a run trains)."""
@@ -605,6 +618,7 @@ def test_a_trainer_leaves_the_global_rngs_alone(tmp_path):
     assert np.array_equal(np.random.get_state()[1], before[2])
 
 
+@pytest.mark.slow
 def test_train_is_fleet_train_without_the_command_line(tmp_path):
     """``fleet.train.train`` seeds and trains: the same episodes and model as ``fleet train``."""
     from fleet.settings import resolve_settings

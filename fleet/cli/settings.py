@@ -27,7 +27,7 @@ from pydantic_core import to_jsonable_python
 
 from fleet.cli.common import add_train_options, shown, train_overrides
 from fleet.envs.scenario import Scenario, load_scenario, read_scenario_file
-from fleet.settings import EvalSettings, TrainSettings, resolve_settings
+from fleet.settings import LEGACY_RULE_KEYS, EvalSettings, TrainSettings, resolve_settings
 
 #: a key's path: field names, and list indices (``obstacles.random[0].count``)
 KeyPath = tuple[str | int, ...]
@@ -43,8 +43,9 @@ MISSING: Any = _Missing()
 #: keys shown elsewhere or not settings: the scenario's ``training:`` (the training rows), its
 #: ``source`` (not a key) and each stage's ``overrides`` (the stage rows)
 _SKIP = {("training",), ("source",)}
-#: ``training.dqn.learner`` is refused: the learner is set at the top of ``training:``
-_SKIP_TRAINING = {("dqn", "learner")}
+#: refused keys: ``training.dqn.learner`` (the learner is set at the top of ``training:``) and
+#: the greedy rule's old ``dqn:`` names (now ``training.greedy:``)
+_SKIP_TRAINING = {("dqn", "learner")} | {("dqn", old) for old in LEGACY_RULE_KEYS}
 BUDGET = ("steps", "episodes")  # a budget on the command line replaces the file's (both keys)
 NOTES = """\
 sources: default = the code's default; scenario = written in the file; stage N = curriculum
