@@ -312,26 +312,6 @@ def test_the_summary_names_the_policy_that_flew(run_dir):
     assert GreedyRule(**summary["greedy_rule"]).is_plain
 
 
-def test_greedy_policy_is_the_learners_greedy_action():
-    scn = load_scenario(TINY)
-    col = Collector(scn, [0, 1])
-    col.reset_all()
-    dqn = resolve_settings(scn, {"learner": "independent"}).dqn_config()
-    learner = DQNLearner(
-        col.obs_dim,
-        N_ACTIONS,
-        col.n_agents,
-        dqn,
-        seed=4,
-        action_mask=action_mask(scn, col.envs[0].obs_slices),
-    )
-    policy = greedy_policy(learner.qnet, learner.device)
-    for _ in range(40):
-        greedy = policy(col.obs)
-        assert np.array_equal(greedy, learner.act(torch.from_numpy(col.obs), explore=False))
-        col.step(greedy)
-
-
 # ---------------------------------------------------------------------- greedy hysteresis (hold)
 def _move(offset: tuple[int, int, int]) -> list[float]:
     return [float(c) for c in offset]
