@@ -48,7 +48,7 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 from test_bad_input import CASES
 
-from fleet.envs import OUTCOME_CODE, InspectionEnv
+from fleet.envs import HOVER, N_ACTIONS, OUTCOME_CODE, InspectionEnv
 from fleet.envs.scenario import (
     MAX_MAGNITUDE,
     Scenario,
@@ -895,7 +895,11 @@ def check_step(env: InspectionEnv, before: dict, result) -> None:
         assert isinstance(terminations[agent], bool) and isinstance(truncations[agent], bool)
         outcome = info["outcome"]
         assert info["step"] == t and 0.0 <= info["battery"] <= 1.0, (where, info)
-        assert all(isinstance(v, int | float) and math.isfinite(v) for v in info.values()), info
+        scalars = {k: v for k, v in info.items() if k != "action_mask"}
+        assert all(isinstance(v, int | float) and math.isfinite(v) for v in scalars.values()), info
+        mask = info["action_mask"]
+        assert mask.dtype == np.int8 and mask.shape == (N_ACTIONS,) and mask[HOVER] == 1, mask
+        assert set(np.unique(mask)) <= {0, 1}, mask
         assert truncations[agent] == (outcome == OUTCOME_CODE["timeout"]), (where, info)
         assert terminations[agent] == (outcome not in (0, OUTCOME_CODE["timeout"])), info
         assert not (terminations[agent] and truncations[agent])
