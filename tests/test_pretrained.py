@@ -177,7 +177,9 @@ def test_make_pretrained_packs_a_run(tmp_path: Path) -> None:
     assert entry["trained_commit"] == "a" * 40 and entry["trained_machine"] == "here"
     assert entry["wall_seconds"] == shipped["wall_seconds"]
     assert entry["evaluation"]["episodes"] == 2 and entry["evaluation"]["machine"] == "here"
-    assert [row["policy"] for row in entry["evaluation"]["rows"]] == ["plain argmax"]
+    ruled = not load_run(pretrained_run("single_uav")).rule.is_plain  # its tie-breaks
+    expected = ["plain argmax", *(["argmax + tie-breaks"] if ruled else [])]
+    assert [row["policy"] for row in entry["evaluation"]["rows"]] == expected
     assert pretrained_run("single_uav", root=root) == root / "single_uav"
 
 
