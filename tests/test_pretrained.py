@@ -157,6 +157,26 @@ def test_many_changed_keys_name_the_first_two_in_scenario_order(copy: Path) -> N
     assert "(uavs.step, battery.capacity and 1 more)" in _one_line(exc)
 
 
+def test_a_key_added_to_the_schema_since_at_its_default_is_no_change(copy: Path) -> None:
+    """A model trained before a scenario key existed (its config.json lacks the key) still
+    flies the shipped scenario that leaves the key at its default; a value that differs from
+    that default is a change."""
+
+    def older(scn: dict) -> None:
+        del scn["sensing"]["ray_range"]  # as if the key had been added to the schema since
+
+    _retrain_on(copy, "single_uav", older)
+    assert pretrained_run("single_uav", root=copy) == copy / "single_uav"
+
+    def older_and_other(scn: dict) -> None:
+        scn["sensing"]["clearance_range"] += 1
+
+    _retrain_on(copy, "single_uav", older_and_other)
+    with pytest.raises(RunError) as exc:
+        pretrained_run("single_uav", root=copy)
+    assert "(sensing.clearance_range" in _one_line(exc)
+
+
 def test_training_settings_and_description_are_not_the_plant(copy: Path) -> None:
     def retuned(scn: dict) -> None:
         scn["description"] = "another text"

@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from fleet.envs.scenario import ScenarioError, load_scenario
+from fleet.envs.scenario import Scenario, ScenarioError, load_scenario
 from fleet.errors import RunError
 
 PREFIX = "pretrained:"
@@ -87,6 +87,17 @@ def changed_keys(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if old == new else [prefix or "(the whole scenario)"]
 
 
+def as_read_today(scenario_json: dict[str, Any]) -> dict[str, Any]:
+    """A saved scenario dump read by today's schema and dumped again: a key the schema has
+    gained since takes its default, so a model trained before an optional key existed still
+    matches a scenario file that does not set it. Unchanged where today's schema refuses the
+    dump (then it is a change)."""
+    try:
+        return Scenario.model_validate(scenario_json).model_dump(mode="json", exclude={"source"})
+    except (ValueError, ScenarioError):  # pydantic's ValidationError is a ValueError
+        return scenario_json
+
+
 def pretrained_run(name: str, root: Path | None = None) -> Path:
     """The run folder of the pretrained model ``name``, checked: its files match the
     manifest's sha256s and the shipped scenario it was trained on has not changed since;
@@ -114,6 +125,8 @@ def pretrained_run(name: str, root: Path | None = None) -> Path:
         raise RunError(f"{label}: its scenario no longer loads ({exc})") from None
     if scenario_sha256(today) != entry["scenario_sha256"]:
         trained = json.loads((folder / "config.json").read_text())["scenario"]
+        if plant_dump(as_read_today(trained)) == plant_dump(today):
+            return folder  # only keys added to the schema since, at their defaults
         keys = changed_keys(plant_dump(trained), plant_dump(today))
         more = f" and {len(keys) - 2} more" if len(keys) > 2 else ""
         what = ", ".join(keys[:2]) + more if keys else "its sha256"
