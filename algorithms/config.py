@@ -195,7 +195,7 @@ class DQNConfig:
             "observation lists (``sensing.neighbors``), at the teammate's position or where its "
             "last move takes it next. Masked where ``mask_blocked`` masks; hovering is never "
             'masked. The env\'s ``infos[agent]["action_mask"]`` rules out the same moves at '
-            "``fleet.envs.masks.TEAMMATE_MASK_CELLS``.",
+            "the scenario's ``sensing.teammate_mask_cells``.",
             ge=0.0,
             le=10.0,
         ),

@@ -208,6 +208,7 @@ class InspectionEnv(ParallelEnv):
             ObsSlices(min(scn.sensing.neighbors, scn.n_agents - 1)),
             scn.uavs.step,
             scn.sensing.neighbor_range,
+            scn.sensing.teammate_mask_cells,
         )
         self.stage, self.scenario = stage, scn
 

@@ -7,8 +7,8 @@ transform read). Hover is always allowed. A move is ruled out when
 
 - the ``occupancy`` slice marks the cell it goes to blocked (within ``uavs.radius + 0.5 +
   sensing.occupancy_margin`` of an obstacle, or outside the world), or
-- it ends within :data:`TEAMMATE_MASK_CELLS` of a teammate the ``neighbors`` slice lists, at
-  the teammate's position or where its last move takes it next.
+- it ends within ``sensing.teammate_mask_cells`` of a teammate the ``neighbors`` slice lists,
+  at the teammate's position or where its last move takes it next.
 
 Both are read from the observation's named slices only (what the UAV senses), so any learner
 that sees the observation sees the same safety layer; fleet's own learners rule out the same
@@ -23,9 +23,6 @@ import numpy as np
 from .kinematics import ACTION_OFFSETS, HOVER, N_ACTIONS
 from .sensing import NEIGHBOR_FIELDS, NEIGHBOR_SIZE, ObsSlices
 
-#: teammate radius of the env's mask, in cells: the value fleet's fleets train with
-#: (``training.dqn.mask_teammates`` of fleet_inspection)
-TEAMMATE_MASK_CELLS = 1.5
 #: the 26 moves, in action order (hover left out): the columns of ``occupancy``
 MOVES = np.array([a for a in range(N_ACTIONS) if a != HOVER])
 _ONES = np.ones(3, dtype=np.float32)
@@ -42,7 +39,7 @@ class ActionMasker:
         slices: ObsSlices,
         step: float,
         neighbor_range: float,
-        teammate_cells: float = TEAMMATE_MASK_CELLS,
+        teammate_cells: float,
     ) -> None:
         self.slices = slices
         self._occupancy = slices.slices["occupancy"]

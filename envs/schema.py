@@ -459,13 +459,24 @@ class Sensing(_Strict):
     ``ray_range``: how many cells the 26 range rays look ahead; ``occupancy_margin``: a cell
     reads as blocked (occupancy, rays and the ``mask_blocked`` action mask) when its centre lies
     within ``uavs.radius + 0.5 + occupancy_margin`` of an obstacle. At 0 a free cell's centre
-    keeps the UAV clear, but a UAV anywhere in it, drifted by the wind, may not be."""
+    keeps the UAV clear, but a UAV anywhere in it, drifted by the wind, may not be.
+    ``teammate_mask_cells``: the env's action mask (``infos[agent]["action_mask"]``) rules out
+    the moves that end within this many cells of a teammate the observation lists, at its
+    position or where its last move takes it next (0 = no teammate part)."""
 
     neighbors: Int = Field(3, ge=0, le=MAX_UAVS)
     ray_range: Int = Field(8, ge=1, le=32)
     clearance_range: Real = Field(8.0, gt=0)
     neighbor_range: Real = Field(20.0, gt=0)
     occupancy_margin: Real = Field(0.0, ge=0, le=4)
+    teammate_mask_cells: Real = Field(
+        1.5,
+        ge=0,
+        le=10,
+        description="Cells: the env's action mask rules out the moves ending within this of a "
+        "listed teammate (at its position or where its last move takes it; 0 = no teammate "
+        "part). fleet's learners apply it where `training.dqn.mask_teammates` is the same.",
+    )
 
 
 class Stage(_Strict):

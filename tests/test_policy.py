@@ -27,7 +27,6 @@ from fleet.cli import main
 from fleet.collect import Collector
 from fleet.envs import HOVER, N_ACTIONS, InspectionEnv, outcome_name
 from fleet.envs.kinematics import action_of
-from fleet.envs.masks import TEAMMATE_MASK_CELLS
 from fleet.envs.scenario import load_scenario
 from fleet.policy import (
     GreedyModule,
@@ -70,7 +69,7 @@ def _masked_policy(scenario, seed: int):
     blocked cells, and teammates at the env's radius where the observation lists any."""
     env = InspectionEnv(scenario)
     slices = env.obs_slices
-    teammates = TEAMMATE_MASK_CELLS if slices.k else 0.0
+    teammates = scenario.sensing.teammate_mask_cells if slices.k else 0.0
     cfg = DQNConfig(hidden=(32, 32), mask_blocked=True, mask_teammates=teammates)
     with torch.random.fork_rng():
         torch.manual_seed(seed)
@@ -144,8 +143,9 @@ def test_the_env_mask_rules_out_blocked_cells_only_without_teammates():
 
 def test_the_env_mask_rules_out_the_moves_that_end_near_a_listed_teammate():
     """A teammate listed 1 cell east whose last move was north: the moves ending within
-    TEAMMATE_MASK_CELLS of it (or of where it goes next) are 0, as the learners' mask has
-    them; an absent (padding) teammate rules out nothing."""
+    ``sensing.teammate_mask_cells`` of it (or of where it goes next) are 0, as the learners'
+    mask has them; an absent (padding) teammate rules out nothing; at 0 cells no teammate
+    rules anything out."""
     scenario = load_scenario(SCENARIO_DIR / "fleet_inspection.yaml").final
     env = InspectionEnv(scenario)
     slices = env.obs_slices
@@ -163,12 +163,17 @@ def test_the_env_mask_rules_out_the_moves_that_end_near_a_listed_teammate():
         for a, e in ends.items()
         if a != HOVER and min(np.linalg.norm(e - (1, 0, 0)), np.linalg.norm(e - (1, 1, 0))) < 1.5
     }
-    assert near and TEAMMATE_MASK_CELLS == 1.5
+    radius = scenario.sensing.teammate_mask_cells
+    assert near and radius == 1.5
     assert {a for a in range(N_ACTIONS) if masks[0, a] == 0} == near
     assert masks[1].all()  # nothing listed: everything allowed
-    learner = action_mask(scenario, slices).configured(True, TEAMMATE_MASK_CELLS)
+    learner = action_mask(scenario, slices).configured(True, radius)
     blocked = learner.blocked(torch.from_numpy(obs), N_ACTIONS)
     np.testing.assert_array_equal(masks, (~blocked).numpy().astype(np.int8))
+    off = scenario.model_copy(
+        update={"sensing": scenario.sensing.model_copy(update={"teammate_mask_cells": 0.0})}
+    )
+    assert InspectionEnv(off)._masker(obs).all()  # the teammate part is off
 
 
 # ---------------------------------------------------------------------- two faces, one policy

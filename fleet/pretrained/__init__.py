@@ -125,7 +125,8 @@ def pretrained_run(name: str, root: Path | None = None) -> Path:
         raise RunError(f"{label}: its scenario no longer loads ({exc})") from None
     if scenario_sha256(today) != entry["scenario_sha256"]:
         trained = json.loads((folder / "config.json").read_text())["scenario"]
-        if plant_dump(as_read_today(trained)) == plant_dump(today):
+        trained = as_read_today(trained)
+        if plant_dump(trained) == plant_dump(today):
             return folder  # only keys added to the schema since, at their defaults
         keys = changed_keys(plant_dump(trained), plant_dump(today))
         more = f" and {len(keys) - 2} more" if len(keys) > 2 else ""
