@@ -334,6 +334,11 @@ class GreedyModule(TensorDictModuleBase):
         ``x`` ``(..., D)``; ``blocked``: the mask of ``x`` where already computed."""
         if self.mask is not None:
             q = q.masked_fill(self.blocked(x) if blocked is None else blocked, MASKED_Q)
+        return self.pick(q, x)
+
+    def pick(self, q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """The greedy actions of the already masked values ``q``: the plain argmax, or the
+        rule's tie-breaks."""
         if self.rule.is_plain:
             return q.argmax(dim=-1)
         return tie_broken_moves(q, x, self.rule, self.decoder)
@@ -382,9 +387,7 @@ class GreedyPolicy:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(obs).to(self.device)
         q = self.qnet.q_values(x, self.module.blocked(x))  # masked (MASKED_Q) as the module would
-        if self.module.rule.is_plain:
-            return q.argmax(dim=-1).cpu().numpy()
-        return tie_broken_moves(q, x, self.module.rule, self.module.decoder).cpu().numpy()
+        return self.module.pick(q, x).cpu().numpy()
 
 
 def greedy_policy(

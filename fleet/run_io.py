@@ -34,7 +34,7 @@ import torch
 
 from fleet.envs.scenario import Scenario, ScenarioError, scenario_from_dict
 from fleet.errors import RunError
-from fleet.settings import TrainSettings
+from fleet.settings import TrainSettings, upgrade_run_settings
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -146,7 +146,9 @@ def write_config(out: Path, run_id: str, scenario: Scenario, settings: TrainSett
 
 
 def load_run_config(run_dir: Path) -> tuple[Scenario, dict[str, Any]]:
-    """The scenario and settings a run was started with (from its config.json)."""
+    """The scenario and settings a run was started with (from its config.json), the settings
+    of runs written before ``training.greedy`` upgraded (:func:`upgrade_run_settings`), so
+    such a run evaluates, renders and resumes with its rule."""
     path = Path(run_dir) / "config.json"
     try:
         config = json.loads(path.read_text())
@@ -158,4 +160,4 @@ def load_run_config(run_dir: Path) -> tuple[Scenario, dict[str, Any]]:
         scenario = scenario_from_dict(config["scenario"], source=str(path))
     except (KeyError, ScenarioError) as exc:
         raise RunError(f"{path}: bad scenario ({exc})") from None
-    return scenario, config["settings"]
+    return scenario, upgrade_run_settings(config["settings"])

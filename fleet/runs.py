@@ -22,7 +22,7 @@ from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
 from fleet.policy import GreedyPolicy, GreedyRule, action_mask, greedy_policy
 from fleet.run_io import RunError, atomic_write_bytes, load_run_config, load_saved
-from fleet.settings import learner_keys, upgrade_run_settings
+from fleet.settings import learner_keys
 
 EXPORT_FORMAT = "fleet-trajectories"
 EXPORT_VERSION = 1
@@ -86,7 +86,6 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     if not run_dir.is_dir():
         raise RunError(f"{run_dir}: not a run folder (no such folder)")
     scenario, settings = load_run_config(run_dir)
-    settings = upgrade_run_settings(settings)
     path = run_dir / "model.pt"
     if not path.is_file():
         raise RunError(

@@ -40,6 +40,7 @@ from fleet.policy import (
     greedy_policy,
     held_moves,
 )
+from fleet.run_io import load_run_config
 from fleet.runs import load_run
 from fleet.settings import LEGACY_RULE_KEYS, resolve_settings
 
@@ -298,6 +299,7 @@ def test_an_old_run_folder_flies_with_its_rule(run_dir, tmp_path):
     model["dqn"].update({old_names[k]: v for k, v in rule.to_json().items()})
     torch.save(model, old_run / "model.pt")
     assert load_run(old_run).rule == load_run(new_run).rule == rule
+    assert load_run_config(old_run)[1] == load_run_config(new_run)[1]  # what --resume reads
     flights = {}
     for out in (new_run, old_run):
         ev = tmp_path / f"eval_{out.name}"
