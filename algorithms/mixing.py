@@ -228,11 +228,12 @@ class TeamNStepAccumulator:
         mask: ArrayLike,
         state: ArrayLike | None = None,
         next_state: ArrayLike | None = None,
+        cells: ArrayLike | None = None,
     ) -> TeamTransitions:
         """``NStepAccumulator.step`` plus ``state`` ``(E, S)`` (the env's ``state()`` when the
         actions were chosen) and ``next_state`` ``(E, S)`` (after the step; for a copy whose
         episode ended, its final state before any reset). With ``state_dim`` 0 the two are
-        not read."""
+        not read. ``cells`` ``(E,)``: as ``NStepAccumulator.step``'s."""
         out = self.inner.step(
             self._with_state(obs, state, "state"),
             action,
@@ -241,6 +242,7 @@ class TeamNStepAccumulator:
             terminated,
             truncated,
             mask,
+            cells,
         )
         return self._split(out)
 

@@ -11,6 +11,11 @@ steps old or when its env's episode ends (every UAV terminated, truncated or gon
 - a UAV not alive at the window's first step has ``mask = False`` (and ``discount = 0``).
 
 With ``n_step = 1`` every step yields exactly its one-step transitions.
+
+An env step may fly several cells (``flight.macro_cells``, a macro-move): ``step(cells=...)``
+gives each copy's cells, and ``k`` above counts cells, not steps. A window of n macro-moves of
+``c_1 … c_n`` cells sums ``R = r_1 + γ^{c_1} r_2 + …`` and is discounted ``γ^{c_1 + … + c_n}``,
+so a k-cell move is discounted γ^k (its own reward is the env's sum over its cells).
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ import torch
 from torch import Tensor
 
 ArrayLike = Tensor | np.ndarray
+
+#: the most cells one env step may fly (``flight.macro_cells``'s bound in the scenario schema)
+MAX_MACRO_CELLS = 32
 
 
 @dataclass(frozen=True)
@@ -104,8 +112,9 @@ class NStepAccumulator:
         self._active = torch.zeros(shape, dtype=torch.bool, device=self.device)
         self._age = torch.zeros(n_step, n_envs, dtype=torch.int64, device=self.device)
         self._open = torch.zeros(n_step, n_envs, dtype=torch.bool, device=self.device)
-        powers = torch.arange(n_step + 1, dtype=torch.float64)
-        self._gamma_pow = (gamma**powers).float().to(self.device)  # γ^0 … γ^n
+        # γ^0 … γ^(n · MAX_MACRO_CELLS): a window of n macro-moves counts up to that many cells
+        powers = torch.arange(n_step * MAX_MACRO_CELLS + 1, dtype=torch.float64)
+        self._gamma_pow = (gamma**powers).float().to(self.device)
         self._t = 0
 
     @property
@@ -122,6 +131,7 @@ class NStepAccumulator:
         terminated: ArrayLike,
         truncated: ArrayLike,
         mask: ArrayLike,
+        cells: ArrayLike | None = None,
     ) -> Transitions:
         """Add one env step of all E copies; return the transitions that are complete.
 
@@ -134,6 +144,7 @@ class NStepAccumulator:
             terminated: ``(E, N)`` the UAV's episode ended for good at this step.
             truncated: ``(E, N)`` it was cut off at this step (time limit).
             mask: ``(E, N)`` the UAV was alive and acted at this step.
+            cells: ``(E,)`` cells each copy's step flew (macro-moves; default: 1 each).
 
         Returns:
             Between 0 and ``E * n_step`` transitions, oldest window first.
@@ -145,7 +156,17 @@ class NStepAccumulator:
         truncated = self._agent_tensor(truncated, "truncated", torch.bool)
         mask = self._agent_tensor(mask, "mask", torch.bool)
         self._open_windows(obs, action, mask)
-        self._accumulate(reward, next_obs, terminated, truncated, mask)
+        flown = None
+        if cells is not None:
+            flown = torch.as_tensor(cells, dtype=torch.int64, device=self.device)
+            if flown.shape != (self.n_envs,) or bool((flown < 1).any()):
+                raise ValueError(
+                    f"NStepAccumulator.step: cells must be ({self.n_envs},) ints >= 1, got "
+                    f"{tuple(flown.shape)}"
+                )
+            if bool((flown > MAX_MACRO_CELLS).any()):
+                raise ValueError(f"NStepAccumulator.step: cells above {MAX_MACRO_CELLS}")
+        self._accumulate(reward, next_obs, terminated, truncated, mask, flown)
         episode_over = ~(mask & ~(terminated | truncated)).any(dim=-1)  # (E,)
         due = self._open & ((self._age >= self.n_step) | episode_over)
         out = self._emit(due)
@@ -178,11 +199,12 @@ class NStepAccumulator:
         terminated: Tensor,
         truncated: Tensor,
         mask: Tensor,
+        cells: Tensor | None = None,
     ) -> None:
         live = self._active & mask  # (S, E, N): windows this reward belongs to
         discounted = self._gamma_pow[self._steps] * reward
         self._reward += torch.where(live, discounted, torch.zeros_like(discounted))
-        self._steps += live
+        self._steps += live if cells is None else live * cells.view(1, -1, 1)
         self._next_obs = torch.where(live.unsqueeze(-1), next_obs, self._next_obs)
         self._terminated |= live & terminated
         self._truncated |= live & truncated & ~terminated

@@ -19,7 +19,7 @@ from .collision import CollisionWorld
 from .layout import Layout, generate_layout
 from .masks import ActionMasker
 from .navigation import GeodesicField
-from .outcomes import CRASHED, EMPTY, NO_CRASH, REACHED, TIMEOUT
+from .outcomes import CRASHED, EMPTY, LANDED, NO_CRASH, REACHED, TIMEOUT
 from .plugins import resolve_plant
 from .rewards import StepReward
 from .scenario import Scenario, as_scenario
@@ -32,6 +32,13 @@ if TYPE_CHECKING:
 def _norm(v: np.ndarray) -> np.ndarray:
     """Row norms of (N, 3), faster than np.linalg.norm for small arrays."""
     return np.sqrt(np.einsum("nc,nc->n", v, v))
+
+
+def _pairwise(p: np.ndarray) -> np.ndarray:
+    """(M, M) distances between the rows of ``p`` (M, 3), ``inf`` on the diagonal."""
+    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1))
+    np.fill_diagonal(d, np.inf)
+    return d
 
 
 @dataclass
@@ -78,7 +85,8 @@ class _State:
     occupancy: OccupancySensor
     geodesic: GeodesicField | None  # rewards.distance: geodesic
     paths: list[list[list[float]]] = field(default_factory=list)
-    t: int = 0
+    t: int = 0  # physics steps (cells) flown: the step limit counts these
+    cells: int = 0  # cells the last step flew (flight.macro_cells > 1: up to that many)
     cache: _Cache = field(default_factory=_Cache)
 
 
@@ -275,12 +283,30 @@ class InspectionEnv(ParallelEnv):
 
     # ---------------------------------------------------------------- step
     def step(self, actions: dict[str, int]):
-        st, scn = self._require_flying(), self.scenario
+        st = self._require_flying()
+        live = st.cache.live  # who acts: replaced, never changed, when flights end
+        idx = self._action_indices(actions, live)
+        flight = self.scenario.flight
+        reward, stop = self._cell(idx, flight.macro_cells > 1)
+        cells = 1
+        while cells < flight.macro_cells and not stop:
+            more, stop = self._cell(idx, True)
+            reward = reward + more
+            cells += 1
+        if self.scenario.targets.spares == "land" and st.cache.spares:
+            self._land_spares()
+        st.cells = cells
+        return self._pack(live, reward)
+
+    def _cell(self, idx: np.ndarray, macro: bool) -> tuple[np.ndarray, bool]:
+        """One physics step of one cell for every flying UAV with actions ``idx`` (N,): drift,
+        battery, the FCL sweep, arrivals, flight ends, the reward terms and the sense at the new
+        positions. Returns the rewards (N,) and, with ``macro``, whether a macro-move stops here
+        (see :class:`fleet.envs.schema.Flight`)."""
+        st, scn = self._st, self.scenario
         c = st.cache
-        # who acts: these are replaced, never changed, when flights end
         acting, live, rows, factor = st.alive, c.live, c.live_rows, c.live_factor
         everyone = len(live) == len(acting)
-        idx = self._action_indices(actions, live)
         old, goal, goal_index = st.pos, st.goal, st.goal_index
         used = self._energy(idx, st.wind_now, c.calm)
         if not everyone:
@@ -333,7 +359,48 @@ class InspectionEnv(ParallelEnv):
         for i in live:
             st.paths[i].append(points[i])
         self._sense(target_d2)
-        return self._pack(live, reward)
+        if not macro:
+            return reward, False
+        if paid is not None or len(c.live) != len(live):
+            return reward, True  # a point inspected or a flight ended: everyone decides again
+        return reward, self._macro_stops(old, goal, offsets)
+
+    def _macro_stops(self, old: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> bool:
+        """Whether a macro-move stops after the cell just flown from ``old`` towards ``goal``
+        (both (N, 3)) along ``offsets`` (N, 3): a UAV passed its goal's coordinate on an axis it
+        was closing, came within ``flight.stop_clearance`` of an obstacle it flies towards, or
+        two came within ``flight.stop_separation`` of each other, closing."""
+        st, flight = self._st, self.scenario.flight
+        rows = st.cache.live_rows
+        pos, off, half = st.pos[rows], offsets[rows], 0.5 * self.scenario.uavs.step
+        before = (goal[rows] - old[rows]) * off  # per axis: how far ahead the goal lay
+        after = (goal[rows] - pos) * off
+        if ((off != 0) & (before >= half) & (after < half)).any():
+            return True
+        ahead = np.einsum("nc,nc->n", st.clearance_dir[rows], off) > 0
+        if (ahead & (st.clearance[rows] < flight.stop_clearance)).any():
+            return True
+        if len(rows) < 2 or not flight.stop_separation:
+            return False
+        gap_new = _pairwise(pos)
+        gap_old = _pairwise(old[rows])
+        closing = (gap_new < flight.stop_separation) & (gap_new < gap_old)
+        return bool(closing.any())
+
+    def _land_spares(self) -> None:
+        """``targets.spares: land``: every flying spare lands. Its flight ends with the outcome
+        ``landed``, charged ``battery.descend`` per cell of its height above the ground."""
+        st, scn = self._st, self.scenario
+        landing = st.alive & (st.goal_index == allocation.SPARE)
+        if not landing.any():
+            return
+        height = np.maximum(st.pos[:, 2] - scn.uavs.radius, 0.0) / scn.uavs.step
+        used = np.where(landing, height * scn.battery.descend, 0.0)
+        st.battery = np.maximum(st.battery - used, 0.0)
+        st.energy = st.energy + used
+        st.outcome[landing] = LANDED
+        st.alive = st.alive & ~landing
+        self._set_live(st)
 
     def _action_indices(self, actions: dict[str, int], live: list[int]) -> np.ndarray:
         """(N,) action of each acting UAV (hover for missing ones). The actions of UAVs whose
@@ -568,7 +635,7 @@ class InspectionEnv(ParallelEnv):
         battery = (st.battery / self.scenario.battery.capacity).tolist()
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
-        reached, crashed, empty, timeout = REACHED, CRASHED, EMPTY, TIMEOUT
+        reached, crashed, empty, timeout, landed = REACHED, CRASHED, EMPTY, TIMEOUT, LANDED
         out = {
             self.possible_agents[i]: {
                 "outcome": outcome[i],
@@ -577,11 +644,13 @@ class InspectionEnv(ParallelEnv):
                 "crashed": outcome[i] == crashed,
                 "battery_empty": outcome[i] == empty,
                 "timeout": outcome[i] == timeout,
+                "landed": outcome[i] == landed,
                 "battery": battery[i],
                 "energy": energy[i],
                 "clearance": clearance[i],
                 "inspected": inspected[i],
                 "step": st.t,
+                "cells": st.cells,
             }
             for i in which
         }

@@ -9,9 +9,10 @@ flying):
   (below the floor), ``out_of_bounds`` (outside the world's box), ``uav`` (touching another
   UAV's swept volume, with ``uavs.mutual_collisions``), ``obstacle``;
 - ``battery``: the battery is empty;
-- ``timeout``: the step ``episode.max_steps`` was played.
+- ``timeout``: the step ``episode.max_steps`` was played;
+- ``landed``: ``targets.spares: land``: a spare (no point left for it) landed, a success.
 
-The first three *terminate* the agent, a timeout *truncates* it (:func:`terminated`,
+The others but timeout *terminate* the agent, a timeout *truncates* it (:func:`terminated`,
 :func:`truncated`). The episode is over for an agent when its flight ends, and for everyone
 when every flight has ended (in ``shared`` mode that is at the latest when every target is
 inspected).
@@ -26,16 +27,19 @@ import numpy as np
 if TYPE_CHECKING:
     from .collision import CollisionWorld
 
-OUTCOMES = ("reached", "crashed", "battery", "timeout")
+OUTCOMES = ("reached", "crashed", "battery", "timeout", "landed")
 OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still flying
 CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds")
 CRASH_CODE = {name: i for i, name in enumerate(CRASH_KINDS) if name}  # 0 = no crash
 FLYING, NO_CRASH = 0, 0
-REACHED, CRASHED, EMPTY, TIMEOUT = (OUTCOME_CODE[k] for k in OUTCOMES)
+REACHED, CRASHED, EMPTY, TIMEOUT, LANDED = (OUTCOME_CODE[k] for k in OUTCOMES)
+#: the outcomes that count as a successful flight
+SUCCESSES = (REACHED, LANDED)
 
 
 def outcome_name(code: int) -> str | None:
-    """``infos[agent]["outcome"]`` as a word: reached, crashed, battery, timeout (None: flying)."""
+    """``infos[agent]["outcome"]`` as a word: reached, crashed, battery, timeout, landed
+    (None: flying)."""
     return OUTCOMES[code - 1] if code else None
 
 

@@ -30,10 +30,20 @@ UAV_COLORS = [
 ]
 
 
+#: how a flight's end is marked, by outcome (matplotlib marker; flying or unknown: a dot)
+END_MARKERS = {"reached": "o", "crashed": "X", "battery": "s", "timeout": "d", "landed": "v"}
+
+
 def draw_scene(
-    ax, scene: dict[str, Any], paths: Sequence[np.ndarray] = (), title: str | None = None
+    ax,
+    scene: dict[str, Any],
+    paths: Sequence[np.ndarray] = (),
+    title: str | None = None,
+    outcomes: Sequence[str | None] = (),
 ) -> None:
-    """Draw ``scene`` (``env.scene()``) and optional UAV ``paths`` [(T, 3)] on 3D axes."""
+    """Draw ``scene`` (``env.scene()``) and optional UAV ``paths`` [(T, 3)] on 3D axes; with
+    ``outcomes`` (one per path) each flight's end is marked by :data:`END_MARKERS`, and a landed
+    UAV's descent is drawn down to the ground, dotted."""
     for ob in scene["obstacles"]:  # each drawn by its shape class
         obstacle_from_dict(ob).draw(ax, _COLORS.get(ob.get("kind", ""), "#8c8c8c"))
     for tgt in scene["targets"]:
@@ -52,7 +62,14 @@ def draw_scene(
         color = UAV_COLORS[i % len(UAV_COLORS)]
         path = np.asarray(path)
         ax.plot(*path.T, color=color, linewidth=1.6)
-        ax.scatter(*path[-1], color=color, s=18, depthshade=False)
+        outcome = outcomes[i] if i < len(outcomes) else None
+        end = path[-1]
+        if outcome == "landed":
+            ax.plot([end[0]] * 2, [end[1]] * 2, [end[2], 0.0], color=color, linestyle=":")
+            end = np.array([end[0], end[1], 0.0])
+        marker = END_MARKERS.get(outcome or "", ".")
+        size = 18 if marker == "." else 40
+        ax.scatter(*end, color=color, marker=marker, s=size, edgecolors="k", depthshade=False)
     if len(starts):
         ax.scatter(*starts.T, marker="o", s=20, color="#2ca02c", edgecolors="k", depthshade=False)
     bx, by, bz = scene["bounds"]

@@ -2,11 +2,11 @@
 
 :class:`Scenario` is a whole plant and task; each section of the file is a model of its own
 (:class:`World`, :class:`Obstacles` with the obstacle specs :data:`ObstacleSpec` and the random
-generators :data:`GeneratorSpec`, :class:`LayoutSpec`, :class:`Uavs`, :class:`Targets`,
-:class:`Wind`, :class:`Battery`, :class:`Rewards`, :class:`Episode`, :class:`Sensing`,
-:class:`Curriculum`). Every model is strict (pydantic, ``extra="forbid"``, frozen). Reading a
-file, the checks across fields and those that need the plant (meshes load, plugins resolve) are
-:mod:`fleet.envs.scenario`'s; this module imports nothing of the plant.
+generators :data:`GeneratorSpec`, :class:`LayoutSpec`, :class:`Uavs`, :class:`Flight`,
+:class:`Targets`, :class:`Wind`, :class:`Battery`, :class:`Rewards`, :class:`Episode`,
+:class:`Sensing`, :class:`Curriculum`). Every model is strict (pydantic, ``extra="forbid"``,
+frozen). Reading a file, the checks across fields and those that need the plant (meshes load,
+plugins resolve) are :mod:`fleet.envs.scenario`'s; this module imports nothing of the plant.
 
 Units: lengths are grid cells (one cell = one metre of the plant model), angles in
 degrees, wind speeds in km/h, time in environment steps.
@@ -357,6 +357,12 @@ class Targets(_Strict):
     clearance: Real = Field(2.0, ge=0)
     near_structures: Real | None = Field(None, gt=0)
     min_start_distance: Real = Field(20.0, ge=0)
+    spares: Literal["hold", "land"] = Field(
+        "hold",
+        description="What a spare (a flying UAV that no point is left for, `matching`) does: "
+        "`hold` its position, or `land`: its flight ends at once with the outcome `landed` "
+        "(a success), charged the battery of its descent to the ground.",
+    )
 
 
 class Gusts(_Strict):
@@ -479,6 +485,39 @@ class Sensing(_Strict):
     )
 
 
+class Flight(_Strict):
+    """How far one decision flies. ``macro_cells: 1`` (the default, the paper's): a decision is
+    one move of one cell. ``macro_cells: k > 1``: a decision is a *macro-move*, the commanded
+    move repeated for up to ``k`` cells. Each cell is a physics step of its own (wind drift,
+    battery drain, the FCL sweep, the step limit and the reward terms, summed over the cells),
+    so a macro-move into a wall crashes at the wall. The move stops early, for the whole fleet,
+    after the cell where a flight ends, a point is inspected or the assignment changes; where a
+    UAV passed its goal's coordinate on an axis it was closing (one more cell would overshoot);
+    where a UAV came within ``stop_clearance`` cells of an obstacle it flies towards; or where
+    two UAVs came within ``stop_separation`` cells of each other. ``infos[agent]["cells"]`` is
+    the number of cells the step flew; the learners discount a transition by γ^cells."""
+
+    macro_cells: Int = Field(
+        1,
+        ge=1,
+        le=32,
+        description="Cells one decision flies at most (1 = one cell per decision, the paper).",
+    )
+    stop_clearance: Real = Field(
+        2.0,
+        ge=0,
+        le=32,
+        description="A macro-move stops where a UAV's clearance to an obstacle ahead of it "
+        "falls below this (cells).",
+    )
+    stop_separation: Real = Field(
+        3.0,
+        ge=0,
+        le=32,
+        description="A macro-move stops where two flying UAVs come within this (cells).",
+    )
+
+
 class Stage(_Strict):
     """One curriculum stage: the scenario with ``overrides`` merged in (nested keys merge,
     lists are replaced; each stage starts from the file's own values, so a stage without
@@ -504,6 +543,7 @@ class Scenario(_Strict):
     obstacles: Obstacles = Obstacles()
     layout: LayoutSpec = LayoutSpec()
     uavs: Uavs = Uavs()
+    flight: Flight = Flight()
     targets: Targets = Targets()
     wind: Wind = Wind()
     battery: Battery = Battery()

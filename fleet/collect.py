@@ -49,7 +49,7 @@ class EpisodeRecord:
         (shared mode)."""
         if self.targets > 1:
             return self.inspected / self.targets
-        return float(np.mean([o == "reached" for o in self.outcomes]))
+        return float(np.mean([o in ("reached", "landed") for o in self.outcomes]))
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -146,6 +146,8 @@ def describe_rates(rates: dict[str, float], scenario: Scenario, decimals: int = 
         f"({', '.join(causes)}), battery {pct(rates['battery_rate'])}, "
         f"timeout {pct(rates['timeout_rate'])}"
     )
+    if scn.targets.spares == "land":
+        line += f", landed {pct(rates['landed_rate'])}"
     if scn.targets.mode == "shared":
         line = (
             f"points inspected {rates['targets_inspected']:.1f}/{scn.targets.count} "
@@ -233,6 +235,8 @@ class Collector:
         self.obs_dim = env.obs_slices.dim
         self.obs = np.zeros((self.n_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         self.mask = np.zeros((self.n_envs, self.n_agents), dtype=bool)
+        #: cells each copy's last step flew (``flight.macro_cells`` > 1: up to that many)
+        self.cells = np.ones(self.n_envs, dtype=np.int64)
         self.state_dim = int(env.state_space.shape[0])
         self.global_state: np.ndarray | None = None
         #: ``(state, next_state)`` of the last :meth:`step` (``with_state`` only)
@@ -363,9 +367,10 @@ class Collector:
         for a, i in index.items():
             self.obs[e, i] = o[a]
             reward[i], term[i], trunc[i] = r[a], te[a], tr[a]
+        cells = self.cells[e] = info[next(iter(index))]["cells"]
         run = self._running[e]
         run.returns += reward
-        run.steps += 1
+        run.steps += cells  # physics steps: cells
         self.mask[e] = False
         for a in env.agents:
             self.mask[e, self._row[a]] = True

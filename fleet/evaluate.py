@@ -133,6 +133,7 @@ METRICS: dict[str, str] = {
     "crash_ground_rate": "crashed: ground / out of bounds",
     "battery_rate": "empty battery",
     "timeout_rate": "timeout",
+    "landed_rate": "landed (a spare, targets.spares: land)",
     "targets_inspected": "targets inspected per episode",
     "inspected_rate": "targets inspected (fraction of the points)",
     "mean_return": "return per UAV",
@@ -279,13 +280,14 @@ class _FlightLog:
         infos: dict[str, dict],
     ) -> None:
         fl = self._flying[e]
-        fl.steps += 1
+        cells = next(iter(infos.values()))["cells"] if infos else 1  # a macro-move: several
+        fl.steps += cells
         assigned = env.assignment.tolist() if fl.assigned else None
         for a, info in infos.items():
             i = self._row[a]
-            fl.actions[i].append(actions[i])
+            fl.actions[i].extend([actions[i]] * cells)  # one action per cell, as the path
             if assigned is not None:
-                fl.assigned[i].append(assigned[i])
+                fl.assigned[i].extend([assigned[i]] * cells)
             if fl.first_leg[i] is None and info["inspected"] > 0:
                 fl.first_leg[i] = fl.steps
 

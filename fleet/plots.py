@@ -86,19 +86,18 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
     plt.close(fig)
 
 
-def flight_grid(
-    flights: list[tuple[dict[str, Any], list[np.ndarray], str]], out: Path, title: str
-) -> None:
-    """Up to four greedy flights (scene, paths, caption) in 3D, side by side."""
+def flight_grid(flights: list[tuple], out: Path, title: str) -> None:
+    """Up to four greedy flights ``(scene, paths, caption)`` or ``(scene, paths, caption,
+    outcomes)`` in 3D, side by side (outcomes: the end markers, see ``draw_scene``)."""
     flights = flights[:4]
     if not flights:
         return
     cols = 2 if len(flights) > 1 else 1
     rows = int(np.ceil(len(flights) / cols))
     fig = plt.figure(figsize=(6.2 * cols, 4.8 * rows))
-    for i, (scene, paths, caption) in enumerate(flights):
+    for i, (scene, paths, caption, *outcomes) in enumerate(flights):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
-        draw_scene(ax, scene, paths, caption)
+        draw_scene(ax, scene, paths, caption, outcomes[0] if outcomes else ())
         ax.view_init(elev=35, azim=-60)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()

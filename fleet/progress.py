@@ -241,7 +241,7 @@ def write_plots(
     if rows:
         learning_curve(rows, out / "learning_curve.png", title, window=window)
     flights = [
-        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
+        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}", ep.record.outcomes)
         for ep in result.episodes
         if ep.paths
     ]

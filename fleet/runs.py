@@ -170,7 +170,7 @@ def write_eval(
     atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1).encode())
     atomic_write_bytes(out / "table.md", f"# {title}\n\n{table}\n".encode())
     flights = [
-        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}")
+        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}", ep.record.outcomes)
         for ep in result.episodes
         if ep.paths
     ]

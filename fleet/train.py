@@ -264,7 +264,8 @@ class Trainer:
         actions = learner.act(torch.from_numpy(col.obs), explore=True).cpu().numpy()
         obs, rew, next_obs, term, trunc, mask, self._finished = col.step(actions)
         states = col.step_states or ()  # (state, next_state) where the learner reads them
-        learner.add(self.accumulator.step(obs, actions, rew, next_obs, term, trunc, mask, *states))
+        acc, cells = self.accumulator, col.cells  # cells flown per copy (macro-moves: γ^cells)
+        learner.add(acc.step(obs, actions, rew, next_obs, term, trunc, mask, *states, cells=cells))
         due = learner.record_env_steps(col.n_envs)
         if self.settings.epsilon_unit == "episodes":
             learner.exploration.set_frames(self.episodes + len(self._finished))

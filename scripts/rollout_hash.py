@@ -23,6 +23,17 @@ from fleet.envs.scenario import load_scenario, shipped_scenarios
 
 #: info keys left out of the digest (derived from the observation, added without changing it)
 UNHASHED_INFOS = frozenset({"action_mask"})
+#: info keys added since the digests were pinned, left out while they hold the values that mean
+#: "as before" (one cell per step, no landing), so the pins keep checking the episodes
+ADDED_INFOS: dict[str, tuple] = {"cells": (0, 1), "landed": (False,)}
+
+
+def _kept(info: dict) -> dict:
+    return {
+        k: v
+        for k, v in info.items()
+        if k not in UNHASHED_INFOS and not (k in ADDED_INFOS and v in ADDED_INFOS[k])
+    }
 
 
 def _update(h: hashlib._Hash, obs: dict, infos: dict, *rest: dict) -> None:
@@ -32,7 +43,7 @@ def _update(h: hashlib._Hash, obs: dict, infos: dict, *rest: dict) -> None:
     for part in rest:
         h.update(repr(sorted(part.items())).encode())
     for agent in sorted(infos):
-        kept = {k: v for k, v in infos[agent].items() if k not in UNHASHED_INFOS}
+        kept = _kept(infos[agent])
         h.update(repr(sorted(kept.items())).encode())
 
 

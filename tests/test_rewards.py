@@ -360,7 +360,8 @@ def test_the_vocabulary_is_one_set_of_objects():
         "crash_name",
     ):
         assert getattr(fleet.envs, name) is getattr(outcomes, name)
-    assert [outcomes.outcome_name(c) for c in range(5)] == [None, *outcomes.OUTCOMES]
+    codes = range(len(outcomes.OUTCOMES) + 1)
+    assert [outcomes.outcome_name(c) for c in codes] == [None, *outcomes.OUTCOMES]
     assert [outcomes.crash_name(c) for c in range(5)] == [
         None,
         "obstacle",
@@ -373,4 +374,6 @@ def test_the_vocabulary_is_one_set_of_objects():
         "crashed": CRASHED,
         "battery": EMPTY,
         "timeout": TIMEOUT,
+        "landed": outcomes.LANDED,
     }
+    assert outcomes.LANDED == 5  # a new code after the old ones: saved runs keep theirs

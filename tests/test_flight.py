@@ -1,0 +1,240 @@
+"""Macro-moves (``flight.macro_cells``) and spares that land (``targets.spares: land``).
+
+A macro-move is the commanded move repeated cell by cell, each cell a physics step of its own:
+these tests fly the same actions through a macro-move env and a one-cell env and ask for the
+same positions, battery, wind and rewards, then check where a macro-move stops early and that a
+learner discounts it by γ^cells.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import NO_SHAPING, box_spec, make_env, make_scenario
+
+from fleet.algorithms.nstep import MAX_MACRO_CELLS, NStepAccumulator
+from fleet.envs import CRASH_CODE, HOVER, OUTCOME_CODE, action_of
+from fleet.envs.scenario import ScenarioError
+from fleet.envs.schema import Flight
+
+EAST = action_of((1, 0, 0))
+NORTH_EAST = action_of((1, 1, 0))
+GUSTY = {
+    "speed_kmh": 20.0,
+    "direction_deg": 90.0,
+    "gusts": {"sigma_kmh": 6.0, "tau_steps": 5.0},
+    "drift_gain": 0.01,
+}
+
+
+def _macro(cells: int, **extra) -> dict:
+    return {"macro_cells": cells, **extra}
+
+
+def test_a_macro_move_is_its_cells_flown_one_by_one():
+    """Wind (with gusts), battery and reward of a k-cell move are those of k one-cell steps."""
+    far = {"targets": {"points": [[35.5, 20.5, 5.5]]}, "wind": GUSTY}
+    one, _, _ = make_env(seed=3, **far)
+    macro, _, _ = make_env(seed=3, flight=_macro(4, stop_clearance=0.0), **far)
+    summed = 0.0
+    for _ in range(4):
+        _, rew, _, _, info = one.step({"uav_0": EAST})
+        summed += rew["uav_0"]
+        assert info["uav_0"]["cells"] == 1
+    _, rew, _, _, info = macro.step({"uav_0": EAST})
+    assert info["uav_0"]["cells"] == 4
+    assert info["uav_0"]["step"] == 4  # the step limit counts cells
+    np.testing.assert_array_equal(macro.positions, one.positions)
+    assert info["uav_0"]["battery"] == one.agent_info("uav_0")["battery"]
+    assert rew["uav_0"] == pytest.approx(summed, abs=1e-12)
+    assert len(macro.paths()[0]) == 5  # the start and every cell flown
+    np.testing.assert_array_equal(macro.paths()[0], one.paths()[0])
+    drift = np.diff(macro.paths()[0], axis=0)[:, 1]
+    assert np.ptp(drift) > 0  # the gusts pushed each cell differently
+
+
+def test_a_macro_move_into_a_wall_crashes_at_the_wall():
+    wall = {"fixed": [box_spec((12.5, 5.5, 5.0), (2.0, 10.0, 10.0))]}  # x in [11.5, 13.5]
+    env, _, _ = make_env(
+        uavs={"positions": [[5.5, 5.5, 5.5]]},
+        obstacles=wall,
+        flight=_macro(16, stop_clearance=0.0),
+        rewards={**NO_SHAPING, "crash": -500.0},
+    )
+    _, rew, term, _, info = env.step({"uav_0": EAST})
+    assert info["uav_0"]["outcome"] == OUTCOME_CODE["crashed"]
+    assert info["uav_0"]["crash"] == CRASH_CODE["obstacle"]
+    assert term["uav_0"]
+    path = env.paths()[0]
+    assert info["uav_0"]["cells"] == len(path) - 1 == 6  # x 5.5 -> 11.5: touches at the wall
+    assert path[-1][0] == pytest.approx(11.5)
+    assert rew["uav_0"] == pytest.approx(-500.0)
+
+
+def test_a_macro_move_stops_short_of_a_wall_ahead():
+    wall = {"fixed": [box_spec((14.5, 5.5, 5.0), (2.0, 10.0, 10.0))]}  # x in [13.5, 15.5]
+    env, _, _ = make_env(uavs={"positions": [[5.5, 5.5, 5.5]]}, obstacles=wall, flight=_macro(16))
+    _, _, term, _, info = env.step({"uav_0": EAST})
+    assert not term["uav_0"]
+    assert info["uav_0"]["clearance"] < Flight().stop_clearance
+    assert env.positions[0][0] < 13.5 - 0.4  # still clear of the wall
+    assert 1 < info["uav_0"]["cells"] < 16
+
+
+def test_a_macro_move_stops_where_it_would_overshoot_the_goal_axis():
+    """Flying north-east to a goal 3 cells east and 20 north: the move stops once x is level
+    with the goal, so that the next decision can turn north (the octile path's one turn)."""
+    env, _, _ = make_env(
+        uavs={"positions": [[5.5, 5.5, 5.5]]},
+        targets={"points": [[8.5, 25.5, 5.5]]},
+        flight=_macro(10),
+    )
+    _, _, _, _, info = env.step({"uav_0": NORTH_EAST})
+    assert info["uav_0"]["cells"] == 3
+    np.testing.assert_allclose(env.positions[0], [8.5, 8.5, 5.5])
+
+
+def test_a_macro_move_stops_when_two_uavs_close_in():
+    env, _, _ = make_env(
+        uavs={"count": 2, "positions": [[5.5, 5.5, 5.5], [5.5, 15.5, 5.5]]},
+        targets={"points": [[35.5, 35.5, 5.5]]},
+        flight=_macro(10, stop_clearance=0.0),
+    )
+    north, south = action_of((0, 1, 0)), action_of((0, -1, 0))
+    _, _, term, _, info = env.step({"uav_0": north, "uav_1": south})
+    gap = np.linalg.norm(env.positions[0] - env.positions[1])
+    assert gap < Flight().stop_separation
+    assert info["uav_0"]["cells"] == info["uav_1"]["cells"] < 5
+    assert not term["uav_0"] and not term["uav_1"]
+
+
+def test_a_macro_move_ends_at_the_target():
+    env, _, _ = make_env(
+        uavs={"positions": [[5.5, 5.5, 5.5]]},
+        targets={"points": [[10.5, 5.5, 5.5]]},
+        flight=_macro(10),
+    )
+    _, _, term, _, info = env.step({"uav_0": EAST})
+    assert info["uav_0"]["outcome"] == OUTCOME_CODE["reached"] and term["uav_0"]
+    assert info["uav_0"]["cells"] == 4  # within 1.5 of x 10.5 after 4 cells
+
+
+def test_the_same_seed_gives_the_same_macro_episode():
+    def episode(seed: int) -> tuple[list, list]:
+        env, _, _ = make_env(
+            seed=seed,
+            uavs={"count": 2, "positions": None, "separation": 3.0},
+            targets={"mode": "shared", "count": 3, "points": None},
+            obstacles={"random": [{"kind": "buildings", "count": [3, 5]}]},
+            wind=GUSTY,
+            flight=_macro(5),
+        )
+        rng = np.random.default_rng(seed)
+        rewards = []
+        while env.agents:
+            acts = {a: int(rng.integers(27)) for a in env.agents}
+            rewards.append(env.step(acts)[1])
+        return [p.tolist() for p in env.paths()], rewards
+
+    a, b = episode(7), episode(7)
+    assert a == b
+    assert max(len(p) for p in a[0]) > len(a[1]) + 1  # some moves flew several cells
+    assert episode(8)[0] != a[0]
+
+
+# ---------------------------------------------------------------- the learner's discount
+def test_a_k_cell_move_is_discounted_gamma_to_the_k():
+    gamma = 0.9
+    acc = NStepAccumulator(n_envs=1, n_agents=1, obs_dim=2, n_step=1, gamma=gamma)
+    obs = torch.zeros(1, 1, 2)
+    out = acc.step(
+        obs, torch.zeros(1, 1), torch.full((1, 1), 2.0), obs, *([torch.zeros(1, 1)] * 2),
+        torch.ones(1, 1), cells=torch.tensor([4]),
+    )  # fmt: skip
+    assert out.steps.item() == 4
+    assert out.discount.item() == pytest.approx(gamma**4)
+    assert out.reward.item() == pytest.approx(2.0)  # the env's sum over its cells
+
+
+def test_n_macro_moves_sum_their_cells_in_one_window():
+    gamma = 0.9
+    acc = NStepAccumulator(n_envs=1, n_agents=1, obs_dim=2, n_step=2, gamma=gamma)
+    obs, no = torch.zeros(1, 1, 2), torch.zeros(1, 1)
+    first = acc.step(obs, no, torch.full((1, 1), 1.0), obs, no, no, torch.ones(1, 1), cells=[3])
+    assert len(first) == 0
+    out = acc.step(obs, no, torch.full((1, 1), 1.0), obs, no, no, torch.ones(1, 1), cells=[2])
+    assert out.steps[0].item() == 5
+    assert out.discount[0].item() == pytest.approx(gamma**5)
+    assert out.reward[0].item() == pytest.approx(1.0 + gamma**3)
+
+
+def test_cells_out_of_range_are_refused():
+    acc = NStepAccumulator(n_envs=2, n_agents=1, obs_dim=1, n_step=1, gamma=0.9)
+    obs, no, yes = torch.zeros(2, 1, 1), torch.zeros(2, 1), torch.ones(2, 1)
+    for bad in ([0, 1], [1], [1, MAX_MACRO_CELLS + 1]):
+        with pytest.raises(ValueError, match="cells"):
+            acc.step(obs, no, no, obs, no, no, yes, cells=bad)
+
+
+def test_the_schema_bound_is_the_learners():
+    make_scenario(flight=_macro(MAX_MACRO_CELLS))
+    with pytest.raises(ScenarioError, match=r"flight\.macro_cells"):
+        make_scenario(flight=_macro(MAX_MACRO_CELLS + 1))
+
+
+# ---------------------------------------------------------------- spares that land
+TWO_POINTS = [[25.5, 5.5, 8.5], [25.5, 25.5, 8.5]]
+
+
+def test_a_spare_lands_and_its_flight_ends_landed():
+    env, _, _ = make_env(
+        uavs={"count": 3, "positions": [[5.5, 5.5, 8.5], [5.5, 25.5, 8.5], [5.5, 35.5, 8.5]]},
+        targets={"mode": "shared", "count": 2, "points": TWO_POINTS, "spares": "land"},
+        battery={"capacity": 100.0, "hover": 0.5, "descend": 0.2},
+    )
+    assert env.assignment.tolist() == [0, 1, -1]  # uav_2 is the spare
+    before = env.agent_info("uav_2")["energy"]
+    _, _, term, trunc, info = env.step({"uav_0": EAST, "uav_1": EAST, "uav_2": HOVER})
+    assert info["uav_2"]["outcome"] == OUTCOME_CODE["landed"] and info["uav_2"]["landed"]
+    assert term["uav_2"] and not trunc["uav_2"]
+    assert env.agents == ["uav_0", "uav_1"]
+    descent = (8.5 - 0.4) * 0.2
+    hover = info["uav_2"]["energy"] - before - descent
+    assert hover == pytest.approx(0.5)  # its last step's hover, then its descent
+    assert info["uav_0"]["outcome"] == info["uav_1"]["outcome"] == 0
+
+
+def test_a_spare_holds_by_default_until_its_battery_is_empty():
+    env, _, _ = make_env(
+        uavs={"count": 3, "positions": [[5.5, 5.5, 8.5], [5.5, 25.5, 8.5], [5.5, 35.5, 8.5]]},
+        targets={"mode": "shared", "count": 2, "points": TWO_POINTS},
+        battery={"capacity": 30.0, "hover": 0.5, "horizontal": 0.6},
+    )
+    assert env.assignment.tolist() == [0, 1, -1]
+    while env.agents:
+        env.step({a: HOVER for a in env.agents})
+    outcomes = [env.agent_info(a)["outcome"] for a in env.possible_agents]
+    assert outcomes == [OUTCOME_CODE["battery"]] * 3
+
+
+def test_landed_counts_as_success_in_the_rates(tmp_path):
+    from fleet.collect import episode_record, flight_rates
+
+    env, _, _ = make_env(
+        uavs={"count": 3, "positions": [[5.5, 5.5, 8.5], [5.5, 25.5, 8.5], [5.5, 35.5, 8.5]]},
+        targets={"mode": "shared", "count": 2, "points": [[7.5, 5.5, 8.5], [15.5, 25.5, 8.5]]}
+        | {"spares": "land"},
+    )
+    steps = 0
+    while env.agents:
+        env.step({a: EAST for a in env.agents})
+        steps += 1
+    record = episode_record(env, np.zeros(3), steps)
+    # uav_2 lands at once (a spare from the start), uav_0 once it inspected the near point
+    assert record.outcomes == ["landed", "reached", "landed"]
+    assert record.inspected == 2
+    rates = flight_rates([record])
+    assert rates["landed_rate"] == pytest.approx(2 / 3)
+    assert rates["reached_rate"] == pytest.approx(1 / 3)
+    assert rates["battery_rate"] == 0.0 and rates["success_rate"] == 1.0
