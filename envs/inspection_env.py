@@ -368,8 +368,10 @@ class InspectionEnv(ParallelEnv):
     def _macro_stops(self, old: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> bool:
         """Whether a macro-move stops after the cell just flown from ``old`` towards ``goal``
         (both (N, 3)) along ``offsets`` (N, 3): a UAV passed its goal's coordinate on an axis it
-        was closing, came within ``flight.stop_clearance`` of an obstacle it flies towards, or
-        two came within ``flight.stop_separation`` of each other, closing."""
+        was closing, came within ``flight.stop_clearance`` of an obstacle, the ground or the world's
+        edge it flies towards, or
+        two came within ``flight.stop_separation`` of each other, closing (with
+        ``uavs.mutual_collisions`` only)."""
         st, flight = self._st, self.scenario.flight
         rows = st.cache.live_rows
         pos, off, half = st.pos[rows], offsets[rows], 0.5 * self.scenario.uavs.step
@@ -380,8 +382,12 @@ class InspectionEnv(ParallelEnv):
         ahead = np.einsum("nc,nc->n", st.clearance_dir[rows], off) > 0
         if (ahead & (st.clearance[rows] < flight.stop_clearance)).any():
             return True
-        if len(rows) < 2 or not flight.stop_separation:
-            return False
+        # the world's walls and the ground are obstacles too: its box for the centres, as a crash
+        room = np.where(off > 0, self._high - pos, np.where(off < 0, pos - self._low, np.inf))
+        if (room < flight.stop_clearance).any():
+            return True
+        if len(rows) < 2 or not flight.stop_separation or not self.scenario.uavs.mutual_collisions:
+            return False  # UAVs that cannot collide need not watch each other
         gap_new = _pairwise(pos)
         gap_old = _pairwise(old[rows])
         closing = (gap_new < flight.stop_separation) & (gap_new < gap_old)

@@ -493,8 +493,10 @@ class Flight(_Strict):
     so a macro-move into a wall crashes at the wall. The move stops early, for the whole fleet,
     after the cell where a flight ends, a point is inspected or the assignment changes; where a
     UAV passed its goal's coordinate on an axis it was closing (one more cell would overshoot);
-    where a UAV came within ``stop_clearance`` cells of an obstacle it flies towards; or where
-    two UAVs came within ``stop_separation`` cells of each other. ``infos[agent]["cells"]`` is
+    where a UAV came within ``stop_clearance`` cells of an obstacle, the ground or the world's
+    edge it flies towards; or where
+    two UAVs came within ``stop_separation`` cells of each other, closing (where
+    ``uavs.mutual_collisions`` is on). ``infos[agent]["cells"]`` is
     the number of cells the step flew; the learners discount a transition by γ^cells."""
 
     macro_cells: Int = Field(
@@ -514,7 +516,8 @@ class Flight(_Strict):
         3.0,
         ge=0,
         le=32,
-        description="A macro-move stops where two flying UAVs come within this (cells).",
+        description="A macro-move stops where two flying UAVs close in within this (cells; "
+        "with `uavs.mutual_collisions`).",
     )
 
 

@@ -13,6 +13,7 @@ import pytest
 import torch
 from conftest import NO_SHAPING, box_spec, make_env, make_scenario
 
+from fleet.algorithms.mixing import TeamNStepAccumulator
 from fleet.algorithms.nstep import MAX_MACRO_CELLS, NStepAccumulator
 from fleet.envs import CRASH_CODE, HOVER, OUTCOME_CODE, action_of
 from fleet.envs.scenario import ScenarioError
@@ -167,6 +168,20 @@ def test_n_macro_moves_sum_their_cells_in_one_window():
     assert out.steps[0].item() == 5
     assert out.discount[0].item() == pytest.approx(gamma**5)
     assert out.reward[0].item() == pytest.approx(1.0 + gamma**3)
+
+
+def test_the_team_accumulator_discounts_cells_too():
+    """VDN / QMIX windows: the team's transition of a 3-cell move bootstraps with γ^3."""
+    acc = TeamNStepAccumulator(n_envs=1, n_agents=2, obs_dim=1, state_dim=2, n_step=1, gamma=0.9)
+    obs, no, yes, state = (
+        torch.zeros(1, 2, 1),
+        torch.zeros(1, 2),
+        torch.ones(1, 2),
+        torch.ones(1, 2),
+    )
+    out = acc.step(obs, no, yes, obs, no, no, yes, state, state, cells=[3])
+    assert out.agents.steps.tolist() == [[3, 3]]
+    assert out.agents.discount[0].tolist() == pytest.approx([0.9**3] * 2)
 
 
 def test_cells_out_of_range_are_refused():
