@@ -97,17 +97,26 @@ def test_a_macro_move_stops_where_it_would_overshoot_the_goal_axis():
 
 
 def test_a_macro_move_stops_when_two_uavs_close_in():
+    """Both fly diagonals towards one target between them: 10 cells apart, 2 closer per cell,
+    they stop after 4 cells (2 apart, under 3), before either is level with the target."""
     env, _, _ = make_env(
-        uavs={"count": 2, "positions": [[5.5, 5.5, 5.5], [5.5, 15.5, 5.5]]},
-        targets={"points": [[35.5, 35.5, 5.5]]},
+        uavs={"count": 2, "positions": [[5.5, 10.5, 5.5], [15.5, 10.5, 5.5]]},
+        targets={"points": [[10.5, 30.5, 5.5]]},
         flight=_macro(10, stop_clearance=0.0),
     )
-    north, south = action_of((0, 1, 0)), action_of((0, -1, 0))
-    _, _, term, _, info = env.step({"uav_0": north, "uav_1": south})
+    north_west = action_of((-1, 1, 0))
+    _, _, term, _, info = env.step({"uav_0": NORTH_EAST, "uav_1": north_west})
+    assert info["uav_0"]["cells"] == info["uav_1"]["cells"] == 4
     gap = np.linalg.norm(env.positions[0] - env.positions[1])
-    assert gap < Flight().stop_separation
-    assert info["uav_0"]["cells"] == info["uav_1"]["cells"] < 5
+    assert gap == pytest.approx(2.0) and gap < Flight().stop_separation
     assert not term["uav_0"] and not term["uav_1"]
+
+
+def test_a_move_away_from_the_goal_flies_one_cell():
+    """Climbing while the goal is level (a climb over a roof, a detour): one cell a decision."""
+    env, _, _ = make_env(flight=_macro(10))
+    _, _, _, _, info = env.step({"uav_0": action_of((1, 1, 1))})
+    assert info["uav_0"]["cells"] == 1
 
 
 def test_a_macro_move_ends_at_the_target():
