@@ -367,17 +367,18 @@ class InspectionEnv(ParallelEnv):
 
     def _macro_stops(self, old: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> bool:
         """Whether a macro-move stops after the cell just flown from ``old`` towards ``goal``
-        (both (N, 3)) along ``offsets`` (N, 3): some UAV's move no longer closes on its goal on
-        an axis it moves along (level with it there, or moving away), a UAV came within
+        (both (N, 3)) along ``offsets`` (N, 3): a UAV came level with its goal on an axis it
+        was closing (one more cell would overshoot), a UAV came within
         ``flight.stop_clearance`` of an obstacle, the ground or the world's edge it flies
         towards, or two came within ``flight.stop_separation`` of each other, closing (with
         ``uavs.mutual_collisions`` only)."""
         st, flight = self._st, self.scenario.flight
         rows = st.cache.live_rows
         pos, off, half = st.pos[rows], offsets[rows], 0.5 * self.scenario.uavs.step
-        ahead_of_goal = (goal[rows] - pos) * off  # per axis moved along: the goal still ahead
-        if ((off != 0) & (ahead_of_goal < half)).any():
-            return True  # level with the goal on an axis, or moving away from it
+        before = (goal[rows] - old[rows]) * off  # per axis: how far ahead the goal lay
+        after = (goal[rows] - pos) * off
+        if ((off != 0) & (before >= half) & (after < half)).any():
+            return True  # came level with the goal on an axis it was closing: no overshoot
         ahead = np.einsum("nc,nc->n", st.clearance_dir[rows], off) > 0
         if (ahead & (st.clearance[rows] < flight.stop_clearance)).any():
             return True

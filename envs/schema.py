@@ -492,8 +492,8 @@ class Flight(_Strict):
     battery drain, the FCL sweep, the step limit and the reward terms, summed over the cells),
     so a macro-move into a wall crashes at the wall. The move stops early, for the whole fleet,
     after the cell where a flight ends, a point is inspected or the assignment changes; where a
-    UAV's move no longer closes on its goal on some axis it moves along (it came level with the
-    goal there, or it moves away from it: such a move flies one cell);
+    UAV came level with its goal's coordinate on an axis it was closing (one more cell would
+    overshoot);
     where a UAV came within ``stop_clearance`` cells of an obstacle, the ground or the world's
     edge it flies towards; or where
     two UAVs came within ``stop_separation`` cells of each other, closing (where

@@ -499,6 +499,9 @@ class _EvalBase(BaseModel):
     """Set the flights against the oracle's shortest collision-free ones (the ratios)."""
     plain_argmax: StrictBool = False
     """Fly the plain argmax, whatever tie-breaks the run has (its masks stay)."""
+    tie_breaks: StrictBool = False
+    """Fly the tie-break rules tuned in 2026 for one-cell moves on single_uav (TIE_BREAKS in
+    fleet.settings) on top of the argmax; a rule option given as well wins."""
 
 
 EvalSettings = create_model(
@@ -511,15 +514,27 @@ EvalSettings = create_model(
     },
 )
 #: the settings that fly a run's greedy policy, as ``fleet eval`` and ``fleet render`` offer them
-POLICY_OPTIONS = ("plain_argmax", *GreedyRule.names())
+POLICY_OPTIONS = ("plain_argmax", "tie_breaks", *GreedyRule.names())
+#: the six tie-break rules as tuned for single_uav's one-cell moves (its ``training.greedy:``
+#: until macro-moves made the plain argmax fly direct): ``fleet eval --tie-breaks``
+TIE_BREAKS = GreedyRule(
+    direct_q=0.16,
+    hold_q=0.32,
+    hold_angle_deg=45.0,
+    hold_ahead_cells=0.5,
+    hold_clear_cells=8.0,
+    hold_side_cells=3.0,
+)
 
 
 def eval_rule(run_rule: GreedyRule, options: Mapping[str, Any]) -> GreedyRule:
     """The rule a command flies: the plain argmax with ``options["plain_argmax"]``, else the
-    run's ``run_rule`` with the options of :data:`POLICY_OPTIONS` that were given."""
+    run's ``run_rule`` (:data:`TIE_BREAKS` with ``options["tie_breaks"]``) with the options of
+    :data:`POLICY_OPTIONS` that were given."""
     if options.get("plain_argmax"):
         return GreedyRule()
-    return run_rule.with_overrides(**{k: options.get(k) for k in GreedyRule.names()})
+    base = TIE_BREAKS if options.get("tie_breaks") else run_rule
+    return base.with_overrides(**{k: options.get(k) for k in GreedyRule.names()})
 
 
 # ---------------------------------------------------------------------- a scenario's training:

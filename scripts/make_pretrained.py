@@ -28,6 +28,7 @@ from fleet.envs.scenario import load_scenario
 from fleet.policy import GreedyRule
 from fleet.pretrained import FILES, MANIFEST_FORMAT, scenario_sha256, sha256_file
 from fleet.runs import LoadedRun, evaluate_run, load_run
+from fleet.settings import TIE_BREAKS
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "fleet" / "pretrained"  # the tree's copy, not an installed one
@@ -48,8 +49,8 @@ RATIOS = ("length_ratio", "turns_ratio")
 def _rules(run: LoadedRun, scenario_rules: bool) -> list[tuple[str, GreedyRule, str]]:
     """The policies to evaluate, as (label, rule, where the rule comes from): the plain argmax,
     and the rule-aided one when the run's settings set tie-break rules (or, with
-    ``scenario_rules``, when the shipped scenario's training settings do, for a run trained
-    before the rules existed)."""
+    ``scenario_rules``, the shipped scenario's rules, or :data:`fleet.settings.TIE_BREAKS`
+    where it sets none)."""
     plain = GreedyRule()
     rows = [("plain argmax", plain, "none")]
     if not run.rule.is_plain:
@@ -58,6 +59,8 @@ def _rules(run: LoadedRun, scenario_rules: bool) -> list[tuple[str, GreedyRule, 
         rule = GreedyRule.from_settings(load_scenario(run.scenario.name).training.get("greedy", {}))
         if not rule.is_plain:
             rows.append(("argmax + tie-breaks", rule, "scenario file"))
+        else:
+            rows.append(("argmax + tie-breaks", TIE_BREAKS, "fleet eval --tie-breaks"))
     return rows
 
 
@@ -185,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         "--scenario-rules",
         action="store_true",
         help="for a run whose settings set no tie-break rules: evaluate the rule-aided policy "
-        "with the shipped scenario's rules",
+        "too, with the shipped scenario's rules (where it sets none: fleet eval --tie-breaks)",
     )
     args = p.parse_args(argv)
     make(

@@ -112,13 +112,6 @@ def test_a_macro_move_stops_when_two_uavs_close_in():
     assert not term["uav_0"] and not term["uav_1"]
 
 
-def test_a_move_away_from_the_goal_flies_one_cell():
-    """Climbing while the goal is level (a climb over a roof, a detour): one cell a decision."""
-    env, _, _ = make_env(flight=_macro(10))
-    _, _, _, _, info = env.step({"uav_0": action_of((1, 1, 1))})
-    assert info["uav_0"]["cells"] == 1
-
-
 def test_a_macro_move_ends_at_the_target():
     env, _, _ = make_env(
         uavs={"positions": [[5.5, 5.5, 5.5]]},
