@@ -42,6 +42,8 @@ from pydantic import (
     model_validator,
 )
 
+from .geo import Geo
+
 MAX_GRID_CELLS = 2**24
 MAX_UAVS = 1_000
 MAX_TARGETS = 1_000
@@ -512,6 +514,7 @@ class Scenario(_Strict):
     sensing: Sensing = Sensing()
     curriculum: Curriculum = Curriculum()
     training: dict[str, Any] = {}
+    geo: Geo | None = None
     source: str = Field("<dict>", exclude=True)
 
     @property

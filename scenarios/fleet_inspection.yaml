@@ -49,6 +49,11 @@ rewards:
   team: false
 episode: {max_steps: 400}
 sensing: {neighbors: 3, occupancy_margin: 0.5}  # README "Fleets": a wider berth than the cell centre
+geo:                              # where the plant lies on Earth: fleet plan (docs/guide/field.md)
+  origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}   # the cell (0, 0, 0); PX4's simulated home
+  metres_per_cell: 1.0
+  heading_deg: 90.0               # +x east, +y north
+  finish: land
 
 curriculum:
   window: 100

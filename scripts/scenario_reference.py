@@ -38,6 +38,8 @@ COMMAND = "python scripts/scenario_reference.py"
 NOTES: dict[str, str] = {
     "Scenario.name": "The scenario's name; a file without one takes its file name.",
     "Scenario.description": "Free text about the plant and the task.",
+    "Scenario.geo": "Where the plant lies on Earth, for `fleet plan` (the section below); "
+    "no part of an episode.",
     "World.bounds": "Extent `[x, y, z]` of the flight volume `[0, bounds]`, cells; at most 2**24 "
     "cells in all.",
     "Obstacles.fixed": "Obstacles of every episode, one entry each, picked by `shape:` (tables "
@@ -503,6 +505,9 @@ def render() -> str:
             instance = f.default if f.default is not PydanticUndefined else None
             later.append((tp, f.name, instance, f"`{f.name}:`"))
             continue
+        optional = [a for a in union_args(tp) or () if a is not _NONE]
+        if len(optional) == 1 and is_model(optional[0]):  # an optional section (geo:)
+            later.append((optional[0], f.name, None, f"`{f.name}:` (optional)"))
         kind, bound = describe_type(f.annotation)
         shown = "required" if f.default is PydanticUndefined else f"`{flow(f.default)}`"
         top.rows.append((f"`{f.name}`", kind, shown, bound, f.description))

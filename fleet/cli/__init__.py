@@ -26,6 +26,7 @@ from fleet.cli.common import (
     option_name,
     setting_type,
 )
+from fleet.cli.field import add_field_parsers
 from fleet.cli.runs import add_run_parsers
 from fleet.cli.scenarios import add_scenarios_parser
 from fleet.cli.settings import add_settings_parser
@@ -60,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_parsers(sub)
     add_scenarios_parser(sub)
     add_settings_parser(sub)
+    add_field_parsers(sub)
     return parser
 
 

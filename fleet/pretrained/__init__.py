@@ -23,9 +23,10 @@ from fleet.errors import RunError
 PREFIX = "pretrained:"
 MANIFEST_FORMAT = 1
 FILES = ("config.json", "model.pt", "summary.json")
-#: scenario keys that do not change the plant a model flies: the text and the recommended
-#: training settings (how a model was trained is the manifest's ``settings``)
-NOT_THE_PLANT = ("description", "training")
+#: scenario keys that do not change the plant a model flies: the text, the recommended
+#: training settings (how a model was trained is the manifest's ``settings``) and where the
+#: plant lies on Earth (``geo:``, read by ``fleet plan`` only)
+NOT_THE_PLANT = ("description", "training", "geo")
 
 
 def package_root() -> Path:
