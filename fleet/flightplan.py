@@ -142,12 +142,13 @@ def _deviation(positions: np.ndarray, i: int, j: int) -> float:
 
 
 def segments_hit(
-    a: np.ndarray, b: np.ndarray, obstacles: list[Obstacle], radius: float
+    a: np.ndarray, b: np.ndarray, obstacles: list[Obstacle], radius: float, ground: bool = True
 ) -> np.ndarray:
     """``(M,)`` bool: the capsule of ``radius`` from ``a[m]`` to ``b[m]`` (``(M, 3)`` cells)
-    touches an obstacle (FCL) or comes within ``radius`` of the ground (z = 0)."""
+    touches an obstacle (FCL) or, with ``ground``, comes within ``radius`` of the ground."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     low = np.minimum(a[:, 2], b[:, 2]) < radius  # a straight segment is lowest at an end
+    low &= ground
     if not obstacles or not len(a):
         return low
     world = CollisionWorld(obstacles, len(a), radius)
@@ -264,9 +265,15 @@ def plan_fleet(
             continue
         start = uav.positions[0]
         home = np.array([start[0], start[1], 0.0])
-        climb = segments_hit(home[None] + [0, 0, radius], start[None], flight.obstacles, radius)
+        climb = segments_hit(home[None], start[None], flight.obstacles, radius, ground=False)
         if climb[0]:
-            failures.append(PlanFailure(uav.agent, "its take-off column touches a structure"))
+            failures.append(
+                PlanFailure(
+                    uav.agent,
+                    "its take-off column from home to its start comes within the margin of a "
+                    "structure; a smaller --margin may pass",
+                )
+            )
             continue
         route = plan_route(uav.positions, uav.actions, flight.obstacles, radius, tolerance_cells)
         if route.unsafe:
