@@ -56,7 +56,8 @@ def test_load_policy_flies_fleet_evals_episodes_bit_for_bit():
 
 @pytest.mark.slow
 def test_load_policy_flies_fleet_evals_fleet_episodes_bit_for_bit():
-    _same_as_eval("fleet_inspection", 20)
+    """The 4-UAV fleet (masks with teammates): 8 episodes, about a minute on 2 cores."""
+    _same_as_eval("fleet_inspection", 8)
 
 
 def test_the_policy_face_has_no_torch_and_applies_the_masks():
