@@ -26,6 +26,7 @@ uavs:
   step: 1.0
   start: {low: [5, 5, 2], high: [15, 95, 4]}
   separation: 4.0
+flight: {macro_cells: 8}          # a decision flies up to 8 cells (docs/guide/environment.md "Macro-moves")
 targets:
   mode: shared                    # the fleet covers the points together
   assignment: matching            # each flying UAV to its own point (README "Fleets")
@@ -34,6 +35,7 @@ targets:
   radius: 1.5
   clearance: 2.0
   near_structures: 3.0            # points lie 2..5 cells from a structure's surface
+  spares: land                    # a UAV left without a point lands (outcome landed), not hovers
   min_start_distance: 0.0
 wind:
   speed_kmh: 30.0
@@ -69,10 +71,10 @@ curriculum:
 
 training:
   learner: shared
-  steps: 240000                   # env steps (each moves 4 UAVs)
+  steps: 160000                   # env steps = decisions (each moves 4 UAVs, macro-moves of up to 8 cells)
   n_envs: 8
   eval_episodes: 200
-  validate_every: 20000
+  validate_every: 16000
   validate_episodes: 50
   dqn:
     hidden: [256, 256]
@@ -81,12 +83,12 @@ training:
     batch_size: 64                # joint steps: 64 x 4 UAVs = 256 UAV transitions per update
     buffer_size: 100000
     learning_starts: 2000
-    train_every: 4
+    train_every: 3
     double_dqn: true
     dueling: true
     mask_blocked: true              # never a move into a blocked cell (README "Fleets")
     mask_teammates: 1.5             # nor one that ends within 1.5 cells of a teammate
     target_update: soft
     tau: 0.005
-    eps_anneal_steps: 30000
+    eps_anneal_steps: 20000
     reward_scale: 0.01
