@@ -234,8 +234,8 @@ class Scalars:
 def write_plots(
     out: Path, title: str, rows: list[dict[str, Any]], result: Any, window: int
 ) -> None:
-    """``learning_curve.png`` from metrics rows (when there are any) and ``paths.png`` from
-    the flights an evaluation ``result`` kept."""
+    """``learning_curve.png`` from metrics rows (when there are any), ``paths.png`` and
+    ``view.html`` (:mod:`fleet.view`) from the flights an evaluation ``result`` kept."""
     from fleet.plots import flight_grid, learning_curve  # matplotlib: only once a run is done
 
     if rows:
@@ -246,6 +246,25 @@ def write_plots(
         if ep.paths
     ]
     flight_grid(flights, out / "paths.png", f"greedy flights — {title}")
+    write_run_view(out, title, result)
+
+
+def write_run_view(out: Path, title: str, result: Any) -> None:
+    """``out/view.html``: the 3D replay of the kept flights of the run in ``out`` (flown on the
+    final stage of the scenario in its config.json)."""
+    from fleet.run_io import load_run_config
+    from fleet.view import write_result_view
+
+    if not any(ep.paths for ep in result.episodes):
+        return
+    scenario, settings = load_run_config(out)
+    meta = {
+        "run": str(out),
+        "scenario": scenario.name,
+        "learner": settings.get("learner"),
+        "train_seed": settings.get("seed"),
+    }
+    write_result_view(out / "view.html", result, scenario.final, meta, title)
 
 
 @contextlib.contextmanager

@@ -17,10 +17,11 @@ import numpy as np
 import torch
 
 from fleet.algorithms import DQNConfig, QNet, make_qnet
-from fleet.envs import InspectionEnv
+from fleet.envs import ACTION_OFFSETS, InspectionEnv
 from fleet.envs.scenario import Scenario
 from fleet.evaluate import EvalResult, Metric, evaluate
 from fleet.policy import GreedyPolicy, GreedyRule, action_mask, greedy_policy
+from fleet.replay import replay
 from fleet.run_io import RunError, atomic_write_bytes, load_run_config, load_saved
 from fleet.settings import learner_keys
 
@@ -178,13 +179,23 @@ def write_eval(
     return table
 
 
-def export_trajectories(path: Path, result: EvalResult, meta: dict[str, Any]) -> None:
-    """Write every kept episode (scene, seed, each UAV's positions, actions and outcome)."""
+def trajectories(
+    result: EvalResult, meta: dict[str, Any], scenario: Scenario | None = None
+) -> dict[str, Any]:
+    """The trajectory export of every kept episode: scene, seed, each UAV's positions, actions,
+    assigned points and outcome, and ``action_offsets`` (the move of each action, in steps).
+
+    With ``scenario`` (the one flown: a curriculum's final stage) each episode is replayed
+    (:func:`fleet.replay.replay`) and also holds each UAV's ``battery`` fraction at each of its
+    positions and ``inspected_at`` (for each point ``[step, uav index]`` or None); a mesh
+    obstacle also holds its ``vertices`` and ``faces`` (world coordinates) where its file reads.
+    """
     episodes = []
     for k, ep in enumerate(result.episodes):
         if not ep.paths:
             continue
         rec = ep.record
+        replayed = replay(scenario, ep.seed, ep.actions, ep.paths) if scenario else None
         uavs = [
             {
                 "agent": f"uav_{i}",
@@ -195,22 +206,55 @@ def export_trajectories(path: Path, result: EvalResult, meta: dict[str, Any]) ->
                 "positions": np.asarray(ep.paths[i]).tolist(),
                 "actions": ep.actions[i] if ep.actions else [],
                 "assigned": ep.assigned[i] if ep.assigned else [],
+                **({"battery": replayed.battery[i]} if replayed else {}),
                 **ep.flights[i].to_json(),
             }
             for i in range(len(rec.outcomes))
         ]
-        episodes.append(
-            {
-                "episode": k,
-                "seed": ep.seed,
-                "steps": rec.steps,
-                "targets_inspected": rec.inspected,
-                "targets": rec.targets,
-                "scene": ep.scene,
-                "uavs": uavs,
-            }
-        )
-    data = {"format": EXPORT_FORMAT, "version": EXPORT_VERSION, **meta, "episodes": episodes}
+        episode = {
+            "episode": k,
+            "seed": ep.seed,
+            "steps": rec.steps,
+            "targets_inspected": rec.inspected,
+            "targets": rec.targets,
+            "scene": _with_meshes(ep.scene) if scenario else ep.scene,
+            "uavs": uavs,
+        }
+        if replayed:
+            episode["inspected_at"] = [list(x) if x else None for x in replayed.inspected_at]
+        episodes.append(episode)
+    return {
+        "format": EXPORT_FORMAT,
+        "version": EXPORT_VERSION,
+        **meta,
+        "action_offsets": ACTION_OFFSETS.astype(int).tolist(),
+        "episodes": episodes,
+    }
+
+
+def _with_meshes(scene: dict[str, Any]) -> dict[str, Any]:
+    """``scene`` with each mesh obstacle's ``vertices`` (V, 3) and ``faces`` (F, 3) added."""
+    from fleet.envs.shapes import MeshError, mesh_triangles, obstacle_from_dict
+
+    obstacles = []
+    for d in scene.get("obstacles", []):
+        if d.get("shape") == "mesh":
+            try:
+                tri = mesh_triangles(obstacle_from_dict(d)).reshape(-1, 3)
+            except (MeshError, OSError):
+                tri = None  # the viewer draws its bounding box
+            if tri is not None:
+                verts, faces = np.unique(tri.round(6), axis=0, return_inverse=True)
+                d = {**d, "vertices": verts.tolist(), "faces": faces.reshape(-1, 3).tolist()}
+        obstacles.append(d)
+    return {**scene, "obstacles": obstacles}
+
+
+def export_trajectories(
+    path: Path, result: EvalResult, meta: dict[str, Any], scenario: Scenario | None = None
+) -> None:
+    """Write :func:`trajectories` of ``result`` to ``path`` (JSON)."""
+    data = trajectories(result, meta, scenario)
     path = Path(path)
     if path.parent != Path():
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -30,6 +30,7 @@ from fleet.cli.runs import add_run_parsers
 from fleet.cli.scenarios import add_scenarios_parser
 from fleet.cli.settings import add_settings_parser
 from fleet.cli.train import add_train_parser
+from fleet.cli.view import add_view_parser
 from fleet.envs.scenario import ScenarioError
 from fleet.errors import RunError
 
@@ -60,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_parsers(sub)
     add_scenarios_parser(sub)
     add_settings_parser(sub)
+    add_view_parser(sub)
     return parser
 
 

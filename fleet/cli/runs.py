@@ -118,6 +118,11 @@ def _add_eval(sub) -> None:
         metavar="TRAJ_JSON",
         help="also write every episode's scene and flights as JSON (see README)",
     )
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="also write OUT/view.html, a 3D replay of the first episodes (see fleet view)",
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=cmd_eval)
 
@@ -125,6 +130,7 @@ def _add_eval(sub) -> None:
 def cmd_eval(args: argparse.Namespace) -> int:
     from fleet.envs.scenario import load_scenario
     from fleet.runs import evaluate_run, export_trajectories, load_run, write_eval
+    from fleet.view import VIEW_EPISODES, write_result_view
 
     if args.export:
         _check_writable(args.export, "--export", folder=False)
@@ -145,7 +151,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     )
     _check_writable(out, "--out", folder=True)
     t0 = time.monotonic()
-    keep = args.episodes if args.export else 4
+    keep = args.episodes if args.export else VIEW_EPISODES if args.view else 4
     result = evaluate_run(
         run,
         scenario,
@@ -174,16 +180,18 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise CliError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if args.export:
         try:
-            export_trajectories(args.export, result, meta)
+            export_trajectories(args.export, result, meta, scenario.final)
         except OSError as exc:
             raise CliError(
                 f"--export {args.export}: cannot write there ({exc.strerror or exc})"
             ) from None
+    if args.view:
+        write_result_view(out / "view.html", result, scenario.final, meta, title)
     if not args.quiet:
         print(f"fleet eval: {title} ({time.monotonic() - t0:.0f} s)")
         print(table)
         print(
-            f"saved: {out}/ (table.md, metrics.json, paths.png)"
+            f"saved: {out}/ (table.md, metrics.json, paths.png{', view.html' if args.view else ''})"
             + (f"; trajectories: {args.export}" if args.export else "")
         )
     return 0
