@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import fails_with_one_line
+from view_helpers import hover_export, pretrained_export
 
 from fleet.cli import main
 from fleet.envs import HOVER
-from fleet.envs.scenario import load_scenario, scenario_from_dict
 from fleet.evaluate import evaluate
 from fleet.pretrained import resolve_run_arg
 from fleet.replay import ReplayError, replay
-from fleet.runs import load_run, trajectories
+from fleet.runs import load_run
 from fleet.view import load_export, view_data, view_html, write_view
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -29,21 +29,7 @@ DATA = Path(__file__).resolve().parent / "data"
 @pytest.fixture(scope="module")
 def fleet_export(tmp_path_factory) -> dict:
     """``fleet eval pretrained:fleet_inspection --episodes 3 --export``, read back."""
-    tmp = tmp_path_factory.mktemp("fleet_export")
-    argv = ["eval", "pretrained:fleet_inspection", "--episodes", "3", "--no-oracle"]
-    argv += ["--out", str(tmp / "eval"), "--export", str(tmp / "traj.json"), "--quiet"]
-    assert main(argv) == 0
-    return json.loads((tmp / "traj.json").read_text())
-
-
-def _hover_export(name: str, max_steps: int) -> dict:
-    """The export of one episode of the shipped scenario ``name`` in which every UAV hovers
-    (cut to ``max_steps`` steps)."""
-    dump = load_scenario(name).model_dump(mode="json", exclude={"source"})
-    dump["episode"]["max_steps"] = max_steps
-    scenario = scenario_from_dict(dump, source=name)
-    result = evaluate(lambda obs: np.full(obs.shape[:2], HOVER), scenario, 1, 0, 1, keep=1)
-    return trajectories(result, {"scenario": name}, scenario)
+    return pretrained_export("fleet_inspection", 3, tmp_path_factory.mktemp("export"))[0]
 
 
 # ---------------------------------------------------------------------- replay and export
@@ -80,7 +66,7 @@ def test_replay_refuses_other_actions():
 
 
 def test_mesh_obstacles_carry_their_triangles():
-    export = _hover_export("mesh_plant", 3)
+    export = hover_export("mesh_plant", 3)
     meshes = [o for o in export["episodes"][0]["scene"]["obstacles"] if o["shape"] == "mesh"]
     assert len(meshes) == 4
     for o in meshes:

@@ -45,8 +45,14 @@
   let world = null;  // the THREE.Group of the episode shown
   let drawn = null;  // what setStep moves: markers, trails, lines, points, outcomes
 
-  function render() {
-    renderer.render(scene, camera);
+  let pending = false;
+  function render() {  // at the next frame, once however many changes come before it
+    if (pending) return;
+    pending = true;
+    requestAnimationFrame(() => {
+      pending = false;
+      renderer.render(scene, camera);
+    });
   }
 
   function resize() {
@@ -269,7 +275,7 @@
   function frame(b) {
     const span = Math.max(b[0], b[1], b[2]);
     controls.target.set(b[0] / 2, b[1] / 2, b[2] * 0.2);
-    camera.position.set(b[0] * 0.5 - span * 0.55, b[1] * 0.5 - span * 0.95, span * 0.75);
+    camera.position.set(b[0] * 0.5 - span * 0.6, b[1] * 0.5 - span * 1.15, span * 0.85);
     camera.near = span / 500;
     camera.far = span * 20;
     camera.updateProjectionMatrix();
@@ -493,6 +499,9 @@
         uavs: drawn.uavs.length,
         kinds: drawn.plant.children.map((o) => o.userData.kind),
         shapes: drawn.plant.children.map((o) => o.userData.shape),
+        triangles: drawn.plant.children.map((o) =>
+          (o.userData.shape === "mesh" && o.geometry && o.geometry.index
+            ? o.geometry.index.count / 3 : 0)),
       };
     },
     setEpisode, setStep, pick, pickedInfo,
