@@ -19,7 +19,7 @@ export {
   ArrowHelper, BoxGeometry, BufferGeometry, CanvasTexture, CapsuleGeometry, Color,
   ConeGeometry, CylinderGeometry, DirectionalLight, DoubleSide, EdgesGeometry,
   Float32BufferAttribute, Group, HemisphereLight, Line, LineBasicMaterial, LineSegments, Mesh,
-  MeshBasicMaterial, MeshStandardMaterial, PerspectiveCamera, PlaneGeometry, Raycaster,
+  MeshBasicMaterial, MeshStandardMaterial, OctahedronGeometry, PerspectiveCamera, PlaneGeometry, Raycaster,
   REVISION, Scene, SphereGeometry, Sprite, SpriteMaterial, TorusGeometry, Vector2, Vector3,
   WebGLRenderer,
 } from "three";

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import fails_with_one_line
+from conftest import ROOT, fails_with_one_line
 from view_helpers import hover_export, pretrained_export
 
 from fleet.cli import main
@@ -22,6 +22,7 @@ from fleet.pretrained import resolve_run_arg
 from fleet.replay import ReplayError, replay
 from fleet.runs import load_run
 from fleet.view import load_export, view_data, view_html, write_view
+from fleet.view.page import asset
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -119,6 +120,21 @@ def test_an_export_without_replay_still_draws(fleet_export, tmp_path):
     size = write_view(tmp_path / "old.html", old)
     data = view_data(old)
     assert size > 0 and data["episodes"][0]["uavs"][0]["battery"] is None
+
+
+def test_the_assets_are_package_data():
+    """pyproject ships every file the page inlines (a wheel's fleet view and fleet train need
+    them), and the page names the three.js it carries."""
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert "fleet.view" in config["packages"]
+    assets = ROOT / "fleet" / "view" / "assets"
+    matched = {
+        p for pattern in config["package-data"]["fleet.view"] for p in assets.parent.glob(pattern)
+    }
+    assert {p for p in assets.iterdir() if p.is_file()} == matched
+    assert {"page.html", "viewer.js", "three.min.js", "THREE_LICENSE"} <= {p.name for p in matched}
+    assert asset("three.min.js").startswith("/* three.js r187 (npm three@0.187.0)")
 
 
 # ---------------------------------------------------------------------- the CLI

@@ -33,7 +33,7 @@
   renderer.setPixelRatio(window.devicePixelRatio || 1);
   const scene = new THREE.Scene();
   scene.background = new THREE.Color(BACKGROUND);
-  const camera = new THREE.PerspectiveCamera(45, 1, 0.1, 5000);
+  const camera = new THREE.PerspectiveCamera(35, 1, 0.1, 5000);
   camera.up.set(0, 0, 1);
   const controls = new THREE.OrbitControls(camera, canvas);
   controls.enableDamping = false;
@@ -189,7 +189,13 @@
     const dir = v3(w).normalize();
     const len = Math.max(b[0], b[1]) * (0.06 + 0.1 * Math.min(speed / 40, 1));
     const origin = new THREE.Vector3(b[0] * 0.08, b[1] * 0.92, b[2] * 1.05);
-    return new THREE.ArrowHelper(dir, origin, len, 0x9ad0ff, len * 0.3, len * 0.18);
+    const arrow = new THREE.ArrowHelper(dir, origin, len, 0x9ad0ff, len * 0.3, len * 0.18);
+    const label = textSprite(`wind ${fmt(speed, 0)} km/h`, "#9ad0ff", len * 0.22);
+    const g = new THREE.Group();
+    g.add(arrow);
+    label.position.copy(origin).add(new THREE.Vector3(0, 0, len * 0.3));
+    g.add(label);
+    return g;
   }
 
   // ------------------------------------------------------------------ outcome markers
@@ -249,7 +255,7 @@
       m.add(halo);
       return m;
     });
-    const markerGeo = new THREE.SphereGeometry(size, 20, 12);
+    const markerGeo = new THREE.OctahedronGeometry(size * 1.5);
     const uavs = e.uavs.map((u, i) => {
       const col = uavColor(i);
       const all = [];
@@ -258,11 +264,13 @@
       const flown = line(all, col, 1.0);
       const marker = new THREE.Mesh(markerGeo, solid(col, {emissive: col, emissiveIntensity: 0.35}));
       const toPoint = line([all[0], all[0]], col, 0.7);
+      const drop = line([[0, 0, 0], [0, 0, -1]], col, 0.45);  // down to the ground: height
       const outcome = u.outcome ? outcomeMarker(u, i, size) : null;
       marker.userData = {uav: i};
+      marker.add(drop);
       world.add(ghost, flown, marker, toPoint);
       if (outcome) world.add(outcome);
-      return {ghost, flown, marker, toPoint, outcome};
+      return {ghost, flown, marker, toPoint, drop, outcome};
     });
     drawn = {points, uavs, plant};
     scene.add(world);
@@ -275,7 +283,7 @@
   function frame(b) {
     const span = Math.max(b[0], b[1], b[2]);
     controls.target.set(b[0] / 2, b[1] / 2, b[2] * 0.2);
-    camera.position.set(b[0] * 0.5 - span * 0.6, b[1] * 0.5 - span * 1.15, span * 0.85);
+    camera.position.set(b[0] * 0.5 - span * 0.75, b[1] * 0.5 - span * 1.45, span * 1.05);
     camera.near = span / 500;
     camera.far = span * 20;
     camera.updateProjectionMatrix();
@@ -303,6 +311,7 @@
       const d = drawn.uavs[i];
       const p = posAt(u, t);
       d.marker.position.set(p[0], p[1], p[2]);
+      d.drop.scale.set(1, 1, p[2] / d.marker.scale.z);
       d.flown.geometry.setDrawRange(0, posIndex(u, t) + 1);
       const g = u.assigned && u.assigned.length ? u.assigned[posIndex(u, t)] : -1;
       const flying = t < nPos(u) - 1 || !u.outcome;
@@ -346,6 +355,7 @@
       d.flown.material.transparent = !on;
       d.ghost.material.opacity = on ? 0.45 : 0.18;
       d.marker.scale.setScalar(on ? 1.5 : 1.0);
+      d.drop.scale.set(1, 1, d.marker.position.z / d.marker.scale.z);
     });
     showPicked();
     render();
@@ -421,6 +431,7 @@
       `<div><span class="sw${round ? " round" : ""}" style="background:${color}"></span>${text}</div>`;
     let html = "<b>plant</b>" + kinds.map((k) => row(kindColor(k), k)).join("");
     html += "<b>UAVs</b>" + e.uavs.map((u, i) => row(uavColor(i), u.agent, true)).join("");
+    html += row("#8fa3bf", "◆ now · trail flown / ahead · line to its point");
     html += "<b>points</b>" + row(POINT_COLOR, "not yet inspected", true)
       + row("linear-gradient(90deg,#1f77b4,#ff7f0e,#2ca02c)", "inspected (by UAV colour)", true);
     const outs = [...new Set(e.uavs.map((u) => u.outcome).filter(Boolean))];
