@@ -52,9 +52,11 @@ def screenshot(step_fraction: float, uav: int) -> None:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.route(
             "**/*",
-            lambda r: r.continue_()
-            if r.request.url.startswith("file:")
-            else (outside.append(r.request.url), r.abort()),
+            lambda r: (
+                r.continue_()
+                if r.request.url.startswith("file:")
+                else (outside.append(r.request.url), r.abort())
+            ),
         )
         page.goto(PAGE.as_uri())
         page.wait_for_function("() => document.body.dataset.ready === '1'", timeout=60_000)

@@ -231,8 +231,21 @@
   }
 
   // ------------------------------------------------------------------ one episode
+  function dispose(group) {  // free the GPU memory of an episode no longer shown
+    group.traverse((o) => {
+      if (o.geometry) o.geometry.dispose();
+      for (const m of [].concat(o.material || [])) {
+        if (m.map) m.map.dispose();
+        m.dispose();
+      }
+    });
+  }
+
   function buildEpisode() {
-    if (world) scene.remove(world);
+    if (world) {
+      scene.remove(world);
+      dispose(world);
+    }
     world = new THREE.Group();
     const e = ep();
     const sc = sceneOf(e);
@@ -343,6 +356,7 @@
     state.picked = Math.min(state.picked, ep().uavs.length - 1);
     buildEpisode();
     setStep(0);
+    pick(state.picked);  // the new episode's trails, highlighted as picked
   }
 
   function pick(i) {
@@ -433,7 +447,8 @@
     html += "<b>UAVs</b>" + e.uavs.map((u, i) => row(uavColor(i), u.agent, true)).join("");
     html += row("#8fa3bf", "◆ now · trail flown / ahead · line to its point");
     html += "<b>points</b>" + row(POINT_COLOR, "not yet inspected", true)
-      + row("linear-gradient(90deg,#1f77b4,#ff7f0e,#2ca02c)", "inspected (by UAV colour)", true);
+      + row("linear-gradient(90deg,#1f77b4,#ff7f0e,#2ca02c)", "inspected (by UAV colour)", true)
+      + (e.inspected_at ? "" : row("#ffd60a", "inspected by the end (export without steps)", true));
     const outs = [...new Set(e.uavs.map((u) => u.outcome).filter(Boolean))];
     html += "<b>flight ends</b>" + outs.map((o) =>
       row((OUTCOME_LOOK[o] || {color: "#fff"}).color, (OUTCOME_LOOK[o] || {label: o}).label))
@@ -492,7 +507,6 @@
   setupControls();
   resize();
   setEpisode(0);
-  pick(0);
 
   window.fleetView = {
     /** The episode shown: how many obstacles, points and UAVs it draws, its steps. */
