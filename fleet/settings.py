@@ -500,8 +500,8 @@ class _EvalBase(BaseModel):
     plain_argmax: StrictBool = False
     """Fly the plain argmax, whatever tie-breaks the run has (its masks stay)."""
     tie_breaks: StrictBool = False
-    """Fly the tie-break rules tuned in 2026 for one-cell moves on single_uav (TIE_BREAKS in
-    fleet.settings) on top of the argmax; a rule option given as well wins."""
+    """Fly the tie-break rules tuned in 2026 for single_uav on top of the argmax (TIE_BREAKS).
+    Tuned for one-cell moves; a rule option given as well wins."""
 
 
 EvalSettings = create_model(

@@ -81,7 +81,6 @@ def test_the_policy_face_has_no_torch_and_applies_the_masks():
 
 
 def test_onnx_export_matches_torch(tmp_path):
-    pytest.importorskip("onnxruntime")
     from fleet.cli import main
     from fleet.onnx_export import onnx_session, parity, recorded_observations
 
