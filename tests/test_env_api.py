@@ -96,7 +96,9 @@ def test_observations_stay_in_space(scenario_path: Path):
     env = InspectionEnv(scenario_path)
     rng = np.random.default_rng(1)
     n_checked = 0
-    for episode in range(3):
+    for episode in range(30):  # macro-moves end random flights in fewer decisions
+        if n_checked > 300:
+            break
         obs, _ = env.reset(seed=100 + episode)
         for _ in range(120):
             for agent, o in obs.items():

@@ -601,7 +601,7 @@ def test_env__unsolvable_fixed_layout_is_a_clear_error():
 def test_env__scene_is_json(name: str):
     env = InspectionEnv(SCENARIO_DIR / f"{name}.yaml")
     env.reset(seed=5)
-    env.step({a: HOVER for a in env.agents})
+    _, _, _, _, infos = env.step({a: HOVER for a in env.agents})
     scene = json.loads(json.dumps(env.scene()))
     assert len(scene["obstacles"]) == len(env.layout.obstacles) > 0
     assert {o["shape"] for o in scene["obstacles"]} <= {"box", "cylinder", "capsule", "sphere"}
@@ -609,7 +609,8 @@ def test_env__scene_is_json(name: str):
     np.testing.assert_allclose([t["position"] for t in scene["targets"]], env.targets)
     assert len(scene["uavs"]["positions"]) == env.scenario.n_agents
     np.testing.assert_allclose(scene["uavs"]["positions"], env.positions)
-    assert scene["step"] == 1
+    cells = env.scenario.flight.macro_cells  # a hover macro-move hovers its cells
+    assert scene["step"] == infos["uav_0"]["cells"] == cells
 
 
 # ---------------------------------------------------------------- rendering

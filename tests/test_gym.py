@@ -86,7 +86,8 @@ def test_gymnasium_make_by_id():
     assert obs in env.observation_space and info["step"] == 0
     obs, reward, terminated, truncated, info = env.step(HOVER)
     assert obs in env.observation_space and isinstance(reward, float)
-    assert terminated is False and truncated is False and info["step"] == 1
+    assert terminated is False and truncated is False
+    assert info["step"] == info["cells"] == env.unwrapped.parallel_env.scenario.flight.macro_cells
     env.close()
 
 
