@@ -19,7 +19,6 @@ uavs:
   start: {low: [15, 10, 3], high: [30, 90, 7]}
   separation: 2.0
   mutual_collisions: false        # each UAV flies alone, as in the paper's code
-flight: {macro_cells: 8}          # a decision flies up to 8 cells, cell by cell (the paper's constants per cell)
 targets:
   mode: common
   count: 1
