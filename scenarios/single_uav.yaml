@@ -26,10 +26,6 @@ uavs:
   separation: 3.0                 # minimum distance between starts
   mutual_collisions: true         # UAVs crash into each other
 
-flight:                           # docs/guide/environment.md "Macro-moves"
-  macro_cells: 8                  # one decision flies up to 8 cells along one move, cell by cell
-  stop_clearance: 2.0             # ... stopping 2 cells short of an obstacle ahead
-
 targets:
   mode: common                    # common: every UAV flies to the same target; shared: the fleet covers them
   count: 1                        # K (common mode: 1)
@@ -101,11 +97,11 @@ curriculum:                       # each stage = this file + its overrides; the 
 
 training:                         # settings for `fleet train` (README "Training"); the command line wins
   learner: shared
-  steps: 50000                    # env steps = decisions (macro-moves of up to 8 cells; about 8 minutes on 2 cores)
+  steps: 150000                   # env steps (about 5-8 minutes on 2 cores)
   n_envs: 8
   eval_episodes: 200
-  validate_every: 5000            # env steps between validations
   validate_episodes: 100          # greedy episodes per validation (held-out plants)
+  validate_tie_breaks: false      # validations pick the kept model by the plain argmax; the tie-breaks below fly the evaluation
   dqn:
     hidden: [256, 256]
     gamma: 0.95
@@ -113,7 +109,7 @@ training:                         # settings for `fleet train` (README "Training
     batch_size: 256
     buffer_size: 100000
     learning_starts: 2000
-    train_every: 2                # env steps per gradient step
+    train_every: 4                # env steps per gradient step
     n_step: 1
     double_dqn: true
     dueling: true                 # value + advantage head: no collapse on the seeds tried (README)
@@ -121,4 +117,10 @@ training:                         # settings for `fleet train` (README "Training
     tau: 0.005
     eps_anneal_steps: 15000
     reward_scale: 0.01            # rewards enter the replay buffer as reward x 0.01
-  # no greedy: section: the plain argmax flies (fleet eval --tie-breaks adds the old rules)
+  greedy:                         # how the greedy policy breaks near-ties of Q (evaluation, rendering; README "How it flies")
+    direct_q: 0.16                # among moves within 0.16 (Q) of the best, the one ending nearest the target (drift included)
+    hold_q: 0.32                  # keep the last move while within 0.32 (Q) of the best ...
+    hold_angle_deg: 45.0          # ... and flying within 45 degrees of the target ...
+    hold_ahead_cells: 0.5         # ... and the target still 0.5 cells ahead on each of its axes (no overshoot) ...
+    hold_clear_cells: 8.0         # ... and its ray clear for 8 cells (a direct move too) ...
+    hold_side_cells: 3.0          # ... and, in a crosswind, its diagonal towards the drift's side clear for 3
