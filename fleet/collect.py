@@ -147,7 +147,7 @@ def describe_rates(rates: dict[str, float], scenario: Scenario, decimals: int = 
         f"timeout {pct(rates['timeout_rate'])}"
     )
     if scn.targets.spares == "land":
-        line += f", landed {pct(rates['landed_rate'])}"
+        line += f", landed {pct(rates.get('landed_rate', 0.0))}"  # older summaries: none
     if scn.targets.mode == "shared":
         line = (
             f"points inspected {rates['targets_inspected']:.1f}/{scn.targets.count} "

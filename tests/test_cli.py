@@ -449,10 +449,13 @@ def test_final_line_says_what_each_rate_is_a_rate_of():
     assert line.startswith("points inspected 11.0/12 (91.7%); UAV flights: reached 90.0%")
     assert "crashed 8.0% (obstacle 5.0%, UAV–UAV 2.0%, ground/out 1.0%)" in line
     assert "score (fleet sum) 7600.0" in line
+    assert "landed 0.0%" in line  # fleet_inspection's spares land; a summary without the rate
+    assert "landed 3.0%" in eval_line({**ev, "landed_rate": 0.03}, fleet)
     single = eval_line(ev, load_scenario(SCENARIO_DIR / "single_uav.yaml"))
     assert single.startswith(
         "flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, ground/out 1.0%)"
     )
+    assert "landed" not in single
     assert "points" not in single and "UAV–UAV" not in single
 
 
