@@ -81,8 +81,8 @@ class _Recorder:
 
     def stepped(self, e: int, env: InspectionEnv, actions: list[int], obs: Any, infos: dict):
         for i, agent in enumerate(env.possible_agents):
-            if agent in infos:
-                self.actions[i].append(int(actions[i]))
+            if agent in infos:  # one action per cell flown, as the path (a macro-move: k)
+                self.actions[i].extend([int(actions[i])] * infos[agent]["cells"])
                 self.inspected[i] = int(infos[agent]["inspected"])
 
     def ended(self, e: int, env: InspectionEnv, record: EpisodeRecord) -> None:

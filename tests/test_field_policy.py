@@ -23,9 +23,9 @@ def _plain_loop(policy, scenario, seeds):
         actions = {a: [] for a in env.possible_agents}
         while env.agents:
             act = policy.act({a: obs[a] for a in env.agents})
-            for agent, action in act.items():
-                actions[agent].append(action)
-            obs, _r, _te, _tr, _infos = env.step(act)
+            obs, _r, _te, _tr, infos = env.step(act)
+            for agent, action in act.items():  # the record: one action per cell flown
+                actions[agent].extend([action] * infos[agent]["cells"])
         outcomes = [env.agent_info(a)["outcome"] for a in env.possible_agents]
         episodes.append((env.paths(), [actions[a] for a in env.possible_agents], outcomes))
     return episodes
