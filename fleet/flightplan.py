@@ -250,14 +250,15 @@ def plan_fleet(
 ) -> tuple[list[UavPlan], list[PlanFailure]]:
     """Every UAV's plan of ``flight`` with ``margin_cells`` added to the UAV radius and legs
     merged within ``tolerance_cells`` (:func:`plan_route`), or why it has none: its flight
-    did not reach its points (crashed, battery, timeout), or a flown step fails the check
+    did not reach its points (crashed, battery, timeout; a spare that landed has one, ending
+    where it landed), or a flown step fails the check
     with the margin."""
     scn = flight.scenario
     radius = scn.uavs.radius + margin_cells
     plans: list[UavPlan] = []
     failures: list[PlanFailure] = []
     for uav in flight.uavs:
-        if uav.outcome != "reached":
+        if uav.outcome not in ("reached", "landed"):  # a landed spare's plan lands where it did
             why = f"crashed ({uav.crash})" if uav.outcome == "crashed" else uav.outcome
             if uav.outcome == "battery":
                 why = "battery empty"
