@@ -289,9 +289,11 @@ def test_the_checker_sees_the_whole_tree():
         and not i.module_level
         for i in found
     )
-    # the schema is the bottom of the scenario: it imports nothing of the plant
+    # the schema is the bottom of the scenario: it imports nothing of the plant, only the
+    # geo-reference's model, which imports nothing of fleet at all
     edges = import_edges(mods, found)
-    assert not {e for e in edges["fleet.envs.schema"] if e.startswith("fleet.")}
+    assert {e for e in edges["fleet.envs.schema"] if e.startswith("fleet.")} <= {"fleet.envs.geo"}
+    assert not {e for e in edges["fleet.envs.geo"] if e.startswith("fleet.")}
 
 
 def _plant(tmp_path: Path, files: dict[str, str]) -> Path:
