@@ -109,4 +109,5 @@ def _print_summary(summary: dict, out: Path, scenario: Scenario) -> None:
         print(f"time to quality (validation ≥ {bar}): {when}")
     if ev.get("episodes"):
         print(f"greedy evaluation on {ev['episodes']} unseen plants: {eval_line(ev, scenario)}")
-    print(f"run folder: {out}  (summary.json, metrics.jsonl, learning_curve.png, paths.png)")
+    files = "summary.json, metrics.jsonl, learning_curve.png, paths.png, view.html"
+    print(f"run folder: {out}  ({files})")
