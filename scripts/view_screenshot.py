@@ -19,20 +19,11 @@ from pathlib import Path
 from playwright.sync_api import sync_playwright
 
 from fleet.cli import main
+from fleet.view import CHROMIUM_ARGS
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "examples" / "fleet_inspection_view.html"
 SHOT = ROOT / "docs" / "images" / "viewer.png"
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def write_page(episodes: int) -> None:
@@ -48,7 +39,7 @@ def screenshot(step_fraction: float, uav: int) -> None:
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
     outside: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=ARGS)
+        browser = p.chromium.launch(executable_path=chromium, args=list(CHROMIUM_ARGS))
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.route(
             "**/*",

@@ -18,7 +18,7 @@ import pytest
 from view_helpers import hover_export, pretrained_export
 
 from fleet.cli import main
-from fleet.view import write_view
+from fleet.view import CHROMIUM_ARGS, write_view
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 if not Path(CHROMIUM).is_file():
@@ -31,17 +31,6 @@ if not Path(CHROMIUM).is_file():
 from PIL import Image  # noqa: E402  (matplotlib's own dependency)
 from playwright.sync_api import Browser, Page, sync_playwright  # noqa: E402
 
-#: headless, software WebGL, and none of Chromium's own calls home (the network is closed)
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 pytestmark = pytest.mark.slow  # a browser start and software WebGL: seconds per page
 
 BACKGROUND = (0x1D, 0x26, 0x33)  # the page's background, viewer.js BACKGROUND
@@ -85,7 +74,7 @@ def exports(tmp_path_factory) -> dict[str, tuple[dict, Path]]:
 @pytest.fixture(scope="module")
 def browser():
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        b = p.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_ARGS))
         yield b
         b.close()
 

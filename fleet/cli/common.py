@@ -9,9 +9,11 @@ them all to build the parser).
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import types
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel
@@ -224,3 +226,21 @@ def eval_line(ev: dict, scenario: Scenario) -> str:
     if scenario.n_agents > 1:
         line += f" per UAV, score (fleet sum) {ev['mean_return_sum']:.1f}"
     return line
+
+
+def check_writable(path: Path, option: str, folder: bool) -> None:
+    """Refuse, before any episode is flown, a ``path`` that cannot be written: a folder (or,
+    for ``folder``, a file) already there, or a nearest existing folder above it that is a
+    file or not writable (missing folders are made when the results are written)."""
+    if path.exists():
+        if path.is_dir() != folder:
+            raise CliError(f"{option} {path}: is a {'file' if folder else 'folder'}")
+        above = path if folder else path.parent
+    else:
+        above = path.parent
+        while not above.exists() and above != above.parent:
+            above = above.parent
+    if not above.is_dir():
+        raise CliError(f"{option} {path}: {above} is a file, not a folder")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise CliError(f"{option} {path}: cannot write in {above} (permission denied)")

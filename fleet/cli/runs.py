@@ -20,6 +20,7 @@ from fleet.cli.common import (
     LEARNERS,
     CliError,
     add_setting_options,
+    check_writable,
     int_at_least,
     option_name,
     positive_int,
@@ -133,9 +134,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from fleet.view import VIEW_EPISODES, write_result_view
 
     if args.export:
-        _check_writable(args.export, "--export", folder=False)
+        check_writable(args.export, "--export", folder=False)
     if args.out:
-        _check_writable(args.out, "--out", folder=True)
+        check_writable(args.out, "--out", folder=True)
     run_dir, pretrained = resolve_run_arg(args.run_dir)
     run = load_run(run_dir)
     scenario, label = run.scenario, run.scenario.name
@@ -149,7 +150,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         output_home(run_dir, pretrained)
         / ("eval" if args.scenario is None else f"eval__{scenario.name}")
     )
-    _check_writable(out, "--out", folder=True)
+    check_writable(out, "--out", folder=True)
     t0 = time.monotonic()
     keep = args.episodes if args.export else VIEW_EPISODES if args.view else 4
     result = evaluate_run(
@@ -210,24 +211,6 @@ def _flown_rule(run, args: argparse.Namespace, scenario, label: str):
     for key, text in rule_problems(rule, scenario):
         raise CliError(f"{option_name(EvalSettings, key)} {text} ({label})")
     return rule
-
-
-def _check_writable(path: Path, option: str, folder: bool) -> None:
-    """Refuse, before any episode is flown, a ``path`` that cannot be written: a folder (or,
-    for ``folder``, a file) already there, or a nearest existing folder above it that is a
-    file or not writable (missing folders are made when the results are written)."""
-    if path.exists():
-        if path.is_dir() != folder:
-            raise CliError(f"{option} {path}: is a {'file' if folder else 'folder'}")
-        above = path if folder else path.parent
-    else:
-        above = path.parent
-        while not above.exists() and above != above.parent:
-            above = above.parent
-    if not above.is_dir():
-        raise CliError(f"{option} {path}: {above} is a file, not a folder")
-    if not os.access(above, os.W_OK | os.X_OK):
-        raise CliError(f"{option} {path}: cannot write in {above} (permission denied)")
 
 
 # ---------------------------------------------------------------------- compare

@@ -9,11 +9,10 @@ Errors are one line on stderr, exit code 2.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
-from fleet.cli.common import CliError, int_at_least, seed_int
+from fleet.cli.common import CliError, check_writable, int_at_least, seed_int
 
 #: episodes a view of a run flies when --episodes is not given
 RUN_EPISODES = 10
@@ -65,7 +64,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     try:
         if _is_export(source):
             out = args.out or Path(source).with_suffix(".html")
-            _check_out(out)
+            check_writable(out, "--out", folder=False)
             export = load_export(Path(source))
         else:
             export, out = _fly(source, args)
@@ -97,7 +96,7 @@ def _fly(source: str, args: argparse.Namespace) -> tuple[dict, Path]:
     run_dir, pretrained = resolve_run_arg(source)
     home = Path("runs") / f"pretrained__{pretrained}" if pretrained else run_dir
     out = args.out or home / "view.html"
-    _check_out(out)
+    check_writable(out, "--out", folder=False)
     run = load_run(run_dir)
     n = args.episodes or RUN_EPISODES
     seed = run.seed if args.seed is None else args.seed
@@ -112,16 +111,3 @@ def _fly(source: str, args: argparse.Namespace) -> tuple[dict, Path]:
         "uav_step": run.scenario.final.uavs.step,
     }
     return trajectories(result, meta, run.scenario.final), out
-
-
-def _check_out(out: Path) -> None:
-    """Refuse an ``--out`` that is a folder or lies where nothing can be written."""
-    if out.is_dir():
-        raise CliError(f"--out {out}: is a folder (give a file name, e.g. view.html)")
-    above = out.parent
-    while not above.exists() and above != above.parent:
-        above = above.parent
-    if not above.is_dir():
-        raise CliError(f"--out {out}: {above} is a file, not a folder")
-    if not os.access(above, os.W_OK | os.X_OK):
-        raise CliError(f"--out {out}: cannot write in {above} (permission denied)")

@@ -24,10 +24,30 @@ if TYPE_CHECKING:
     from fleet.envs.scenario import Scenario
     from fleet.evaluate import EvalResult
 
-__all__ = ["ViewError", "load_export", "view_data", "view_html", "write_result_view", "write_view"]
+__all__ = [
+    "CHROMIUM_ARGS",
+    "ViewError",
+    "load_export",
+    "view_data",
+    "view_html",
+    "write_result_view",
+    "write_view",
+]
 
 VIEW_EPISODES = 10  # the most episodes fleet eval --view and fleet train put in view.html
 EXPORT_FORMAT = "fleet-trajectories"  # fleet.runs.EXPORT_FORMAT (not imported: no torch here)
+#: how the tests and scripts/view_screenshot.py start Debian's Chromium: headless, software
+#: WebGL, and none of Chromium's own calls home (the network is closed)
+CHROMIUM_ARGS = (
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+)
 
 
 def load_export(path: Path) -> dict[str, Any]:
