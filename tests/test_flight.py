@@ -255,3 +255,45 @@ def test_landed_counts_as_success_in_the_rates(tmp_path):
     assert rates["landed_rate"] == pytest.approx(2 / 3)
     assert rates["reached_rate"] == pytest.approx(1 / 3)
     assert rates["battery_rate"] == 0.0 and rates["success_rate"] == 1.0
+
+
+# ---------------------------------------------------------------- the policy options and tools
+def test_tie_breaks_option_flies_the_old_rules_and_an_option_wins():
+    from fleet.settings import TIE_BREAKS, GreedyRule, eval_rule
+
+    plain = GreedyRule()
+    assert eval_rule(plain, {"tie_breaks": True}) == TIE_BREAKS
+    assert eval_rule(plain, {"tie_breaks": True, "direct_q": 0.5}).direct_q == 0.5
+    assert eval_rule(TIE_BREAKS, {"plain_argmax": True, "tie_breaks": True}).is_plain
+    assert eval_rule(plain, {}).is_plain
+
+
+def test_failures_table_says_where_a_failed_flight_ended():
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "failures.py"
+    spec = importlib.util.spec_from_file_location("failures", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    wall = {  # as env.scene() writes a box
+        "shape": "box", "center": [20.5, 10.5, 5.0], "sizes": [2.0, 10.0, 10.0], "yaw": 0.0,
+        "kind": "building",
+    }  # fmt: skip
+    uav = {"outcome": "battery", "crash": None, "energy": 240.0, "assigned": [0]}
+    export = {
+        "episodes": [
+            {
+                "seed": 7,
+                "scene": {"obstacles": [wall], "targets": [{"position": [30.5, 10.5, 5.0]}]},
+                "uavs": [
+                    {**uav, "positions": [[5.5, 10.5, 5.0], [17.5, 10.5, 5.0]]},
+                    {**uav, "outcome": "reached", "positions": [[5.5, 1.5, 5.0]]},
+                ],
+            }
+        ]
+    }
+    (row,) = mod.failures(export, capacity=250.0)
+    assert row["outcome"] == "battery" and row["battery_left"] == pytest.approx(10.0)
+    assert row["to_target"] == pytest.approx(13.0) and row["behind"]
+    assert row["nearest"] == "building" and row["nearest_d"] == pytest.approx(2.0)
