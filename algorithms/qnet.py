@@ -65,23 +65,45 @@ class TeammateMask:
     def _ends(self) -> Tensor:
         return torch.tensor(self.ends, dtype=torch.float32)  # (M, 3)
 
+    @cached_property
+    def _reach(self) -> float:
+        """A neighbour farther than this on some axis (in cells) blocks no move: a move's end
+        lies within ``max |end|`` of the UAV on every axis, so ``|end - p| < radius`` needs
+        ``|p| < max |end| + radius`` on each (a margin of 1e-3 for rounding)."""
+        return float(self._ends.abs().max()) + self.radius + 1.0e-3
+
     def blocked(self, obs: Tensor, n_actions: int) -> Tensor:
-        """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out."""
+        """``(..., A)`` bool: the actions ``obs`` ``(..., D)`` rules out.
+
+        Only the (row, neighbour) pairs within :attr:`_reach` on every axis go through the
+        distance test (few do: teammates are rarely that close), with the same arithmetic as on
+        all pairs, so the result is the same to the bit at a fraction of the cost on a batch.
+        """
         nb = obs[..., self.start : self.start + self.size * self.k].unflatten(
             -1, (self.k, self.size)
         )  # (..., k, size)
         here = nb[..., self.offset : self.offset + 3] * self.scale  # (..., k, 3) cells
         ahead = here + nb[..., self.move : self.move + 3] * self.step
+        out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
+        if self.radius <= 0:
+            return out
+        reach = self._reach
+        close = (nb[..., self.present] > 0.5) & (
+            (here.abs().amax(-1) < reach) | (ahead.abs().amax(-1) < reach)
+        )  # (..., k)
+        pairs = close.nonzero(as_tuple=True)  # the row's indices, then the neighbour's
+        if pairs[0].numel() == 0:
+            return out
         ends = self._ends.to(obs.device)[:, None, :]  # (M, 1, 3)
         r2 = self.radius * self.radius
 
-        def near(points: Tensor) -> Tensor:  # (..., M, k)
-            return (ends - points.unsqueeze(-3)).square().sum(-1) < r2
+        def near(points: Tensor) -> Tensor:  # (M, C) for C points (C, 3)
+            return (ends - points.unsqueeze(0)).square().sum(-1) < r2
 
-        present = (nb[..., self.present] > 0.5).unsqueeze(-2)  # (..., 1, k)
-        hit = ((near(here) | near(ahead)) & present).any(-1)  # (..., M)
-        out = torch.zeros(*obs.shape[:-1], n_actions, dtype=torch.bool, device=obs.device)
-        out[..., self._index.to(obs.device)] = hit
+        hit = (near(here[pairs]) | near(ahead[pairs])).T  # (C, M)
+        rows = torch.zeros(*obs.shape[:-1], len(self.actions), device=obs.device)
+        rows.index_put_(pairs[:-1], hit.to(rows.dtype), accumulate=True)
+        out[..., self._index.to(obs.device)] = rows > 0
         return out
 
 

@@ -41,8 +41,11 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -126,15 +129,16 @@ def make_settings(args: argparse.Namespace, steps: int, learner: str):
     )
 
 
-def time_training(scenario, args: argparse.Namespace, measure: int, learner: str):
-    """Run the real Trainer; time the iterations that run gradient steps."""
+def time_training(scenario, settings_for: Callable[[int], Any], measure: int):
+    """Run the real Trainer on ``settings_for(steps)`` (a ``TrainSettings`` for a budget of
+    ``steps`` env steps); time the iterations that run gradient steps."""
     from fleet.train import Trainer
 
-    probe = make_settings(args, 1, learner)
+    probe = settings_for(1)
     cfg = probe.dqn_config()
     # enough env steps to fill the buffer to learning_starts, then the measured window
     steps = cfg.learning_starts + 2 * probe.n_envs + measure
-    settings = make_settings(args, steps, learner)
+    settings = settings_for(steps)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(scenario, settings, Path(tmp) / "run", quiet=True)
         marks: list[tuple[float, int]] = []  # (time, agent steps) at each collector.step
@@ -247,7 +251,9 @@ def main(argv: list[str] | None = None) -> int:
             if learner in MIXERS and n < 2:
                 continue  # a team of one: plain DQN
             scenario = plant(n)
-            trainer, settings, loop = time_training(scenario, args, measure, learner)
+            trainer, settings, loop = time_training(
+                scenario, partial(make_settings, args, learner=learner), measure
+            )
             cfg = settings.dqn_config()
             upd_s = time_updates(trainer.learner, n_updates)
             env = time_envs(

@@ -322,6 +322,29 @@ def test_teammate_mask_equals_its_definition():
                 assert got[row, a] == want, (trial, agent, a)
 
 
+def test_teammate_mask_of_a_batch_is_the_mask_of_each_row():
+    """On a (B, N, D) batch (as a replay sample) with teammates near and far, the mask is what
+    each observation alone gives (the test above checks one row against the definition)."""
+    rng = np.random.default_rng(5)
+    batch = []
+    for _ in range(8):
+        starts = [
+            [20.5 + rng.integers(-2, 3), 20.5 + rng.integers(-2, 3), 5.5 + i] for i in range(4)
+        ]
+        env, obs, _ = _fleet(uavs={"count": 4, "positions": starts})
+        obs, *_ = env.step(random_actions(env, rng))
+        dead = np.zeros(env.obs_slices.dim, dtype=np.float32)  # a crashed UAV's row
+        batch.append(np.stack([obs.get(a, dead) for a in env.possible_agents]))
+    obs = torch.from_numpy(np.stack(batch))  # (8, 4, D)
+    mask = _teammate_mask(env, 1.5)
+    got = mask.blocked(obs, N_ACTIONS)
+    assert got.shape == (8, 4, N_ACTIONS) and got.any()
+    for b in range(8):
+        for i in range(4):
+            row = mask.blocked(obs[b, i][None], N_ACTIONS)[0]
+            assert torch.equal(got[b, i], row), (b, i)
+
+
 def test_teammate_mask_keeps_two_uavs_flown_head_on_apart():
     """Flown straight at each other, two UAVs collide; with the teammate mask (each takes its
     straight move only when the mask allows it, else hovers) neither crashes."""
