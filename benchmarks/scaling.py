@@ -16,9 +16,10 @@ linearly with N (the ``--joint`` option keeps them as written, to show it).
 
 Columns, per N:
 
-- **env agent-steps/s**: one env copy stepped alone with uniform random actions, resets
-  included (a new plant and its clearance grid each episode). Random flights end fast, so the
-  column after it says how many UAVs flew per step.
+- **env agent-steps/s**: one env copy stepped alone, each flying UAV taking a random move
+  among those its occupancy does not block (as exploration draws them), resets included (a
+  new plant and its clearance grid each episode); with the UAVs flying per step beside it.
+  **step ms** is one ``env.step`` and **reset ms** one ``env.reset``, on the same rollout.
 - **state ms**: one ``env.state()`` (the global state QMIX's mixer reads), on the same rollout.
 - **allocation ms**: one re-allocation (``allocation.matching``, ``linear_sum_assignment`` on
   the flying UAVs x the points left), timed inside the env's own calls on the same rollout;
@@ -27,16 +28,18 @@ Columns, per N:
 - **train agent-steps/s**: the real loop (:class:`fleet.train.Trainer`) once updates run.
 - **peak RSS**: of the process that did all of the above for this N.
 
-With ``--quality``, also **time to quality**: ``fleet train`` at N = 4, 8, 16, 24 (``--quality
--sizes``), budget ``--quality-steps`` env steps, a validation every ``--quality-every``; the
-first validation with at least 95 % of the points inspected and at most 2 % of the flights
-crashed (``training.quality_success`` / ``quality_crashed``), in env steps and wall seconds.
+With ``--quality``, also **time to quality**: ``fleet train`` at N = 4, 8, 16, 24
+(``--quality-sizes``) with the scenario's curriculum, a budget of ``--quality-steps`` env steps
+and a validation every ``--quality-every``. It reports the first validation with at least 95 %
+of the points inspected and at most 2 % of the flights crashed (``training.quality_success`` /
+``quality_crashed``), in env steps and wall seconds.
 
 Usage::
 
     python benchmarks/scaling.py                  # the cost table, about 10 minutes
     python benchmarks/scaling.py --quick          # fewer steps, about 3 minutes
-    python benchmarks/scaling.py --quality        # and time to quality (up to an hour)
+    python benchmarks/scaling.py --quality        # and time to quality (about 25 minutes)
+    python benchmarks/scaling.py --sizes --quality --quality-sizes 4 8   # only that, for 4 and 8
 """
 
 from __future__ import annotations
@@ -63,14 +66,15 @@ POINTS_PER_UAV = 4
 BASE_N = 24  # the fleet the scenario's batch_size and buffer_size are written for
 
 
-def plant(n: int):
-    """The plant-scale scenario with N UAVs and 4 N points, no curriculum."""
+def plant(n: int, curriculum: bool = False):
+    """The plant-scale scenario with N UAVs and 4 N points (its curriculum only when asked)."""
     from fleet.envs.scenario import load_scenario, scenario_from_dict
 
     data = load_scenario(SCENARIO).model_dump(exclude={"source"})
     data["uavs"]["count"] = n
     data["targets"]["count"] = POINTS_PER_UAV * n
-    data["curriculum"] = {"window": 100, "stages": []}
+    if not curriculum:
+        data["curriculum"] = {"window": 100, "stages": []}
     return scenario_from_dict(data, source=f"{SCENARIO.name} (N={n})")
 
 
@@ -86,22 +90,23 @@ def dqn_for(n: int, joint: bool) -> dict[str, Any]:
 
 
 def settings_for(n: int, joint: bool, **over: Any):
-    """``TrainSettings`` for N UAVs: the scenario's, replay scaled, no curriculum."""
+    """``TrainSettings`` for N UAVs: the scenario's, replay scaled, no curriculum unless
+    ``over`` says so."""
     from fleet.envs.scenario import load_scenario
     from fleet.settings import TrainSettings
 
     base = dict(load_scenario(SCENARIO).training)
-    return TrainSettings(
-        learner=base.get("learner", "shared"),
-        n_envs=base.get("n_envs", 8),
-        curriculum=False,
-        eval_episodes=0,
-        seed=0,
-        checkpoint_seconds=1e9,
-        checkpoint_buffer=False,
-        dqn=dqn_for(n, joint),
-        **over,
-    )
+    fields: dict[str, Any] = {
+        "learner": base.get("learner", "shared"),
+        "n_envs": base.get("n_envs", 8),
+        "curriculum": False,
+        "eval_episodes": 0,
+        "seed": 0,
+        "checkpoint_seconds": 1e9,
+        "checkpoint_buffer": False,
+        "dqn": dqn_for(n, joint),
+    }
+    return TrainSettings(**{**fields, **over})
 
 
 class TimedMatching:
@@ -209,11 +214,10 @@ def quality_one(n: int, steps: int, every: int, seed: int) -> dict:
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        settings = settings_for(
-            n, False, steps=steps, validate_every=every, validate_episodes=20, seed=seed
-        )
+        budget = {"steps": steps, "validate_every": every, "validate_episodes": 20}
+        settings = settings_for(n, False, seed=seed, curriculum=True, **budget)
         t0 = time.perf_counter()
-        summary = train(plant(n), settings, Path(tmp) / "run", quiet=True)
+        summary = train(plant(n, curriculum=True), settings, Path(tmp) / "run", quiet=True)
         wall = time.perf_counter() - t0
     best = summary["validation"]
     return {
@@ -287,12 +291,14 @@ def print_quality(rows: list[dict], args: argparse.Namespace) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
+    parser.add_argument(
+        "--sizes", type=int, nargs="*", default=list(SIZES), help="none: only time to quality"
+    )
     parser.add_argument("--quick", action="store_true", help="fewer steps per N")
     parser.add_argument("--joint", action="store_true", help="batch and buffer as written")
     parser.add_argument("--quality", action="store_true", help="and time to quality")
     parser.add_argument("--quality-sizes", type=int, nargs="+", default=list(QUALITY_SIZES))
-    parser.add_argument("--quality-steps", type=int, default=80_000)
+    parser.add_argument("--quality-steps", type=int, default=60_000)
     parser.add_argument("--quality-every", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=1000, help="of the quality runs")
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)  # a child: one N's costs
@@ -335,7 +341,8 @@ def main(argv: list[str] | None = None) -> int:
         f"curriculum; settings: the scenario's, batch and buffer {replay}; measured: "
         f"{env_steps} env steps alone, {loop_steps} of the loop, {updates} updates\n"
     )
-    print_costs(rows, args)
+    if rows:
+        print_costs(rows, args)
     if quality:
         print_quality(quality, args)
     return 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -84,6 +85,24 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def outcome_caption(seed: int, outcomes: list[str]) -> str:
+    """``seed S: reached, crashed`` for a few UAVs; for a fleet of more than four, counts in
+    order of the first flight to end so (``seed S: 20 landed, 3 reached, 1 crashed``)."""
+    if len(outcomes) <= 4:
+        return f"seed {seed}: {', '.join(outcomes)}"
+    counts = Counter(outcomes)
+    return f"seed {seed}: {', '.join(f'{n} {name}' for name, n in counts.items())}"
+
+
+def kept_flights(result: Any) -> list[tuple]:
+    """The flights an evaluation ``result`` kept, as :func:`flight_grid` takes them."""
+    return [
+        (ep.scene, ep.paths, outcome_caption(ep.seed, ep.record.outcomes), ep.record.outcomes)
+        for ep in result.episodes
+        if ep.paths
+    ]
 
 
 def flight_grid(flights: list[tuple], out: Path, title: str) -> None:

@@ -236,16 +236,12 @@ def write_plots(
 ) -> None:
     """``learning_curve.png`` from metrics rows (when there are any), ``paths.png`` and
     ``view.html`` (:mod:`fleet.view`) from the flights an evaluation ``result`` kept."""
-    from fleet.plots import flight_grid, learning_curve  # matplotlib: only once a run is done
+    # matplotlib: only once a run is done
+    from fleet.plots import flight_grid, kept_flights, learning_curve
 
     if rows:
         learning_curve(rows, out / "learning_curve.png", title, window=window)
-    flights = [
-        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}", ep.record.outcomes)
-        for ep in result.episodes
-        if ep.paths
-    ]
-    flight_grid(flights, out / "paths.png", f"greedy flights — {title}")
+    flight_grid(kept_flights(result), out / "paths.png", f"greedy flights — {title}")
     write_run_view(out, title, result)
 
 

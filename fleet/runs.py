@@ -159,7 +159,7 @@ def write_eval(
 ) -> str:
     """``out/metrics.json``, ``out/table.md`` and ``out/paths.png``; returns the table text
     (its first line names the policy that flew: ``meta["policy"]``)."""
-    from fleet.plots import flight_grid
+    from fleet.plots import flight_grid, kept_flights
     from fleet.report import eval_table
 
     out.mkdir(parents=True, exist_ok=True)
@@ -170,12 +170,7 @@ def write_eval(
         table = f"Policy: {meta['policy']}\n\n{table}"
     atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1).encode())
     atomic_write_bytes(out / "table.md", f"# {title}\n\n{table}\n".encode())
-    flights = [
-        (ep.scene, ep.paths, f"seed {ep.seed}: {', '.join(ep.record.outcomes)}", ep.record.outcomes)
-        for ep in result.episodes
-        if ep.paths
-    ]
-    flight_grid(flights, out / "paths.png", f"greedy flights — {title}")
+    flight_grid(kept_flights(result), out / "paths.png", f"greedy flights — {title}")
     return table
 
 

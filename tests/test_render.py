@@ -113,3 +113,11 @@ def test_render_not_a_run_folder(tmp_path, capsys):
 
 def test_render_episode_and_seed_exclude_each_other(run_dir, capsys):
     fails_with_one_line(["render", str(run_dir), "--episode", "1", "--seed", "3"], capsys, "--seed")
+
+
+def test_a_fleet_caption_counts_its_outcomes():
+    from fleet.plots import outcome_caption
+
+    assert outcome_caption(3, ["reached", "crashed"]) == "seed 3: reached, crashed"
+    fleet = ["landed"] * 20 + ["reached"] * 3 + ["crashed"]
+    assert outcome_caption(7, fleet) == "seed 7: 20 landed, 3 reached, 1 crashed"
