@@ -219,7 +219,7 @@ def quality_one(n: int, steps: int, every: int, seed: int) -> dict:
         t0 = time.perf_counter()
         summary = train(plant(n, curriculum=True), settings, Path(tmp) / "run", quiet=True)
         wall = time.perf_counter() - t0
-    best = summary["validation"]
+    best = summary["model"]["validation"]
     return {
         "n": n,
         "quality": summary["time_to_quality"],
@@ -231,7 +231,9 @@ def quality_one(n: int, steps: int, every: int, seed: int) -> dict:
 def in_child(flag: str, *args: Any) -> dict:
     """Run this script with ``flag args`` in a new process; its last line is the JSON row."""
     cmd = [sys.executable, __file__, flag, *map(str, args)]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode:
+        sys.exit(f"{' '.join(cmd)} failed:\n{out.stderr}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -267,6 +269,8 @@ def print_costs(rows: list[dict], args: argparse.Namespace) -> None:
         "train time per agent-step": [1 / r["train_per_s"] for r in rows],
         "peak RSS": [r["rss_mb"] for r in rows],
     }
+    if len(set(sizes)) < 2:
+        return  # a slope needs two sizes
     parts = ", ".join(f"{name} {growth(sizes, values)}" for name, values in slopes.items())
     print(f"\ngrowth over N (log-log slope: N^0 flat, N^1 linear): {parts}")
 
@@ -335,13 +339,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  quality N={n}: done", file=sys.stderr, flush=True)
     print(f"machine: {machine_line(f'torch {torch.__version__}, 1 thread')}")
     print(f"load average (1, 5, 15 min) before: {', '.join(f'{x:.2f}' for x in load_before)}")
-    replay = "as written (joint steps)" if args.joint else "scaled to about 264 UAV rows"
-    print(
-        f"plant: {SCENARIO.relative_to(ROOT)}, uavs.count = N, targets.count = 4 N, no "
-        f"curriculum; settings: the scenario's, batch and buffer {replay}; measured: "
-        f"{env_steps} env steps alone, {loop_steps} of the loop, {updates} updates\n"
-    )
     if rows:
+        replay = "as written (joint steps)" if args.joint else "scaled to about 264 UAV rows"
+        print(
+            f"plant: {SCENARIO.relative_to(ROOT)}, uavs.count = N, targets.count = 4 N, no "
+            f"curriculum; settings: the scenario's, batch and buffer {replay}; measured: "
+            f"{env_steps} env steps alone, {loop_steps} of the loop, {updates} updates\n"
+        )
         print_costs(rows, args)
     if quality:
         print_quality(quality, args)

@@ -26,7 +26,7 @@ from fleet.pretrained import (
 from fleet.runs import load_run
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED = ("fleet_inspection", "paper_fleet15", "single_uav")
+SHIPPED = ("fleet_inspection", "paper_fleet15", "power_station", "single_uav")
 
 
 def _script(name: str):
@@ -50,7 +50,7 @@ def _one_line(exc: pytest.ExceptionInfo) -> str:
     return text
 
 
-def test_the_three_trained_scenarios_are_shipped() -> None:
+def test_the_four_trained_scenarios_are_shipped() -> None:
     assert names() == sorted(SHIPPED)
     assert manifest()["format"] == 1
 
