@@ -17,7 +17,8 @@ linearly with N (the ``--joint`` option keeps them as written, to show it).
 Columns, per N:
 
 - **env agent-steps/s**: one env copy stepped alone, each flying UAV taking a random move
-  among those its occupancy does not block (as exploration draws them), resets included (a
+  among those its ``infos[agent]["action_mask"]`` allows (as exploration draws them), resets
+  included (a
   new plant and its clearance grid each episode); with the UAVs flying per step beside it.
   **step ms** is one ``env.step`` and **reset ms** one ``env.reset``, on the same rollout.
 - **state ms**: one ``env.state()`` (the global state QMIX's mixer reads), on the same rollout.
@@ -133,40 +134,30 @@ class TimedMatching:
         self.module.matching = self.inner
 
 
-def random_moves(mask, obs: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, int]:
-    """For each flying UAV, a uniform random move among those its occupancy does not block
-    (what epsilon-greedy exploration draws): flights last, as in training."""
-    agents = list(obs)
-    blocked = mask.blocked(torch.from_numpy(np.stack([obs[a] for a in agents])), 27).numpy()
-    weights = ~blocked / (~blocked).sum(axis=1, keepdims=True)
-    picks = (rng.random((len(agents), 1)) > weights.cumsum(axis=1)).sum(axis=1)
-    return dict(zip(agents, np.minimum(picks, 26).tolist(), strict=True))
-
-
 def time_env(scenario, env_steps: int, seed: int = 0) -> dict[str, float]:
-    """One env copy, random unblocked moves, resets included; ``env.state()`` and the
-    re-allocations timed on the same rollout."""
+    """One env copy, resets included, each flying UAV taking a random move among those its
+    ``infos[agent]["action_mask"]`` allows (as exploration draws them, so flights last as in
+    training); ``env.state()`` and the re-allocations timed on the same rollout."""
     from fleet.envs import InspectionEnv
-    from fleet.policy import action_mask
 
     env = InspectionEnv(scenario)
-    mask = action_mask(scenario, env.obs_slices).configured(True, 0.0)
-    rng = np.random.default_rng(seed)
+    for k, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + k)
     clock = time.perf_counter
     seconds = state_s = reset_s = 0.0
     agent_steps = resets = 0
     with TimedMatching() as matching:
         t0 = clock()
-        obs, _ = env.reset(seed=seed)
+        _, infos = env.reset(seed=seed)
         reset_s += clock() - t0
         for _ in range(env_steps):
-            actions = random_moves(mask, obs, rng)
+            actions = {a: env.action_space(a).sample(infos[a]["action_mask"]) for a in env.agents}
             t0 = clock()
-            obs, *_ = env.step(actions)
+            *_, infos = env.step(actions)
             seconds += clock() - t0
             if not env.agents:
                 t0 = clock()
-                obs, _ = env.reset()
+                _, infos = env.reset()
                 reset_s += clock() - t0
                 resets += 1
             agent_steps += len(actions)
@@ -209,7 +200,7 @@ def measure_one(n: int, env_steps: int, loop_steps: int, updates: int, joint: bo
 
 def quality_one(n: int, steps: int, every: int, seed: int) -> dict:
     """``fleet train`` at N UAVs with validations every ``every`` env steps: the first one at the
-    bar (env steps, wall seconds), from the run's summary.json."""
+    bar (env steps, wall seconds) and the best validation, from the run's summary."""
     from fleet.train import train
 
     torch.set_num_threads(1)
@@ -260,7 +251,8 @@ def print_costs(rows: list[dict], args: argparse.Namespace) -> None:
             f"{r['train_per_s']:,.0f} | {r['rss_mb']:,.0f} |"
         )
     slopes = {
-        "env time per agent-step": [r["flying"] / r["env_per_s"] for r in rows],
+        "env time per agent-step": [1 / r["env_per_s"] for r in rows],
+        "env time per env step": [r["flying"] / r["env_per_s"] for r in rows],
         "step time per UAV flying": [r["step_ms"] / r["flying"] for r in rows],
         "reset": [r["reset_ms"] for r in rows],
         "state": [r["state_ms"] for r in rows],

@@ -88,8 +88,9 @@ def learning_curve(metrics: list[dict[str, Any]], out: Path, title: str, window:
 
 
 def outcome_caption(seed: int, outcomes: list[str]) -> str:
-    """``seed S: reached, crashed`` for a few UAVs; for a fleet of more than four, counts in
-    order of the first flight to end so (``seed S: 20 landed, 3 reached, 1 crashed``)."""
+    """``seed S: reached, crashed`` for a few UAVs; for a fleet of more than four, how many
+    flights ended each way, in the order the outcomes first appear among the UAVs
+    (``seed S: 20 landed, 3 reached, 1 crashed``)."""
     if len(outcomes) <= 4:
         return f"seed {seed}: {', '.join(outcomes)}"
     counts = Counter(outcomes)

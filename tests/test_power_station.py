@@ -19,6 +19,7 @@ from scipy.spatial.distance import cdist
 from fleet.cli import main
 from fleet.envs import ACTION_OFFSETS, HOVER, N_ACTIONS, InspectionEnv
 from fleet.envs.allocation import SPARE, matching
+from fleet.envs.battery import step_energy
 from fleet.envs.scenario import load_scenario
 from fleet.evaluate import evaluate
 from fleet.policy import action_mask
@@ -39,16 +40,9 @@ def test_the_station_is_plant_scale():
 
 def _cells_on_one_battery(scn) -> float:
     """The most cells a full battery flies, in still air, on its cheapest move per cell."""
-    b = scn.battery
     moves = ACTION_OFFSETS[np.arange(N_ACTIONS) != HOVER] * scn.uavs.step
-    length = np.linalg.norm(moves, axis=1)
-    energy = (
-        b.hover
-        + b.horizontal * np.hypot(moves[:, 0], moves[:, 1])
-        + b.climb * np.maximum(moves[:, 2], 0)
-        + b.descend * np.maximum(-moves[:, 2], 0)
-    )
-    return b.capacity / float((energy / length).min())
+    energy = step_energy(moves, np.zeros_like(moves), scn.battery)
+    return scn.battery.capacity / float((energy / np.linalg.norm(moves, axis=1)).min())
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
