@@ -17,6 +17,7 @@ Built-in models (``wind.model``; plugins follow the same protocol, see :mod:`fle
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,9 +80,22 @@ class PowerLawWind:
             self._split = (state, state * _HORIZONTAL, state * _VERTICAL)
         _, horizontal, vertical = self._split
         z = np.maximum(positions[:, 2:], _Z_MIN_0D)
-        profile = (z / self._reference) ** self._exponent
+        profile = libm_pow(z / self._reference, self._exponent)
         # horizontal: profile * base + gust; vertical: 0 * profile + (base + gust)
         return profile * horizontal + (vertical + gust)
+
+
+def libm_pow(base: np.ndarray, exponent: float) -> np.ndarray:
+    """``base ** exponent`` elementwise, by the C library's ``pow``.
+
+    numpy's own ``power`` (and ``exp``, ``log``) take SVML kernels on CPUs with AVX-512, which
+    round differently from the C library numpy calls on other x86-64 CPUs, so the same seed
+    would fly a slightly different episode on an Intel Xeon than on an AMD EPYC. Through libm
+    (one FMA build on both) the episodes agree bit for bit. A wind profile is one value per
+    UAV, so the Python loop costs microseconds."""
+    e = float(exponent)
+    flat = [math.pow(b, e) for b in np.asarray(base, dtype=float).ravel().tolist()]
+    return np.array(flat, dtype=float).reshape(np.shape(base))
 
 
 @dataclass(frozen=True)
@@ -208,7 +222,7 @@ class GustyWind:
         self.model = model
         self.params = scenario.wind
         gusts = self.params.gusts
-        decay = np.exp(-1.0 / gusts.tau_steps)  # the OU process's, computed once
+        decay = math.exp(-1.0 / gusts.tau_steps)  # the OU process's, computed once (libm)
         self._decay, self._noise = np.array(decay), np.array(np.sqrt(1.0 - decay**2))
         self._sigma = np.array(gusts.sigma_kmh)
         bx, by, _ = scenario.world.bounds

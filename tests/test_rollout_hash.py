@@ -7,6 +7,9 @@ If the change is meant to alter episodes, say so in its commit and the docs, and
 from __future__ import annotations
 
 import importlib.util
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -54,3 +57,27 @@ def test_the_digest_sees_a_changed_seed():
     assert script.rollout_digest("single_uav", episodes=1, seed=1) != script.rollout_digest(
         "single_uav", episodes=1, seed=0
     )
+
+
+#: numpy's dispatch targets with AVX-512 (its SVML kernels of exp, log, power, arctan2 ...);
+#: disabling one a CPU lacks is a no-op, so the variable is safe on every x86-64 CPU
+NO_AVX512 = "AVX512_SPR AVX512_ICL X86_V4"
+
+
+def test_episodes_do_not_depend_on_numpys_avx512_kernels():
+    """The same seed flies the same episode on every x86-64 CPU: with numpy's AVX-512 kernels
+    switched off (as on a CPU without them, an AMD EPYC) the digests are those of this process.
+    On a CPU without AVX-512 both runs take the same kernels, and the test shows nothing new."""
+    names = ["single_uav", "power_station"]
+    code = (
+        "import importlib.util, sys\n"
+        f"spec = importlib.util.spec_from_file_location('rollout_hash', {str(SCRIPT)!r})\n"
+        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
+        f"print(' '.join(m.rollout_digest(n, episodes=1) for n in {names!r}))\n"
+    )
+    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": NO_AVX512}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    here = [_script().rollout_digest(n, episodes=1) for n in names]
+    assert out.stdout.split() == here
