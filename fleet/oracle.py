@@ -166,7 +166,7 @@ class Lattice:
         return not hit
 
     # -------------------------------------------------------------- goals
-    def goals(self, targets: np.ndarray, target_radius: float) -> tuple[list, list]:
+    def goals(self, targets: np.ndarray, target_radius: float) -> tuple[list, Heuristic]:
         """Goal mark per flat node (target index + 1, 0 = none) and the heuristic per flat
         node (cached: every UAV of a layout shares them)."""
         targets = np.asarray(targets, dtype=float).reshape(-1, 3)
@@ -175,31 +175,91 @@ class Lattice:
             self._goals[key] = self._make_goals(targets, target_radius)
         return self._goals[key]
 
-    def _make_goals(self, targets: np.ndarray, target_radius: float) -> tuple[list, list]:
+    def _make_goals(self, targets: np.ndarray, target_radius: float) -> tuple[list, Heuristic]:
         goal = np.zeros(self.padded, dtype=np.int16)
         inner_goal = goal[1:-1, 1:-1, 1:-1]
         usable = np.frombuffer(self.level, dtype=np.uint8).reshape(self.padded)[1:-1, 1:-1, 1:-1]
-        h = np.full(self.shape, np.inf)
+        rho = np.zeros(len(targets))
         for k, t in enumerate(targets):
-            # per-axis offsets, broadcast to (X, Y, Z) without a (X, Y, Z, 3) array
-            ax, ay, az = (
-                np.abs(x - t[a]).reshape([-1 if b == a else 1 for b in range(3)])
-                for a, x in enumerate(self.axes)
-            )
-            near = (ax**2 + ay**2 + az**2 <= target_radius**2) & (usable > 0)
-            inner_goal[near & (inner_goal == 0)] = k + 1
-            hi = np.maximum(np.maximum(ax, ay), az)
-            lo = np.minimum(np.minimum(ax, ay), az)
-            oct_t = (
-                (math.sqrt(3) - math.sqrt(2)) * lo
-                + (math.sqrt(2) - 1) * (ax + ay + az - hi - lo)
-                + hi
-            )
-            rho = float(oct_t[near].max()) if near.any() else 0.0
-            np.minimum(h, np.maximum(oct_t - rho, 0.0), out=h)
-        hp = np.zeros(self.padded)
-        hp[1:-1, 1:-1, 1:-1] = h
-        return goal.ravel().tolist(), hp.ravel().tolist()
+            # only the nodes within target_radius of t on every axis can be goal nodes
+            win = [
+                np.nonzero(np.abs(x - t[a]) <= target_radius)[0] for a, x in enumerate(self.axes)
+            ]
+            if any(len(w) == 0 for w in win):
+                continue
+            cut = tuple(slice(w[0], w[-1] + 1) for w in win)
+            ax, ay, az = _offsets([x[c] for x, c in zip(self.axes, cut, strict=True)], t)
+            near = (ax**2 + ay**2 + az**2 <= target_radius**2) & (usable[cut] > 0)
+            marks = inner_goal[cut]
+            marks[near & (marks == 0)] = k + 1
+            if near.any():
+                rho[k] = float(_octile(ax, ay, az)[near].max())
+        return goal.ravel().tolist(), Heuristic(self, targets, rho)
+
+
+def _offsets(axes: Sequence[np.ndarray], t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per-axis distances |x - t| of a window of nodes, shaped to broadcast to (..., X, Y, Z)
+    (``t`` (3,) or (K, 3), then (K, X, Y, Z)) without an (X, Y, Z, 3) array."""
+    t = np.asarray(t, dtype=float)
+    lead = t.shape[:-1]
+    return tuple(
+        np.abs(
+            x.reshape([-1 if b == a else 1 for b in range(3)]) - t[..., a].reshape((*lead, 1, 1, 1))
+        )
+        for a, x in enumerate(axes)
+    )
+
+
+def _octile(ax: np.ndarray, ay: np.ndarray, az: np.ndarray) -> np.ndarray:
+    """Octile-3D distance from per-axis distances: √3 per body diagonal, √2 per face diagonal,
+    1 per axis move."""
+    hi = np.maximum(np.maximum(ax, ay), az)
+    lo = np.minimum(np.minimum(ax, ay), az)
+    return (math.sqrt(3) - math.sqrt(2)) * lo + (math.sqrt(2) - 1) * (ax + ay + az - hi - lo) + hi
+
+
+class Heuristic:
+    """The A* heuristic per flat node: the octile-3D distance to the nearest target, less that
+    target's farthest goal node (``rho``), never below 0.
+
+    It is computed when A* first asks for a node, for a block of ``BLOCK`` × ``BLOCK`` columns
+    at a time, with the same float operations as over the whole lattice: a search touches a
+    corridor, not the 1.6 million nodes of a 200 × 200 × 40 station."""
+
+    BLOCK = 4
+
+    def __init__(self, lattice: Lattice, targets: np.ndarray, rho: np.ndarray) -> None:
+        self.lattice, self.targets = lattice, np.asarray(targets, dtype=float).reshape(-1, 3)
+        self.rho = np.asarray(rho, dtype=float).reshape(-1, 1, 1, 1)
+        self.values: list[float | None] = [None] * int(np.prod(lattice.padded))
+
+    def __getitem__(self, flat: int) -> float:
+        value = self.values[flat]
+        if value is None:
+            self._fill(flat)
+            value = self.values[flat]
+        return value
+
+    def _fill(self, flat: int) -> None:
+        lat = self.lattice
+        i, rem = divmod(flat, lat.strides[0])
+        j, k = divmod(rem, lat.strides[1])
+        nx, ny, nz = lat.shape
+        if not (1 <= i <= nx and 1 <= j <= ny and 1 <= k <= nz):  # the blocked border
+            self.values[flat] = 0.0
+            return
+        b = self.BLOCK
+        xs = slice((i - 1) // b * b, min(((i - 1) // b + 1) * b, nx))
+        ys = slice((j - 1) // b * b, min(((j - 1) // b + 1) * b, ny))
+        window = [lat.axes[0][xs], lat.axes[1][ys], lat.axes[2]]
+        if not len(self.targets):
+            h = np.full((len(window[0]), len(window[1]), nz), np.inf)
+        else:
+            h = np.maximum(_octile(*_offsets(window, self.targets)) - self.rho, 0.0).min(axis=0)
+        columns = h.reshape(-1, nz).tolist()
+        for n, (x, y) in enumerate(np.ndindex(len(window[0]), len(window[1]))):
+            base = (xs.start + x + 1) * lat.strides[0] + (ys.start + y + 1) * lat.strides[1] + 1
+            self.values[base : base + nz] = columns[n]
 
 
 def shortest_flight(
@@ -219,7 +279,7 @@ def shortest_flight(
     return _fewest_turns(lattice, s, goal, g, closed, ends, expanded)
 
 
-def _astar(lat: Lattice, s: int, goal: list, h: list):
+def _astar(lat: Lattice, s: int, goal: list, h: Heuristic):
     """A* from ``s``; closes every node with f <= f* (all nodes of all shortest flights)."""
     inf = math.inf
     size = len(goal)

@@ -321,6 +321,33 @@ def test_oracle_lattice_at_step_1_is_the_envs_clearance_grid():
     )
 
 
+def test_oracle_heuristic_filled_on_demand_is_the_octile_bound_at_every_node():
+    """A* asks for the heuristic node by node and gets it a block at a time; at every node, in
+    any order, it is max(min over targets of octile(node - target) - rho, 0), where rho is the
+    largest octile distance from a target to one of its goal nodes."""
+    env = InspectionEnv(load_scenario("scenarios/fleet_inspection.yaml"))
+    env.reset(seed=3)
+    layout, scn = env.layout, env.scenario
+    lat = Lattice(layout.obstacles, scn.world.bounds, scn.uavs.radius, 1.0, layout.starts[0])
+    goal, h = lat.goals(layout.targets, scn.targets.radius)
+    nodes = np.stack(np.meshgrid(*lat.axes, indexing="ij"), axis=-1)  # (X, Y, Z, 3)
+    flat = (np.indices(lat.shape) + 1).reshape(3, -1).T @ np.array(lat.strides)
+    order = np.random.default_rng(0).permutation(flat.size)
+    got = np.empty(flat.size)
+    got[order] = [h[int(f)] for f in flat[order]]
+    usable = np.frombuffer(lat.level, dtype=np.uint8)[flat].reshape(lat.shape) > 0
+    d = nodes[None] - layout.targets[:, None, None, None]  # (K, X, Y, Z, 3)
+    near = (np.linalg.norm(d, axis=-1) <= scn.targets.radius) & usable
+    assert near.any(axis=(1, 2, 3)).all()
+    dist = octile(d)
+    rho = np.array([dist[k][near[k]].max() for k in range(len(dist))])
+    want = np.maximum(dist - rho[:, None, None, None], 0.0).min(axis=0)
+    np.testing.assert_array_equal(got.reshape(lat.shape), want)
+    marks = np.asarray(goal)[flat].reshape(lat.shape)
+    first = np.where(near.any(axis=0), near.argmax(axis=0) + 1, 0)  # the lowest target wins
+    np.testing.assert_array_equal(marks, first)
+
+
 def _brute_force(lat: Lattice, start: int, goals: set[int]) -> tuple[float, int]:
     """Dijkstra over (node, last move) with cost (length, turns), lexicographic."""
     best: dict[tuple[int, int], tuple[float, int]] = {(start, -1): (0.0, 0)}
