@@ -258,3 +258,25 @@ def test_landed_crashed_and_meshes_are_drawn(exports, browser, tmp_path):
     assert s["shapes"].count("mesh") == 4
     assert page.errors == [] and page.outside == []
     page.close()
+
+
+def test_a_station_fleets_legend_shows_every_uav_without_scrolling(browser, tmp_path):
+    """24 UAVs: every one has its legend entry, in three columns, all in sight in the
+    legend's panel (a 960 × 600 window) before any scrolling."""
+    export = hover_export("power_station", 2)
+    write_view(tmp_path / "station.html", export)
+    page = Opened(browser, tmp_path / "station.html")
+    legend = page.page.locator("#legend")
+    agents = [u["agent"] for u in export["episodes"][0]["uavs"]]
+    assert len(agents) == 24
+    entries = legend.locator(".uavs > div").all_inner_texts()
+    assert entries == agents
+    in_sight = page.js(
+        "(() => { const box = document.getElementById('legend').getBoundingClientRect();"
+        " return [...document.querySelectorAll('#legend .uavs > div')].map((d) => {"
+        " const r = d.getBoundingClientRect();"
+        " return r.top >= box.top && r.bottom <= box.bottom; }); })()"
+    )
+    assert in_sight == [True] * 24
+    assert page.errors == [] and page.outside == []
+    page.close()

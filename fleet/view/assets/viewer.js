@@ -444,7 +444,9 @@
     const row = (color, text, round) =>
       `<div><span class="sw${round ? " round" : ""}" style="background:${color}"></span>${text}</div>`;
     let html = "<b>plant</b>" + kinds.map((k) => row(kindColor(k), k)).join("");
-    html += "<b>UAVs</b>" + e.uavs.map((u, i) => row(uavColor(i), u.agent, true)).join("");
+    // a big fleet's UAVs in three columns, so the legend fits without scrolling
+    const uavs = e.uavs.map((u, i) => row(uavColor(i), u.agent, true)).join("");
+    html += `<b>UAVs</b><div class="uavs${e.uavs.length > 8 ? " grid" : ""}">${uavs}</div>`;
     html += row("#8fa3bf", "◆ now · trail flown / ahead · line to its point");
     html += "<b>points</b>" + row(POINT_COLOR, "not yet inspected", true)
       + row("linear-gradient(90deg,#1f77b4,#ff7f0e,#2ca02c)", "inspected (by UAV colour)", true)
