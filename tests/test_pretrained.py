@@ -87,6 +87,27 @@ def test_every_model_loads_and_matches_its_manifest(name: str) -> None:
     assert all(0.0 <= v <= 1.0 for row in rows for v in row["rates"].values())
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "policy"),
+    [("single_uav", "argmax + tie-breaks"), ("fleet_inspection", "plain argmax")],
+)
+def test_a_shipped_model_flies_its_manifests_evaluation_again(name, policy, tmp_path) -> None:
+    """``fleet eval pretrained:NAME`` on the manifest's 200 plants gives its rates to the last
+    digit, on whatever CPU runs the test (the models were evaluated on an AMD EPYC)."""
+    entry = manifest()["models"][name]["evaluation"]
+    assert entry["episodes"] == 200 and entry["seed"] == 0
+    assert main(["eval", f"{PREFIX}{name}", "--no-oracle", "--out", str(tmp_path)]) == 0
+    got = json.loads((tmp_path / "metrics.json").read_text())
+    assert got["policy"].startswith(policy)
+    assert got["episodes"] == 200 and got["eval_seed"] == 0
+    row = next(r for r in entry["rows"] if r["policy"] == policy)
+    rates = dict(got["rates"])
+    if "crash_out_of_bounds_rate" not in row["rates"]:  # written when "ground" held both
+        rates["crash_ground_rate"] += rates["crash_out_of_bounds_rate"]
+    assert {k: rates[k] for k in row["rates"]} == row["rates"]
+
+
 def test_resolve_run_arg() -> None:
     assert resolve_run_arg(f"{PREFIX}single_uav") == (pretrained_run("single_uav"), "single_uav")
     assert resolve_run_arg("runs/x") == (Path("runs/x"), None)
