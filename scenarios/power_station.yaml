@@ -93,7 +93,7 @@ training:
     double_dqn: true
     dueling: true
     mask_blocked: true
-    mask_teammates: 1.5
+    mask_teammates: 2.0          # no move ending within 2 cells of a listed teammate (1.5 let UAVs collide)
     target_update: soft
     tau: 0.005
     eps_anneal_steps: 20000

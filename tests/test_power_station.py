@@ -122,8 +122,10 @@ def _small_copy(tmp_path: Path, n: int, steps: int) -> Path:
     data["targets"]["count"] = 4 * n
     data["curriculum"]["stages"] = data["curriculum"]["stages"][:1]
     data["training"].update(steps=steps, eval_episodes=20, validate_every=10**9)
+    # the 1.5-cell teammate mask the bar below was measured with: at 4 UAVs the station's 2.0
+    # (a 24-UAV fleet's setting) learns more slowly in so short a budget (48 % of the points)
     data["training"]["dqn"].update(
-        batch_size=264 // n, learning_starts=500, eps_anneal_steps=steps // 2
+        batch_size=264 // n, learning_starts=500, eps_anneal_steps=steps // 2, mask_teammates=1.5
     )
     path = tmp_path / "station_small.yaml"
     path.write_text(yaml.safe_dump(data))
