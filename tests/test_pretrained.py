@@ -102,10 +102,8 @@ def test_a_shipped_model_flies_its_manifests_evaluation_again(name, policy, tmp_
     assert got["policy"].startswith(policy)
     assert got["episodes"] == 200 and got["eval_seed"] == 0
     row = next(r for r in entry["rows"] if r["policy"] == policy)
-    rates = dict(got["rates"])
-    if "crash_out_of_bounds_rate" not in row["rates"]:  # written when "ground" held both
-        rates["crash_ground_rate"] += rates["crash_out_of_bounds_rate"]
-    assert {k: rates[k] for k in row["rates"]} == row["rates"]
+    # the manifest keeps fleet eval's metrics (where "ground" counts ground and out of the world)
+    assert {k: got["metrics"][k]["value"] for k in row["rates"]} == row["rates"]
 
 
 def test_resolve_run_arg() -> None:

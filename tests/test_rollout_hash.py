@@ -69,15 +69,13 @@ def test_episodes_do_not_depend_on_numpys_avx512_kernels():
     switched off (as on a CPU without them, an AMD EPYC) the digests are those of this process.
     On a CPU without AVX-512 both runs take the same kernels, and the test shows nothing new."""
     names = ["single_uav", "power_station"]
-    code = (
-        "import importlib.util, sys\n"
-        f"spec = importlib.util.spec_from_file_location('rollout_hash', {str(SCRIPT)!r})\n"
-        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
-        f"print(' '.join(m.rollout_digest(n, episodes=1) for n in {names!r}))\n"
-    )
     env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": NO_AVX512}
     out = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        [sys.executable, str(SCRIPT), "--episodes", "1", *names],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
     )
-    here = [_script().rollout_digest(n, episodes=1) for n in names]
-    assert out.stdout.split() == here
+    there = dict(line.split() for line in out.stdout.splitlines())
+    assert there == {n: _script().rollout_digest(n, episodes=1) for n in names}
