@@ -7,7 +7,8 @@ Public names:
 - ``make_qnet`` / ``QNet``: ``(B, N, D) -> (B, N, A)`` Q-networks over TorchRL's
   ``MultiAgentMLP``, shared or one per UAV (``qnet.py``).
 - ``NStepAccumulator`` / ``Transitions``: collector-side n-step returns for E env copies of N UAVs
-  (``nstep.py``).
+  (``nstep.py``); ``MacroAccumulator``: each UAV's own macro transitions where every UAV flies
+  its own macro-moves (``flight.asynchronous``).
 - ``SeededEGreedy``: TorchRL ``EGreedyModule`` drawing from a dedicated generator
   (``exploration.py``).
 - ``DQNLearner``: replay, ε-greedy acting, DQN updates, checkpoints (``dqn.py``).
@@ -32,6 +33,7 @@ _WHERE = {
     "ActionMask": "qnet",
     "DQNConfig": "config",
     "DQNLearner": "dqn",
+    "MacroAccumulator": "nstep",
     "MixerLearner": "mixing",
     "NStepAccumulator": "nstep",
     "QNet": "qnet",
@@ -47,6 +49,7 @@ __all__ = [
     "ActionMask",
     "DQNConfig",
     "DQNLearner",
+    "MacroAccumulator",
     "MixerLearner",
     "NStepAccumulator",
     "QNet",
@@ -63,7 +66,7 @@ if TYPE_CHECKING:
     from .dqn import DQNLearner
     from .exploration import SeededEGreedy
     from .mixing import MixerLearner, TeamNStepAccumulator, TeamTransitions
-    from .nstep import NStepAccumulator, Transitions
+    from .nstep import MacroAccumulator, NStepAccumulator, Transitions
     from .qnet import ActionMask, QNet, TeammateMask, make_qnet
 
 

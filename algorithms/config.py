@@ -28,6 +28,8 @@ LearnerKind = Literal["shared", "independent", "vdn", "qmix"]
 MIXER_LEARNERS: tuple[str, ...] = ("vdn", "qmix")
 TargetUpdateKind = Literal["soft", "hard"]
 LossKind = Literal["huber", "l2"]
+#: the action-gap operators of ``fleet.algorithms.action_gap`` (``none``: plain Bellman)
+ActionGapKind = Literal["none", "al", "pal"]
 #: the most hidden layers and the widest one (a 16384-wide square layer alone is 1 GiB)
 MAX_LAYERS, MAX_WIDTH = 16, 16_384
 #: QMIX's widest mixing layer: its first hyper-network has ``state x (N * width)`` weights
@@ -176,6 +178,33 @@ class DQNConfig:
     loss: LossKind = field(
         default="huber",
         metadata=about("TD loss: ``huber`` (smooth L1, beta 1) or ``l2`` (squared error)."),
+    )
+
+    action_gap: ActionGapKind = field(
+        default="none",
+        metadata=about(
+            "Action-gap operator on the TD target: ``none`` (the Bellman target), ``al`` "
+            "(advantage learning) or ``pal`` (persistent advantage learning), Bellemare et al., "
+            "AAAI 2016. ``al`` subtracts ``action_gap_alpha`` times the taken action's gap "
+            "``V(s) - Q(s, a)`` from the target, ``pal`` the smaller of that gap and the same "
+            "action's gap at the next decision; both from the target network. They keep the best "
+            "action and widen its lead over the others (by ``1 / (1 - alpha)`` on a one-step "
+            "problem), so near-ties are decided above the TD noise.\n\n"
+            "Works with n-step returns and macro-moves (the operator on the whole transition, "
+            "``s'`` the decision it bootstraps from), the action masks (the gap to the best "
+            "allowed move) and VDN / QMIX (the team value's gap). See "
+            "``fleet.algorithms.action_gap``."
+        ),
+    )
+
+    action_gap_alpha: float = field(
+        default=0.9,
+        metadata=about(
+            "The weight α of ``action_gap`` (ignored with ``none``); 0 is the Bellman target, "
+            "and the gap grows as ``1 / (1 - alpha)``, so 1 is not allowed.",
+            ge=0.0,
+            le=0.99,
+        ),
     )
 
     mask_blocked: bool = field(

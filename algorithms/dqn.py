@@ -37,6 +37,7 @@ from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 
+from . import action_gap
 from .config import DQNConfig
 from .exploration import SeededEGreedy
 from .nstep import NStepAccumulator, Transitions
@@ -253,6 +254,8 @@ class DQNLearner:
         if len(self.buffer) == 0:
             raise RuntimeError("DQNLearner.update: the replay buffer is empty; add transitions")
         batch = self.buffer.sample()
+        if self.cfg.action_gap != "none":
+            self._widen_action_gap(batch)
         q_online: list[Tensor] = []
 
         def keep_first_output(_module: torch.nn.Module, _args: Any, out: Tensor) -> None:
@@ -272,6 +275,29 @@ class DQNLearner:
         self.target_updater.step()
         self.grad_steps += 1
         return self._metrics(batch, loss, q_online[0], grad_norm)
+
+    @torch.no_grad()
+    def _widen_action_gap(self, batch: TensorDict) -> None:
+        """Add the action-gap operator's correction (``cfg.action_gap``, from the target
+        network: :mod:`fleet.algorithms.action_gap`) to the batch's rewards, so that TorchRL's
+        TD target becomes the operator's."""
+        with self.target_weights():
+            q_here = self.qnet(batch["observation"])
+            q_next = self.qnet(batch["next", "observation"]) if self._persistent else None
+        term = action_gap.agent_correction(
+            q_here,
+            q_here if q_next is None else q_next,
+            batch["action"],
+            batch["next", "terminated"].squeeze(-1),
+            self.cfg.action_gap_alpha,
+            self.cfg.action_gap,
+        )
+        reward = batch["next", "reward"]
+        batch["next", "reward"] = reward + torch.where(batch["mask"], term, 0.0).unsqueeze(-1)
+
+    @property
+    def _persistent(self) -> bool:
+        return self.cfg.action_gap == "pal"
 
     def _clip_gradients(self) -> Tensor:
         if self.cfg.grad_clip is None:

@@ -67,6 +67,7 @@ from torchrl.modules import QMixer, VDNMixer
 from torchrl.objectives import ValueEstimators
 from torchrl.objectives.multiagent import QMixerLoss
 
+from . import action_gap
 from .config import DQNConfig
 from .dqn import DQNLearner, copy_into, flat_tensors
 from .nstep import ArrayLike, NStepAccumulator, Transitions
@@ -464,7 +465,42 @@ class MixerLearner(DQNLearner):
         if self.cfg.double_dqn:
             greedy = self.qnet.q_values(batch.get(("next", *OBS))).argmax(dim=-1)
             batch.set(("next", *BOOTSTRAP_ACTION), greedy)
+        if self.cfg.action_gap != "none":
+            self._widen_action_gap(batch)
         return self.loss_module(batch)["loss"]
+
+    @torch.no_grad()
+    def _widen_action_gap(self, batch: TensorDictBase) -> None:
+        """Add the action-gap operator's correction of the team value (``cfg.action_gap``:
+        ``Q_tot(s, a*) - Q_tot(s, a)`` of the target networks, each UAV's ``a*`` its own greedy
+        move; :mod:`fleet.algorithms.action_gap`) to the batch's team rewards."""
+        state = batch.get("state") if self.needs_state else None
+        here = self._team_gap(batch.get(OBS), batch.get(ACTION), batch.get(MASK), state)
+        there = None
+        if self._persistent:
+            nxt = batch.get("next")
+            state = nxt.get("state") if self.needs_state else None
+            there = self._team_gap(nxt.get(OBS), batch.get(ACTION), nxt.get(MASK), state)
+            there = torch.where(nxt.get("terminated").squeeze(-1), torch.inf, there)
+        kind, alpha = self.cfg.action_gap, self.cfg.action_gap_alpha
+        term = action_gap.correction(here, there, alpha, kind)
+        batch.set(("next", "reward"), batch.get(("next", "reward")) + term.unsqueeze(-1))
+
+    def _team_gap(self, obs: Tensor, action: Tensor, mask: Tensor, state: Tensor | None) -> Tensor:
+        """``(K,)`` gap of the target team value at the joint ``action``: its value at every
+        UAV's own greedy move (masked Q-values) less its value at ``action``."""
+        q = self.target_q_values(obs)
+        both = torch.stack([q.max(dim=-1).values, action_gap.chosen(q, action)])  # (2, K, N)
+        mixed = self._target_mix(both.unsqueeze(-1), mask.expand(2, *mask.shape), state)
+        return mixed[0] - mixed[1]
+
+    def _target_mix(self, chosen: Tensor, mask: Tensor, state: Tensor | None) -> Tensor:
+        """The target mixer on chosen values ``(..., N, 1)`` -> ``(...)``."""
+        if state is not None:  # QMixer views its state: make the expanded copy contiguous
+            state = state.expand(*chosen.shape[:-2], state.shape[-1]).contiguous()
+        params = self.loss_module.target_mixer_network_params
+        with params.to_module(self.loss_module.mixer_network):
+            return self.mixer(chosen, mask, state).squeeze(-1)
 
     def update(self) -> dict[str, float]:
         """One gradient step on a uniform replay sample, then the target update.
@@ -528,9 +564,7 @@ class MixerLearner(DQNLearner):
         state = state.to(self.device) if self.needs_state and state is not None else None
         if not target:
             return self.mixer(chosen, mask, state).squeeze(-1)
-        params = self.loss_module.target_mixer_network_params
-        with params.to_module(self.loss_module.mixer_network):
-            return self.mixer(chosen, mask, state).squeeze(-1)
+        return self._target_mix(chosen, mask, state)
 
     # --------------------------------------------------------- checkpointing
     _state_format = STATE_FORMAT

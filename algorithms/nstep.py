@@ -291,3 +291,105 @@ class NStepAccumulator:
                 f"NStepAccumulator.step: {name} must have shape {expected}, got {tuple(out.shape)}"
             )
         return out
+
+
+class MacroAccumulator(NStepAccumulator):
+    """Each UAV's own macro transitions, for ``flight.asynchronous`` (every env step one cell,
+    each UAV deciding on its own events; Xiao, Hoffman & Amato, CoRL 2019).
+
+    A UAV's transition opens at the step where it decides (its observation and its move),
+    sums its rewards over the cells of its move, ``R = r_1 + γ r_2 + … + γ^{τ-1} r_τ``, and
+    closes where its next decision is due (``decides``), or where its flight ends: ``steps``
+    is its duration τ, ``discount`` γ^τ (0 when terminated), ``next_obs`` its observation at
+    its next decision (or its final one). Teammates decide in between, in transitions of their
+    own. The transitions that close at one step of one env copy are one joint entry whose
+    ``mask`` marks the UAVs that closed (the others' fields are zero).
+
+    One open move per UAV: the storage is :class:`NStepAccumulator`'s with one slot, and the
+    same ``state_dict`` restores it exactly.
+    """
+
+    def __init__(
+        self,
+        n_envs: int,
+        n_agents: int,
+        obs_dim: int,
+        gamma: float,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__(n_envs, n_agents, obs_dim, 1, gamma, device)
+
+    @property
+    def pending(self) -> int:
+        """Moves opened and not yet emitted."""
+        return int(self._mask.sum())
+
+    def step(  # type: ignore[override]
+        self,
+        obs: ArrayLike,
+        action: ArrayLike,
+        reward: ArrayLike,
+        next_obs: ArrayLike,
+        terminated: ArrayLike,
+        truncated: ArrayLike,
+        mask: ArrayLike,
+        decides: ArrayLike,
+        cells: ArrayLike | None = None,
+    ) -> Transitions:
+        """Add one env step (one cell) of all E copies; return the moves that closed.
+
+        Args: as :meth:`NStepAccumulator.step` (``action``: the moves flown; only those of the
+        UAVs that decided at this step are read), and ``decides`` ``(E, N)``: the UAV decides
+        at its next step (``infos[agent]["decides"]`` after this one). ``cells`` must be 1.
+        """
+        if cells is not None and bool((torch.as_tensor(cells) != 1).any()):
+            raise ValueError("MacroAccumulator.step: an asynchronous env step flies one cell")
+        obs, next_obs = self._obs_tensor(obs, "obs"), self._obs_tensor(next_obs, "next_obs")
+        action = self._agent_tensor(action, "action", torch.int64)
+        reward = self._agent_tensor(reward, "reward", torch.float32)
+        terminated = self._agent_tensor(terminated, "terminated", torch.bool)
+        truncated = self._agent_tensor(truncated, "truncated", torch.bool)
+        mask = self._agent_tensor(mask, "mask", torch.bool)
+        decides = self._agent_tensor(decides, "decides", torch.bool)
+        self._open_moves(obs, action, mask & ~self._mask[0])
+        self._accumulate(reward, next_obs, terminated, truncated, mask)
+        due = self._mask[0] & (decides | terminated | truncated | ~mask)
+        self._t += 1
+        return self._emit_moves(due)
+
+    def flush(self) -> Transitions:
+        """Emit every open move now (bootstrapped from where it got to)."""
+        return self._emit_moves(self._mask[0].clone())
+
+    def _open_moves(self, obs: Tensor, action: Tensor, start: Tensor) -> None:
+        """Open a move for the UAVs ``start`` ``(E, N)`` (they decided at this step)."""
+        at = start.unsqueeze(-1)
+        self._obs[0] = torch.where(at, obs, self._obs[0])
+        self._action[0] = torch.where(start, action, self._action[0])
+        for buffer in (self._reward, self._steps, self._next_obs):
+            buffer[0] = torch.where(at if buffer.ndim == 4 else start, 0, buffer[0])
+        self._terminated[0] &= ~start
+        self._truncated[0] &= ~start
+        self._mask[0] |= start
+        self._active[0] |= start
+
+    def _emit_moves(self, due: Tensor) -> Transitions:
+        """The moves ``due`` ``(E, N)`` as transitions, one row per env copy with one."""
+        env = due.any(dim=-1).nonzero().squeeze(-1)
+        closing = due[env]
+        steps = self._steps[0, env] * closing
+        terminated = self._terminated[0, env] & closing
+        out = Transitions(
+            obs=self._obs[0, env],
+            action=self._action[0, env],
+            reward=torch.where(closing, self._reward[0, env], 0.0),
+            next_obs=torch.where(closing.unsqueeze(-1), self._next_obs[0, env], 0.0),
+            discount=self._gamma_pow[steps].masked_fill(terminated | ~closing, 0.0),
+            steps=steps,
+            terminated=terminated,
+            truncated=self._truncated[0, env] & closing,
+            mask=closing,
+        )
+        self._mask[0] &= ~due
+        self._active[0] &= ~due
+        return out

@@ -71,7 +71,7 @@ def _time(fn, seconds: float) -> float:
 
 
 def _row(label: str, qnet, obs_dim: int, n: int, seconds: float, folder: Path) -> list[str]:
-    from fleet.onnx_export import export_onnx, onnx_session
+    from fleet.field.onnx_export import export_onnx, onnx_session
     from fleet.policy import greedy_policy
 
     policy = greedy_policy(qnet)
@@ -92,7 +92,7 @@ def _row(label: str, qnet, obs_dim: int, n: int, seconds: float, folder: Path) -
 
 
 def _parity(decisions: int) -> str:
-    from fleet.onnx_export import export_onnx, onnx_session, parity, recorded_observations
+    from fleet.field.onnx_export import export_onnx, onnx_session, parity, recorded_observations
     from fleet.pretrained import pretrained_run
     from fleet.runs import load_run
 

@@ -256,6 +256,25 @@ class CollisionWorld:
                     hit[i] = True
         return hit
 
+    # -------------------------------------------------------------- landing descents
+    def descents_clear(self, points: np.ndarray, floor: float) -> np.ndarray:
+        """(M,) bool: the UAV's sphere comes straight down from each of ``points`` (M, 3) to the
+        height ``floor`` (its centre's lowest, the ground plus its radius) without touching an
+        obstacle: the capsule it sweeps, checked with FCL against every obstacle."""
+        clear = np.ones(len(points), dtype=bool)
+        if not self._obstacle_objs:
+            return clear
+        for i, (x, y, z) in enumerate(np.asarray(points, dtype=float).tolist()):
+            length = max(z - floor, 0.0)
+            obj = fcl.CollisionObject(
+                fcl.Capsule(self.radius, length),  # along z, centred on its transform
+                fcl.Transform(np.array((x, y, floor + 0.5 * length))),
+            )
+            data = fcl.CollisionData(request=fcl.CollisionRequest())
+            self._obstacles.collide(obj, data, fcl.defaultCollisionCallback)
+            clear[i] = not data.result.is_collision
+        return clear
+
     # -------------------------------------------------------------- clearance sensor
     def clearance(
         self,

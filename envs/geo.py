@@ -9,6 +9,11 @@ ground). ``geo:`` ties it to the WGS-84 ellipsoid::
       heading_deg: 90.0        # compass bearing of +x (90: +x east, +y north)
       finish: land             # the mission's last item: land where the flight ends, or rtl
       cruise_speed: 5.0        # m/s, the mission's cruise and hover speed
+      climb_rate: 3.0          # m/s up, and descent_rate: 1.0 m/s down (the time profile)
+      inspection_hold: 2.0     # s at each inspection point
+      separation: null         # m between airborne UAVs at one moment (null: 2 radius + 2 m)
+      max_altitude: 120.0      # m above ground; the geofence's ceiling
+      max_hold: 300.0          # s of holds the deconfliction may add to one mission
 
 **The projection** is the local tangent plane (East-North-Up, ENU) at the origin on the
 WGS-84 ellipsoid: a cell ``(x, y, z)`` is the point ``metres_per_cell * (x, y, z)`` of the
@@ -84,6 +89,51 @@ class Geo(_Strict):
     )
     cruise_speed: Number = Field(
         5.0, gt=0, le=100, description="The mission's cruise and hover speed, m/s."
+    )
+    climb_rate: Number = Field(
+        3.0,
+        gt=0,
+        le=50,
+        description="Vertical speed of a climb (the take-off, a rising leg), m/s: a leg takes "
+        "the longer of its length at `cruise_speed` and its rise at this rate (PX4's "
+        "MPC_Z_VEL_MAX_UP default).",
+    )
+    descent_rate: Number = Field(
+        1.0,
+        gt=0,
+        le=50,
+        description="Vertical speed of a descent (a sinking leg, the landing), m/s (PX4's "
+        "MPC_Z_VEL_MAX_DN default).",
+    )
+    inspection_hold: Number = Field(
+        2.0,
+        ge=0,
+        le=3600,
+        description="Seconds a UAV holds at each inspection point (the waypoint's hold "
+        "time, param 1 of NAV_WAYPOINT).",
+    )
+    separation: Number | None = Field(
+        None,
+        gt=0,
+        le=1e4,
+        description="Smallest distance, metres, between two airborne UAVs at the same moment "
+        "of their planned missions (the 4D check); null: 2 x uavs.radius (in metres) + 2 m, "
+        "the UAVs' size plus about 1 m of position error each (GNSS and tracking).",
+    )
+    max_altitude: Number = Field(
+        120.0,
+        gt=0,
+        le=1e4,
+        description="Highest a mission may fly, metres above the ground (120 m: the usual "
+        "limit of open-category drone rules); the geofence's ceiling is the lower of this and "
+        "the world's top.",
+    )
+    max_hold: Number = Field(
+        300.0,
+        ge=0,
+        le=86400,
+        description="Most seconds of holds the 4D deconfliction may add to one UAV's mission "
+        "(take-off delay included); a conflict that needs more is an error of `fleet plan`.",
     )
 
 

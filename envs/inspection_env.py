@@ -87,6 +87,10 @@ class _State:
     paths: list[list[list[float]]] = field(default_factory=list)
     t: int = 0  # physics steps (cells) flown: the step limit counts these
     cells: int = 0  # cells the last step flew (flight.macro_cells > 1: up to that many)
+    landing_spots: np.ndarray | None = None  # (M, 3) clear-column cell centres, once needed
+    # flight.asynchronous: the move each UAV flies and the cells left of it (0: it decides)
+    flown: np.ndarray | None = None  # (N,) int action indices
+    left: np.ndarray | None = None  # (N,) int
     cache: _Cache = field(default_factory=_Cache)
 
 
@@ -273,6 +277,9 @@ class InspectionEnv(ParallelEnv):
             ),
         )
         st.paths = [[p] for p in st.pos.tolist()]
+        if self.scenario.flight.asynchronous:
+            st.flown = np.full(n, kin.HOVER, dtype=np.intp)
+            st.left = np.zeros(n, dtype=np.int64)
         self._set_live(st)
         self._state = st
         self.agents = list(self.possible_agents)
@@ -287,6 +294,8 @@ class InspectionEnv(ParallelEnv):
         live = st.cache.live  # who acts: replaced, never changed, when flights end
         idx = self._action_indices(actions, live)
         flight = self.scenario.flight
+        if flight.asynchronous:
+            return self._pack(live, self._async_cell(idx))
         reward, stop = self._cell(idx, flight.macro_cells > 1)
         cells = 1
         while cells < flight.macro_cells and not stop:
@@ -294,7 +303,7 @@ class InspectionEnv(ParallelEnv):
             reward = reward + more
             cells += 1
         if self.scenario.targets.spares == "land" and st.cache.spares:
-            self._land_spares()
+            reward = self._land_spares(reward)
         st.cells = cells
         return self._pack(live, reward)
 
@@ -365,48 +374,120 @@ class InspectionEnv(ParallelEnv):
             return reward, True  # a point inspected or a flight ended: everyone decides again
         return reward, self._macro_stops(old, goal, offsets)
 
-    def _macro_stops(self, old: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> bool:
-        """Whether a macro-move stops after the cell just flown from ``old`` towards ``goal``
-        (both (N, 3)) along ``offsets`` (N, 3): a UAV came level with its goal on an axis it
-        was closing (one more cell would overshoot), a UAV came within
-        ``flight.stop_clearance`` of an obstacle, the ground or the world's edge it flies
-        towards, or two came within ``flight.stop_separation`` of each other, closing (with
-        ``uavs.mutual_collisions`` only)."""
+    def _async_cell(self, idx: np.ndarray) -> np.ndarray:
+        """``flight.asynchronous``: one cell for every flying UAV. A UAV that decides (no cells
+        left of its move) starts ``idx``'s move; the others fly theirs on. Each UAV's move then
+        ends on its own events (:meth:`_own_stops`), or after ``flight.macro_cells`` cells.
+        Returns the rewards (N,)."""
+        st = self._st
+        deciding = st.left == 0
+        st.flown = np.where(deciding, idx, st.flown)
+        st.left = np.where(deciding, self.scenario.flight.macro_cells, st.left)
+        old, goal, goal_index = st.pos, st.goal.copy(), st.goal_index  # goal: changed in place
+        inspected = st.inspected_by.copy()  # counted in place
+        reward, _ = self._cell(st.flown, False)
+        if self.scenario.targets.spares == "land" and st.cache.spares:
+            reward = self._land_spares(reward)
+        st.cells = 1
+        stops = self._own_stops(old, goal, kin.ACTION_OFFSETS.take(st.flown, axis=0))
+        stops |= (st.goal_index != goal_index) | (st.goal != goal).any(axis=1)
+        stops |= st.inspected_by != inspected
+        st.left = np.where(stops | ~st.alive, 0, st.left - 1)
+        return reward
+
+    def _own_stops(self, old: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """(N,) bool: each flying UAV's macro-move stops after the cell it just flew from
+        ``old`` towards ``goal`` along ``offsets`` (all (N, 3)), by the rules of
+        :meth:`_macro_stops`, each UAV on its own events (a pair closing in stops both)."""
         st, flight = self._st, self.scenario.flight
         rows = st.cache.live_rows
+        out = np.zeros(len(st.pos), dtype=bool)
+        if not len(rows):
+            return out
         pos, off, half = st.pos[rows], offsets[rows], 0.5 * self.scenario.uavs.step
         before = (goal[rows] - old[rows]) * off  # per axis: how far ahead the goal lay
         after = (goal[rows] - pos) * off
-        if ((off != 0) & (before >= half) & (after < half)).any():
-            return True  # came level with the goal on an axis it was closing: no overshoot
+        stop = ((off != 0) & (before >= half) & (after < half)).any(axis=1)
         ahead = np.einsum("nc,nc->n", st.clearance_dir[rows], off) > 0
-        if (ahead & (st.clearance[rows] < flight.stop_clearance)).any():
-            return True
-        # the world's walls and the ground are obstacles too: its box for the centres, as a crash
+        stop |= ahead & (st.clearance[rows] < flight.stop_clearance)
         room = np.where(off > 0, self._high - pos, np.where(off < 0, pos - self._low, np.inf))
-        if (room < flight.stop_clearance).any():
-            return True
-        if len(rows) < 2 or not flight.stop_separation or not self.scenario.uavs.mutual_collisions:
-            return False  # UAVs that cannot collide need not watch each other
-        gap_new = _pairwise(pos)
-        gap_old = _pairwise(old[rows])
-        closing = (gap_new < flight.stop_separation) & (gap_new < gap_old)
-        return bool(closing.any())
+        stop |= (room < flight.stop_clearance).any(axis=1)
+        if len(rows) > 1 and flight.stop_separation and self.scenario.uavs.mutual_collisions:
+            gap_new, gap_old = _pairwise(pos), _pairwise(old[rows])
+            stop |= ((gap_new < flight.stop_separation) & (gap_new < gap_old)).any(axis=1)
+        out[rows] = stop
+        return out
 
-    def _land_spares(self) -> None:
-        """``targets.spares: land``: every flying spare lands. Its flight ends with the outcome
-        ``landed``, charged ``battery.descend`` per cell of its height above the ground."""
+    def _macro_stops(self, old: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> bool:
+        """Whether a macro-move stops after the cell just flown from ``old`` towards ``goal``
+        (both (N, 3)) along ``offsets`` (N, 3), for the whole fleet: some UAV came level with
+        its goal on an axis it was closing (one more cell would overshoot), came within
+        ``flight.stop_clearance`` of an obstacle, the ground or the world's edge it flies
+        towards, or two came within ``flight.stop_separation`` of each other, closing (with
+        ``uavs.mutual_collisions`` only): :meth:`_own_stops` of any UAV."""
+        return bool(self._own_stops(old, goal, offsets).any())
+
+    def _land_spares(self, reward: np.ndarray) -> np.ndarray:
+        """``targets.spares: land``: every flying spare whose descent is clear lands (the
+        capsule its sphere sweeps straight down to the ground, FCL against every obstacle). Its
+        flight ends with the outcome ``landed``, charged ``battery.descend`` per cell of its
+        height above the ground. A spare above a structure flies on to the nearest spot whose
+        column is clear (:meth:`_divert`) and lands once the column below it is clear; with no
+        such spot its flight ends as a ``landing`` crash (``rewards.crash``, added to
+        ``reward`` (N,), which is returned)."""
         st, scn = self._st, self.scenario
         landing = st.alive & (st.goal_index == allocation.SPARE)
         if not landing.any():
-            return
-        height = np.maximum(st.pos[:, 2] - scn.uavs.radius, 0.0) / scn.uavs.step
-        used = np.where(landing, height * scn.battery.descend, 0.0)
-        st.battery = np.maximum(st.battery - used, 0.0)
-        st.energy = st.energy + used
-        st.outcome[landing] = LANDED
-        st.alive = st.alive & ~landing
-        self._set_live(st)
+            return reward
+        rows = landing.nonzero()[0]
+        clear = st.collisions.descents_clear(st.pos[rows], scn.uavs.radius)
+        flying = int(st.alive.sum())
+        if not clear.all():
+            landing[rows[~clear]] = False
+            reward = self._divert(rows[~clear], reward)
+        if landing.any():
+            height = np.maximum(st.pos[:, 2] - scn.uavs.radius, 0.0) / scn.uavs.step
+            used = np.where(landing, height * scn.battery.descend, 0.0)
+            st.battery = np.maximum(st.battery - used, 0.0)
+            st.energy = st.energy + used
+            st.outcome[landing] = LANDED
+            st.alive = st.alive & ~landing
+        if int(st.alive.sum()) != flying:  # a spare landed or crashed: who flies changed
+            self._set_live(st)
+        return reward
+
+    def _divert(self, rows: np.ndarray, reward: np.ndarray) -> np.ndarray:
+        """The spares ``rows`` cannot come down where they are: each flies to the nearest
+        centre of a cell whose column is clear down to the ground (:meth:`_landing_spots`).
+        Those without one crash (``landing``); ``reward`` (N,) with their crash penalty."""
+        st = self._st
+        spots = self._landing_spots()
+        if not len(spots):
+            st.outcome[rows] = CRASHED
+            st.crash[rows] = outcomes.CRASH_CODE["landing"]
+            st.alive[rows] = False
+            reward = reward.copy()
+            reward[rows] += self.scenario.rewards.crash
+            return reward
+        here = st.pos[rows]
+        d2 = ((here[:, None, :] - spots[None, :, :]) ** 2).sum(axis=-1)
+        st.goal[rows] = spots[d2.argmin(axis=1)]
+        st.cache.goal_dist = _norm(st.goal - st.pos)
+        return reward
+
+    def _landing_spots(self) -> np.ndarray:
+        """(M, 3) centres of the cells a spare can land from: every cell of its column, from it
+        down to the ground, keeps the UAV's sphere clear (clearance ≥ radius + 1/2, so the
+        descent between their centres is clear), in the starts' connected free space."""
+        st = self._st
+        if st.landing_spots is None:
+            layout = st.layout
+            clear = layout.grid.dist >= self.scenario.uavs.radius + 0.5
+            column = np.logical_and.accumulate(clear, axis=2) & layout.free
+            home = tuple(np.floor(layout.starts[0]).astype(int))
+            column &= layout.component == layout.component[home]
+            st.landing_spots = np.argwhere(column) + 0.5
+        return st.landing_spots
 
     def _action_indices(self, actions: dict[str, int], live: list[int]) -> np.ndarray:
         """(N,) action of each acting UAV (hover for missing ones). The actions of UAVs whose
@@ -642,6 +723,7 @@ class InspectionEnv(ParallelEnv):
         energy, clearance = st.energy.tolist(), st.clearance.tolist()
         outcome, crash, inspected = st.outcome.tolist(), st.crash.tolist(), st.inspected_by.tolist()
         reached, crashed, empty, timeout, landed = REACHED, CRASHED, EMPTY, TIMEOUT, LANDED
+        decides = [True] * len(st.pos) if st.left is None else (st.left == 0).tolist()
         out = {
             self.possible_agents[i]: {
                 "outcome": outcome[i],
@@ -657,6 +739,7 @@ class InspectionEnv(ParallelEnv):
                 "inspected": inspected[i],
                 "step": st.t,
                 "cells": st.cells,
+                "decides": decides[i],
             }
             for i in which
         }
@@ -704,6 +787,20 @@ class InspectionEnv(ParallelEnv):
     def positions(self) -> np.ndarray:
         """(N, 3) current UAV positions (a copy)."""
         return self._require_state().pos.copy()
+
+    @property
+    def asynchronous(self) -> bool:
+        """``flight.asynchronous``: each UAV flies its own macro-moves (see :meth:`flown`)."""
+        return self.scenario.flight.asynchronous
+
+    def flown(self, actions: list[int]) -> list[int]:
+        """The actions the UAVs (rows of ``actions``, one per possible agent) will fly at the
+        next step: their own where they decide, the move they fly on where not
+        (``flight.asynchronous``; otherwise ``actions`` as given)."""
+        st = self._require_state()
+        if st.left is None:
+            return actions
+        return np.where(st.left == 0, np.asarray(actions), st.flown).tolist()
 
     @property
     def targets(self) -> np.ndarray:

@@ -7,10 +7,16 @@ flying):
   ``shared`` mode: the fleet inspected every target (each UAV still flying then reaches);
 - ``crashed``: with a *crash kind* (``infos[agent]["crash"]``), first match wins: ``ground``
   (below the floor), ``out_of_bounds`` (outside the world's box), ``uav`` (touching another
-  UAV's swept volume, with ``uavs.mutual_collisions``), ``obstacle``;
+  UAV's swept volume, with ``uavs.mutual_collisions``), ``obstacle``, and ``landing``: a spare
+  (``targets.spares: land``) whose descent is blocked by a structure below it and that has no
+  clear spot to fly to (see below);
 - ``battery``: the battery is empty;
 - ``timeout``: the step ``episode.max_steps`` was played;
-- ``landed``: ``targets.spares: land``: a spare (no point left for it) landed, a success.
+- ``landed``: ``targets.spares: land``: a spare (no point left for it) landed, a success. It
+  lands only where its descent is clear (the capsule its sphere sweeps straight down to the
+  ground, checked with FCL): above a roof it flies on to the nearest spot whose column is clear
+  and lands there (it lands as soon as the column below it is clear); with no such spot in
+  reach its flight ends as a ``landing`` crash.
 
 The others but timeout *terminate* the agent, a timeout *truncates* it (:func:`terminated`,
 :func:`truncated`). The episode is over for an agent when its flight ends, and for everyone
@@ -29,7 +35,7 @@ if TYPE_CHECKING:
 
 OUTCOMES = ("reached", "crashed", "battery", "timeout", "landed")
 OUTCOME_CODE = {name: i + 1 for i, name in enumerate(OUTCOMES)}  # 0 = still flying
-CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds")
+CRASH_KINDS = ("", "obstacle", "uav", "ground", "out_of_bounds", "landing")
 CRASH_CODE = {name: i for i, name in enumerate(CRASH_KINDS) if name}  # 0 = no crash
 FLYING, NO_CRASH = 0, 0
 REACHED, CRASHED, EMPTY, TIMEOUT, LANDED = (OUTCOME_CODE[k] for k in OUTCOMES)
@@ -44,7 +50,8 @@ def outcome_name(code: int) -> str | None:
 
 
 def crash_name(code: int) -> str | None:
-    """``infos[agent]["crash"]`` as a word: obstacle, uav, ground, out_of_bounds (None: none)."""
+    """``infos[agent]["crash"]`` as a word: obstacle, uav, ground, out_of_bounds, landing (None:
+    none)."""
     return CRASH_KINDS[code] or None
 
 

@@ -362,8 +362,10 @@ class Targets(_Strict):
     spares: Literal["hold", "land"] = Field(
         "hold",
         description="What a spare (a flying UAV that no point is left for, `matching`) does: "
-        "`hold` its position, or `land`: its flight ends at once with the outcome `landed` "
-        "(a success), charged the battery of its descent to the ground.",
+        "`hold` its position, or `land`: where the column below it is clear (an FCL sweep of "
+        "its descent) its flight ends at once with the outcome `landed` (a success), charged "
+        "the battery of its descent to the ground; above a structure it first flies to the "
+        "nearest spot whose column is clear (a `landing` crash if there is none).",
     )
 
 
@@ -500,7 +502,15 @@ class Flight(_Strict):
     edge it flies towards; or where
     two UAVs came within ``stop_separation`` cells of each other, closing (where
     ``uavs.mutual_collisions`` is on). ``infos[agent]["cells"]`` is
-    the number of cells the step flew; the learners discount a transition by γ^cells."""
+    the number of cells the step flew; the learners discount a transition by γ^cells.
+
+    ``asynchronous: true`` lets each UAV fly its own macro-moves (the asynchronous macro-action
+    setting of Xiao, Hoffman & Amato, CoRL 2019): every env step flies one cell for everybody,
+    a UAV's macro-move ends on its own events only (it inspected a point, its goal changed, it
+    came level with its goal on an axis, an obstacle, the ground or the edge ahead within
+    ``stop_clearance``, a teammate closing within ``stop_separation``, or ``macro_cells`` cells
+    flown) and the others fly on. ``infos[agent]["decides"]`` says whether the UAV's next
+    action is read; the actions of the others are ignored (they fly their move on)."""
 
     macro_cells: Int = Field(
         1,
@@ -521,6 +531,12 @@ class Flight(_Strict):
         le=32,
         description="A macro-move stops where two flying UAVs close in within this (cells; "
         "with `uavs.mutual_collisions`).",
+    )
+    asynchronous: bool = Field(
+        False,
+        description="Each UAV flies its own macro-moves: an env step is one cell, a UAV's move "
+        'ends on its own events and the others fly on; `infos[agent]["decides"]` marks the '
+        "UAVs whose next action is read (false: a macro-move stops for the whole fleet).",
     )
 
 

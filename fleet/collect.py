@@ -140,6 +140,8 @@ def describe_rates(rates: dict[str, float], scenario: Scenario, decimals: int = 
         causes.append(f"UAV–UAV {pct(rates['crash_uav_rate'])}")
     out = rates["crash_ground_rate"] + rates["crash_out_of_bounds_rate"]
     causes.append(f"ground/out {pct(out)}")
+    if scn.targets.spares == "land":
+        causes.append(f"landing {pct(rates.get('crash_landing_rate', 0.0))}")  # older: none
     line = (
         f"{'UAV flights' if scn.n_agents > 1 else 'flights'}: "
         f"reached {pct(rates['reached_rate'])}, crashed {pct(rates['crashed_rate'])} "
@@ -237,6 +239,10 @@ class Collector:
         self.mask = np.zeros((self.n_envs, self.n_agents), dtype=bool)
         #: cells each copy's last step flew (``flight.macro_cells`` > 1: up to that many)
         self.cells = np.ones(self.n_envs, dtype=np.int64)
+        #: ``flight.asynchronous``: each UAV flies its own macro-moves; ``decides`` (E, N): the
+        #: UAVs whose next action is read (always all of them otherwise)
+        self.asynchronous = env.asynchronous
+        self.decides = np.ones((self.n_envs, self.n_agents), dtype=bool)
         self.state_dim = int(env.state_space.shape[0])
         self.global_state: np.ndarray | None = None
         #: ``(state, next_state)`` of the last :meth:`step` (``with_state`` only)
@@ -287,6 +293,7 @@ class Collector:
         for i, a in enumerate(self.agents):
             self.obs[e, i] = obs[a]
         self.mask[e] = True
+        self.decides[e] = True
         if self.global_state is not None:
             self.global_state[e] = env.state()
         self._running[e] = _Running(np.zeros(self.n_agents))
@@ -319,7 +326,8 @@ class Collector:
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray):
         """Step every copy with ``actions`` (E, N); finished UAVs' (and idle copies') actions
-        are ignored.
+        are ignored, and so are those of the UAVs that do not decide (``flight.asynchronous``):
+        ``actions`` is changed in place to the moves flown.
 
         Returns ``(obs, reward, next_obs, terminated, truncated, mask, finished)`` where
         ``obs``/``mask`` are those the actions were chosen from, ``next_obs`` the observations
@@ -345,6 +353,8 @@ class Collector:
             if not env.agents:
                 finished.append(self._record(e))
                 ended.append(e)
+        if self.asynchronous:
+            actions[:] = acts
         next_obs = self.obs.copy()
         if state is not None:
             self.step_states = (state, self.global_state.copy())
@@ -361,12 +371,15 @@ class Collector:
         :meth:`load_state` both step through here, so a replayed episode is bitwise the one
         played, its global state included."""
         env = self.envs[e]
+        if self.asynchronous:  # the moves flown: a UAV that does not decide flies its own on
+            act[:] = env.flown(act)
         self._actions[e].append(act)
         index = {a: self._row[a] for a in env.agents}
         o, r, te, tr, info = env.step({a: act[i] for a, i in index.items()})
         for a, i in index.items():
             self.obs[e, i] = o[a]
             reward[i], term[i], trunc[i] = r[a], te[a], tr[a]
+            self.decides[e, i] = info[a]["decides"]
         cells = self.cells[e] = info[next(iter(index))]["cells"]
         run = self._running[e]
         run.returns += reward

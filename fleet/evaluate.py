@@ -131,6 +131,7 @@ METRICS: dict[str, str] = {
     "crash_obstacle_rate": "crashed: into an obstacle",
     "crash_uav_rate": "crashed: UAV–UAV",
     "crash_ground_rate": "crashed: ground / out of bounds",
+    "crash_landing_rate": "crashed: a spare's descent blocked, no clear spot (spares: land)",
     "battery_rate": "empty battery",
     "timeout_rate": "timeout",
     "landed_rate": "landed (a spare, targets.spares: land)",

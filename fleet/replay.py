@@ -5,6 +5,8 @@ the trajectory export and the 3D viewer also want each UAV's battery at every st
 UAV inspected which point when. The env is deterministic given its reset seed and the
 actions, so flying the recorded actions again in a fresh :class:`InspectionEnv` gives them
 exactly; the replayed positions are checked against the recorded ones.
+:func:`replay_exported` does the same for an episode read back from an export
+(:class:`fleet.trajectory.Episode`, validated by :func:`fleet.trajectory.read_export`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from fleet.envs import InspectionEnv
 from fleet.envs.scenario import Scenario
+from fleet.trajectory import Episode
 
 
 class ReplayError(RuntimeError):
@@ -70,6 +73,19 @@ def replay(
     if paths is not None:
         _check(env.paths(), paths)
     return Replayed(battery, inspected_at)
+
+
+def replay_exported(scenario: Scenario, episode: Episode) -> Replayed:
+    """:func:`replay` of an exported ``episode`` (its seed, actions and positions) on
+    ``scenario``; :class:`ReplayError` where it holds no actions or flies otherwise."""
+    if any(not u.actions and len(u.positions) > 1 for u in episode.uavs):
+        raise ReplayError("the export holds no actions to replay (an export of an older fleet?)")
+    if len(episode.uavs) != scenario.n_agents:
+        raise ReplayError(
+            f"{len(episode.uavs)} UAVs in the episode, {scenario.n_agents} in {scenario.name}"
+        )
+    paths = [np.asarray(u.positions, dtype=float) for u in episode.uavs]
+    return replay(scenario, episode.seed, [u.actions for u in episode.uavs], paths)
 
 
 def _action(actions: Sequence[Sequence[int]], i: int, t: int) -> int:

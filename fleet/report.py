@@ -20,7 +20,8 @@ from fleet.plots import moving_average
 #: flies a short path on little energy)
 DIRECTION: dict[str, int] = {
     "reached_rate": 1, "crashed_rate": -1, "crash_obstacle_rate": -1, "crash_uav_rate": -1,
-    "crash_ground_rate": -1, "battery_rate": -1, "timeout_rate": -1, "landed_rate": 0,
+    "crash_ground_rate": -1, "crash_landing_rate": -1, "battery_rate": -1, "timeout_rate": -1,
+    "landed_rate": 0,
     "targets_inspected": 1,
     "inspected_rate": 1,
     "mean_return": 1, "path_length": 0, "turns": 0, "energy": 0, "first_leg_length": 0,

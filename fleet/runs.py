@@ -24,9 +24,7 @@ from fleet.policy import GreedyPolicy, GreedyRule, action_mask, greedy_policy
 from fleet.replay import replay
 from fleet.run_io import RunError, atomic_write_bytes, load_run_config, load_saved
 from fleet.settings import learner_keys
-
-EXPORT_FORMAT = "fleet-trajectories"
-EXPORT_VERSION = 1
+from fleet.trajectory import EXPORT_FORMAT, EXPORT_VERSION
 
 
 @dataclass
@@ -178,7 +176,8 @@ def trajectories(
     result: EvalResult, meta: dict[str, Any], scenario: Scenario | None = None
 ) -> dict[str, Any]:
     """The trajectory export of every kept episode: scene, seed, each UAV's positions, actions,
-    assigned points and outcome, and ``action_offsets`` (the move of each action, in steps).
+    assigned points and outcome, and ``action_offsets`` (the move of each action, in steps);
+    its format is :class:`fleet.trajectory.TrajectoryExport`.
 
     With ``scenario`` (the one flown: a curriculum's final stage) each episode is replayed
     (:func:`fleet.replay.replay`) and also holds each UAV's ``battery`` fraction at each of its

@@ -34,7 +34,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from fleet.algorithms import DQNConfig
-from fleet.algorithms.config import LearnerKind
+from fleet.algorithms.config import MIXER_LEARNERS, LearnerKind
 from fleet.envs.scenario import MAX_SEED, Int, Real, Scenario, ScenarioError, format_error
 
 DEFAULT_STEPS = 150_000
@@ -387,6 +387,45 @@ def _dqn_field(name: str) -> Any:
     return Field(f.default, description=f.metadata["help"])
 
 
+# ---------------------------------------------------------------------- the device
+DEVICE_WORDS = "not a torch device (cpu, cuda, cuda:1)"
+
+
+def is_torch_device(name: str) -> bool:
+    """Whether torch reads ``name`` as a device (``cpu``, ``cuda:1``; not ``tpu``)."""
+    if name == "cpu":
+        return True  # no torch import for the default
+    import torch
+
+    try:
+        torch.device(name)
+    except (RuntimeError, ValueError, TypeError):
+        return False
+    return True
+
+
+def device_problem(name: str) -> str | None:
+    """What keeps a learner from running on the torch device ``name`` on this machine (None:
+    nothing): ``fleet train`` and ``fleet settings`` refuse it alike."""
+    if name == "cpu":
+        return None
+    import torch
+
+    if not is_torch_device(name):
+        return DEVICE_WORDS
+    dev = torch.device(name)
+    if dev.type == "cpu":
+        return None
+    backend = getattr(torch, dev.type, None)
+    available = getattr(backend, "is_available", None)
+    if not callable(available) or not available():
+        return f"{dev.type.upper() if dev.type == 'cuda' else dev.type} is not available here"
+    count = getattr(backend, "device_count", None)
+    if dev.index is not None and callable(count) and dev.index >= count():
+        return f"no {dev.type} device {dev.index} here ({count()} found)"
+    return None
+
+
 # ---------------------------------------------------------------------- training and evaluation
 class TrainSettings(BaseModel):
     """How ``fleet train`` trains. A budget is ``steps`` or ``episodes`` (the first reached
@@ -404,7 +443,8 @@ class TrainSettings(BaseModel):
     n_envs: Int = Field(DEFAULT_ENVS, ge=1, le=MAX_ENVS)
     """Env copies stepped together; their agents share one batched forward pass."""
     device: str = "cpu"
-    """Torch device of the learner (``cpu``, ``cuda``, ``cuda:1``); envs run on the CPU."""
+    """Torch device of the learner (``cpu``, ``cuda``, ``cuda:1``); envs run on the CPU. A run
+    is refused before it starts on a device this machine does not have."""
     epsilon_unit: Literal["steps", "episodes"] = "steps"
     """Whether ``dqn.eps_anneal_steps`` counts env steps or finished episodes (paper: 4000
     episodes)."""
@@ -451,6 +491,13 @@ class TrainSettings(BaseModel):
     greedy: GreedySettings = Field(default_factory=GreedySettings)  # type: ignore[valid-type]
     """The greedy policy's tie-breaks: the fields of GreedyRule (direct_q, hold_q, ...; all 0
     = the plain argmax)."""
+
+    @field_validator("device")
+    @classmethod
+    def _a_torch_device(cls, value: str) -> str:
+        if not is_torch_device(value):
+            raise ValueError(DEVICE_WORDS)
+        return value
 
     @field_validator("dqn", mode="before")
     @classmethod
@@ -601,7 +648,37 @@ def fit_errors(scenario: Scenario, overrides: dict[str, Any] | None = None) -> l
     rule = GreedyRule.from_settings(data.get("greedy") or {})
     for key, text in rule_problems(rule, scenario):
         errors.append(ScenarioError(scenario.source, f"training.greedy.{key}", text))
-    return errors
+    return errors + asynchronous_errors(scenario, data, cli)
+
+
+def asynchronous_errors(
+    scenario: Scenario, data: Mapping[str, Any], cli: Mapping[str, Any]
+) -> list[ScenarioError]:
+    """``flight.asynchronous`` learns each UAV's own macro transitions: for the shared and
+    independent learners, one decision per transition (``dqn.n_step`` 1). VDN and QMIX learn a
+    joint value of joint transitions, which UAVs deciding at their own times do not make."""
+    if not scenario.flight.asynchronous:
+        return []
+    learner = data.get("learner", "shared")
+    if learner in MIXER_LEARNERS:
+        origin = "--learner" if "learner" in cli else scenario.source
+        return [
+            ScenarioError(
+                origin,
+                "training.learner" if origin == scenario.source else "",
+                f"{learner} learns joint transitions; with flight.asynchronous (each UAV its own "
+                "macro-moves) train shared or independent",
+            )
+        ]
+    if (data.get("dqn") or {}).get("n_step", 1) != 1:
+        return [
+            ScenarioError(
+                scenario.source,
+                "training.dqn.n_step",
+                "with flight.asynchronous a transition is one macro-move: set it to 1",
+            )
+        ]
+    return []
 
 
 def rule_problems(rule: GreedyRule, scenario: Scenario) -> list[tuple[str, str]]:
@@ -638,10 +715,21 @@ def learner_keys(dqn: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def resolve_settings(scenario: Scenario, overrides: dict[str, Any]) -> TrainSettings:
-    """The scenario's ``training:`` merged with ``overrides`` (command line, not None); the
-    first of :func:`settings_errors` is raised."""
+    """The scenario's ``training:`` merged with ``overrides`` (command line, not None): the
+    settings ``fleet train`` trains with and ``fleet settings`` prints. The first of
+    :func:`settings_errors`, :func:`fit_errors` and a device this machine lacks
+    (:func:`device_problem`) is raised."""
     errors = settings_errors(scenario.training, scenario.source, overrides)
     errors = errors or fit_errors(scenario, overrides)
     if errors:
         raise errors[0]
-    return TrainSettings.model_validate(_merged(scenario.training, overrides)[0])
+    data, cli = _merged(scenario.training, overrides)
+    settings = TrainSettings.model_validate(data)
+    problem = device_problem(settings.device)
+    if problem and "device" in cli:
+        raise ScenarioError(f"--device {settings.device}", "", problem)
+    if problem:
+        raise ScenarioError(
+            scenario.source, "training.device", f"{problem} (got {settings.device!r})"
+        )
+    return settings

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from fleet import checkpoint, progress, run_io
+from fleet.algorithms import MacroAccumulator
 from fleet.collect import Collector, EpisodeRecord
 from fleet.envs import N_ACTIONS
 from fleet.envs.outcomes import success_name
@@ -115,7 +116,12 @@ class Trainer:
         torch.set_num_threads(self.settings.threads)  # a setting of the run, not a seed
         info = EnvInfo.of(self.scenario, self.collector)
         self.learner = make_learner(self.scenario, self.settings, info)
-        self.accumulator = self.learner.make_accumulator(self.collector.n_envs)
+        if self.collector.asynchronous:  # each UAV's own macro transitions
+            self.accumulator = MacroAccumulator(
+                self.collector.n_envs, info.n_agents, info.obs_dim, self.learner.cfg.gamma
+            )
+        else:
+            self.accumulator = self.learner.make_accumulator(self.collector.n_envs)
 
     def _make_run_folder(self, resume: bool) -> None:
         try:
@@ -265,7 +271,12 @@ class Trainer:
         obs, rew, next_obs, term, trunc, mask, self._finished = col.step(actions)
         states = col.step_states or ()  # (state, next_state) where the learner reads them
         acc, cells = self.accumulator, col.cells  # cells flown per copy (macro-moves: γ^cells)
-        learner.add(acc.step(obs, actions, rew, next_obs, term, trunc, mask, *states, cells=cells))
+        if col.asynchronous:
+            learner.add(acc.step(obs, actions, rew, next_obs, term, trunc, mask, col.decides))
+        else:
+            learner.add(
+                acc.step(obs, actions, rew, next_obs, term, trunc, mask, *states, cells=cells)
+            )
         due = learner.record_env_steps(col.n_envs)
         if self.settings.epsilon_unit == "episodes":
             learner.exploration.set_frames(self.episodes + len(self._finished))

@@ -62,6 +62,14 @@ rewards:
   team: false
 episode: {max_steps: 600}
 sensing: {neighbors: 3, occupancy_margin: 0.5}
+geo:                              # where the station lies on Earth: fleet plan (docs/guide/field.md)
+  origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}   # the cell (0, 0, 0); PX4's simulated home
+  metres_per_cell: 1.0
+  heading_deg: 90.0               # +x east, +y north
+  finish: land
+  cruise_speed: 5.0               # m/s
+  separation: null                # 2 x radius + 2 m = 2.8 m between airborne UAVs at one moment
+  max_altitude: 120.0             # m; the station's top (40 m) is the fence's ceiling
 
 curriculum:
   window: 100

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from fleet.envs.shapes import obstacle_from_dict
+from fleet.envs.shapes import MeshError, obstacle_from_dict
+from fleet.trajectory import TrajectoryError, TrajectoryExport, read_export, validate_export
 
 SUCCESS = frozenset({"reached", "landed"})
 
@@ -31,32 +31,35 @@ def _sight_blocked(obstacles: list, start: np.ndarray, end: np.ndarray, samples:
     return any(bool((ob.signed_distance(points) <= 0.0).any()) for ob in obstacles)
 
 
-def failures(data: dict, capacity: float) -> list[dict]:
+def failures(data: TrajectoryExport | dict, capacity: float) -> list[dict]:
+    """A row per failed flight of the export ``data`` (validated first if a dict)."""
+    if not isinstance(data, TrajectoryExport):
+        data = validate_export(data, "export")
     rows = []
-    for ep in data["episodes"]:
-        scene = ep["scene"]
-        shapes = [(ob, obstacle_from_dict(ob)) for ob in scene["obstacles"]]
-        targets = [np.asarray(t["position"], dtype=float) for t in scene["targets"]]
-        for i, uav in enumerate(ep["uavs"]):
-            if uav["outcome"] in SUCCESS:
+    for ep in data.episodes:
+        scene = ep.scene
+        shapes = [
+            (ob, obstacle_from_dict(ob.model_dump(exclude_none=True))) for ob in scene.obstacles
+        ]
+        targets = [np.asarray(t.position, dtype=float) for t in scene.targets]
+        for i, uav in enumerate(ep.uavs):
+            if uav.outcome in SUCCESS:
                 continue
-            end = np.asarray(uav["positions"][-1], dtype=float)
-            assigned = uav.get("assigned") or []
-            goal = targets[assigned[-1]] if assigned and assigned[-1] >= 0 else targets[0]
+            end = np.asarray(uav.positions[-1], dtype=float)
+            assigned = uav.assigned
+            goal = targets[assigned[-1]] if assigned and assigned[-1] >= 0 else None
+            goal = goal if goal is not None else (targets[0] if targets else end)
             near = min(
-                (
-                    (float(s.signed_distance(end[None])[0]), ob.get("kind") or ob["shape"])
-                    for ob, s in shapes
-                ),
+                ((float(s.signed_distance(end[None])[0]), ob.kind or ob.shape) for ob, s in shapes),
                 default=(float("inf"), "-"),
             )
             rows.append(
                 {
-                    "seed": ep["seed"],
+                    "seed": ep.seed,
                     "uav": i,
-                    "outcome": uav["outcome"] + (f" ({uav['crash']})" if uav.get("crash") else ""),
-                    "cells": len(uav["positions"]) - 1,
-                    "battery_left": capacity - uav["energy"],
+                    "outcome": f"{uav.outcome}" + (f" ({uav.crash})" if uav.crash else ""),
+                    "cells": len(uav.positions) - 1,
+                    "battery_left": capacity - uav.energy,
                     "end": end.round(1).tolist(),
                     "to_target": float(np.linalg.norm(goal - end)),
                     "nearest": near[1],
@@ -73,10 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--capacity", type=float, default=250.0, help="battery.capacity")
     parser.add_argument("--limit", type=int, default=30, help="rows of the table at most")
     args = parser.parse_args(argv)
-    data = json.loads(args.export.read_text())
-    rows = failures(data, args.capacity)
-    flights = sum(len(ep["uavs"]) for ep in data["episodes"])
-    print(f"{len(rows)} failed flights of {flights} in {len(data['episodes'])} episodes\n")
+    try:
+        data = read_export(args.export)
+        rows = failures(data, args.capacity)
+    except (TrajectoryError, MeshError, OSError) as exc:
+        print(f"failures.py: error: {exc}", file=sys.stderr)
+        return 2
+    flights = sum(len(ep.uavs) for ep in data.episodes)
+    print(f"{len(rows)} failed flights of {flights} in {len(data.episodes)} episodes\n")
     print("| seed | uav | outcome | cells | battery left | end (x, y, z) | to target | nearest "
           "obstacle (cells) | behind an obstacle |")  # fmt: skip
     print("|---:|---:|---|---:|---:|---|---:|---|---|")

@@ -2,6 +2,7 @@
 
     python scripts/make_pretrained.py RUN_DIR --name NAME [--trained-commit SHA]
         [--machine TEXT] [--episodes 200]
+    python scripts/make_pretrained.py --reevaluate NAME [--machine TEXT]
 
 Copies the run's config.json, model.pt and summary.json into fleet/pretrained/NAME/,
 evaluates it as ``fleet eval RUN_DIR`` does (the run's seed, its unseen evaluation plants,
@@ -9,6 +10,10 @@ the oracle for the ratios) with the plain argmax and, where the run's settings s
 tie-break rules, with them too, and writes NAME's entry of fleet/pretrained/manifest.json
 (the other entries are kept). Then ``python scripts/headline.py --write`` puts the numbers
 in the README.
+
+``--reevaluate NAME`` flies a packed model's evaluation again at this commit (the same
+policies, plants and files) and replaces only its ``evaluation`` entry: for a change of the
+env's rules that the model's weights do not depend on (such as how a spare lands).
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ RATES = (
     "crash_obstacle_rate",
     "crash_uav_rate",
     "crash_ground_rate",
+    "crash_landing_rate",
     "battery_rate",
     "timeout_rate",
 )
@@ -176,10 +182,32 @@ def make(
     return entry
 
 
+def reevaluate(name: str, machine: str | None = None, root: Path | None = None) -> dict[str, Any]:
+    """Evaluate the packed model ``name`` again (its entry's policies and episodes) and replace
+    its manifest entry's ``evaluation``; returns the entry."""
+    root = root or PACKAGE
+    path = root / "manifest.json"
+    data = json.loads(path.read_text())
+    entry = data["models"][name]
+    before = entry["evaluation"]
+    borrowed = [r for r in before["rows"] if r["rule_from"] not in ("none", "run settings")]
+    print(f"make_pretrained: {name} evaluated again", flush=True)
+    entry["evaluation"] = {
+        "commit": git_head(),
+        "machine": machine or machine_text(),
+        "episodes": before["episodes"],
+        "seed": before["seed"],
+        "rows": evaluation(load_run(root / name), before["episodes"], bool(borrowed)),
+    }
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    return entry
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run folder")
-    p.add_argument("--name", required=True, help="the model's name (the scenario's, usually)")
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", nargs="?", help="a finished run folder")
+    p.add_argument("--name", help="the model's name (the scenario's, usually)")
+    p.add_argument("--reevaluate", metavar="NAME", help="evaluate the packed model NAME again")
     p.add_argument("--trained-commit", help="the commit the run was trained at (default unknown)")
     p.add_argument("--machine", help="where it was trained and evaluated (default: this one)")
     p.add_argument("--episodes", type=int, default=200, help="evaluation plants (default 200)")
@@ -191,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         "too, with the shipped scenario's rules (where it sets none: fleet eval --tie-breaks)",
     )
     args = p.parse_args(argv)
+    if args.reevaluate:
+        reevaluate(args.reevaluate, args.machine, args.root)
+        return 0
+    if args.run_dir is None or args.name is None:
+        p.error("RUN_DIR and --name are needed (or --reevaluate NAME)")
     make(
         args.run_dir,
         args.name,

@@ -1,6 +1,6 @@
 """How often ``fleet plan``'s merge makes a segment unsafe: splits back over many plants.
 
-Flies a run's greedy policy (``fleet plan``'s flight, :func:`fleet.flightplan.fly_plant`) on
+Flies a run's greedy policy (``fleet plan``'s flight, :func:`fleet.field.flightplan.fly_plant`) on
 ``--plants`` plants (``fleet eval``'s evaluation seeds 0, 1, ...) and plans every UAV at each
 merge tolerance, printing a table: UAVs planned, UAVs without a plan and why, waypoints,
 segments checked (every one passes the FCL check once split back) and segments split back.
@@ -18,7 +18,7 @@ from collections import Counter
 from collections.abc import Sequence
 
 from fleet.evaluate import eval_seed
-from fleet.flightplan import DEFAULT_MARGIN_M, fly_plant, plan_fleet, segments_hit
+from fleet.field.flightplan import DEFAULT_MARGIN_M, fly_plant, plan_fleet, segments_hit
 from fleet.pretrained import resolve_run_arg
 from fleet.runs import load_run
 
@@ -50,11 +50,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for tol, row in rows.items():
             plans, failures = plan_fleet(flight, args.margin / mpc, tol / mpc)
             row["plans"] += len(plans)
-            row["splits"] += sum(p.splits for p in plans)
-            row["waypoints"] += sum(p.turns for p in plans)
-            row["split_uavs"] += sum(p.splits > 0 for p in plans)
+            row["splits"] += sum(p.before[2] for p in plans)  # the merged route's
+            row["waypoints"] += sum(p.before[0] for p in plans)
+            row["split_uavs"] += sum(p.before[2] > 0 for p in plans)
             radius = scenario.uavs.radius + args.margin / mpc
-            for p in plans:  # every written segment passes the check
+            for p in plans:  # every written (smoothed) segment passes the check
                 hit = segments_hit(p.waypoints[:-1], p.waypoints[1:], flight.obstacles, radius)
                 row["segments"] += len(hit)
                 row["failing"] += int(hit.sum())

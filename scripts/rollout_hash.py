@@ -24,8 +24,9 @@ from fleet.envs.scenario import load_scenario, shipped_scenarios
 #: info keys left out of the digest (derived from the observation, added without changing it)
 UNHASHED_INFOS = frozenset({"action_mask"})
 #: info keys added since the digests were pinned, left out while they hold the values that mean
-#: "as before" (one cell per step, no landing), so the pins keep checking the episodes
-ADDED_INFOS: dict[str, tuple] = {"cells": (0, 1), "landed": (False,)}
+#: "as before" (one cell per step, no landing, every UAV decides), so the pins keep checking the
+#: episodes
+ADDED_INFOS: dict[str, tuple] = {"cells": (0, 1), "landed": (False,), "decides": (True,)}
 
 
 def _kept(info: dict) -> dict:

@@ -124,3 +124,16 @@ def fails_with_one_line(argv: list[str], capsys, *needles: str) -> str:
     for needle in needles:
         assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
     return lines[0]
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Tiny nets: one intra-op thread is as fast, and does not slow down tenfold when other
+    processes hold the cores (OpenMP threads waiting on each other). Use it with
+    ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

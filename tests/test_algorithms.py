@@ -19,20 +19,12 @@ from fleet.algorithms import (
 )
 from fleet.algorithms.qnet import MASKED_Q
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 D, A = 5, 27  # observation length, actions
 
 # Small, fast settings for learner tests; fields a test cares about are set there.
 SMALL = DQNConfig(hidden=(32, 32), batch_size=32, buffer_size=2_000, learning_starts=0)
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """These nets are tiny: one intra-op thread is as fast, and does not slow down tenfold
-    when other processes hold the cores (OpenMP threads waiting on each other)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def random_transitions(k: int, n: int, seed: int = 0, obs_dim: int = D) -> Transitions:

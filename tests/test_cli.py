@@ -407,7 +407,7 @@ def test_device_cuda_without_cuda(tmp_path, capsys):
 
 def test_device_that_torch_does_not_know(tmp_path, capsys):
     out = tmp_path / "r"
-    fails_with_one_line(_argv(TINY, "--steps 20 --device tpu", out), capsys, "--device tpu")
+    fails_with_one_line(_argv(TINY, "--steps 20 --device tpu", out), capsys, "--device", "'tpu'")
     assert not out.exists()
 
 
@@ -447,7 +447,10 @@ def test_final_line_says_what_each_rate_is_a_rate_of():
     fleet = load_scenario(SCENARIO_DIR / "fleet_inspection.yaml")
     line = eval_line(ev, fleet)
     assert line.startswith("points inspected 11.0/12 (91.7%); UAV flights: reached 90.0%")
-    assert "crashed 8.0% (obstacle 5.0%, UAV–UAV 2.0%, ground/out 1.0%)" in line
+    # fleet_inspection's spares land: a blocked descent is a cause of its own (older summaries:
+    # none, 0.0%)
+    assert "crashed 8.0% (obstacle 5.0%, UAV–UAV 2.0%, ground/out 1.0%, landing 0.0%)" in line
+    assert "landing 1.0%" in eval_line({**ev, "crash_landing_rate": 0.01}, fleet)
     assert "score (fleet sum) 7600.0" in line
     assert "landed 0.0%" in line  # fleet_inspection's spares land; a summary without the rate
     assert "landed 3.0%" in eval_line({**ev, "landed_rate": 0.03}, fleet)
@@ -455,7 +458,7 @@ def test_final_line_says_what_each_rate_is_a_rate_of():
     assert single.startswith(
         "flights: reached 90.0%, crashed 8.0% (obstacle 5.0%, ground/out 1.0%)"
     )
-    assert "landed" not in single
+    assert "landed" not in single and "landing" not in single
     assert "points" not in single and "UAV–UAV" not in single
 
 

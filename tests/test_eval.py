@@ -59,6 +59,7 @@ def test_eval_table_is_consistent(run_dir, tmp_path, capsys):
     assert data["episodes"] == 6 and len(data["per_episode"]) == 6
     assert sum(m[f"{k}_rate"] for k in OUTCOMES) == pytest.approx(1.0)
     split = m["crash_obstacle_rate"] + m["crash_uav_rate"] + m["crash_ground_rate"]
+    split += m["crash_landing_rate"]
     assert split == pytest.approx(m["crashed_rate"])
     for key, v in data["metrics"].items():
         if v["value"] is not None and v["low"] is not None:

@@ -82,7 +82,7 @@ def test_the_policy_face_has_no_torch_and_applies_the_masks():
 
 def test_onnx_export_matches_torch(tmp_path):
     from fleet.cli import main
-    from fleet.onnx_export import onnx_session, parity, recorded_observations
+    from fleet.field.onnx_export import onnx_session, parity, recorded_observations
 
     path = tmp_path / "fleet.onnx"
     assert main(["export", "pretrained:fleet_inspection", "--onnx", str(path), "--quiet"]) == 0

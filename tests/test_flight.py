@@ -235,6 +235,59 @@ def test_a_spare_holds_by_default_until_its_battery_is_empty():
     assert outcomes == [OUTCOME_CODE["battery"]] * 3
 
 
+ROOF = box_spec((5.5, 35.5, 3.0), (4.0, 4.0, 6.0))  # x, y in [3.5, 7.5] x [33.5, 37.5], z <= 6
+ABOVE_ROOF = [[5.5, 5.5, 8.5], [5.5, 25.5, 8.5], [5.5, 35.5, 8.5]]  # uav_2 over the roof
+
+
+def _target_offset(env, obs: dict, agent: str) -> np.ndarray:
+    """Where ``agent``'s observation says its goal lies, in cells."""
+    bounds = np.asarray(env.scenario.world.bounds)
+    return obs[agent][env.obs_slices.slices["target_vector"]] * bounds
+
+
+def test_a_spare_above_a_roof_flies_clear_before_it_lands():
+    """The descent is swept with FCL: over the roof uav_2 does not land, its goal becomes the
+    nearest spot whose column is clear, and it lands once the column below it is clear."""
+    env, obs, _ = make_env(
+        uavs={"count": 3, "positions": ABOVE_ROOF},
+        obstacles={"fixed": [ROOF]},
+        targets={"mode": "shared", "count": 2, "points": TWO_POINTS, "spares": "land"},
+    )
+    assert env.assignment.tolist() == [0, 1, -1]
+    obs, _, term, _, info = env.step({"uav_0": EAST, "uav_1": EAST, "uav_2": HOVER})
+    assert info["uav_2"]["outcome"] == 0 and not term["uav_2"]  # did not come down on the roof
+    assert "uav_2" in env.agents
+    goal = env.positions[2] + _target_offset(env, obs, "uav_2")
+    assert np.linalg.norm(goal - env.positions[2]) == pytest.approx(3.0, abs=1e-6)
+    clear_of_roof = (goal[0] - 7.5 >= 0.9) or (3.5 - goal[0] >= 0.9)
+    clear_of_roof |= (goal[1] - 37.5 >= 0.9) or (33.5 - goal[1] >= 0.9)
+    assert clear_of_roof and goal[2] == pytest.approx(8.5)
+    flown = 0
+    while info["uav_2"]["outcome"] == 0:
+        obs, _, _, _, info = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": EAST})
+        flown += 1
+    assert info["uav_2"]["outcome"] == OUTCOME_CODE["landed"]
+    # at x = 7.5 the capsule still touches the roof's edge; at 8.5 it clears it by 0.6
+    assert flown == 3 and env.positions[2][0] == pytest.approx(8.5)
+
+
+def test_a_spare_with_nowhere_clear_to_land_is_a_landing_crash():
+    """A roof over the whole floor (the UAVs fly above it): no column is clear, so the spare's
+    flight ends as a ``landing`` crash, with the crash penalty, not as a landing."""
+    floor = box_spec((20.0, 20.0, 2.0), (40.0, 40.0, 4.0))
+    env, _, _ = make_env(
+        uavs={"count": 3, "positions": ABOVE_ROOF},
+        obstacles={"fixed": [floor]},
+        targets={"mode": "shared", "count": 2, "points": TWO_POINTS, "spares": "land"},
+        rewards=NO_SHAPING | {"crash": -77.0, "step": 0.0, "energy": 0.0},
+    )
+    _, rew, term, _, info = env.step({"uav_0": HOVER, "uav_1": HOVER, "uav_2": HOVER})
+    assert info["uav_2"]["outcome"] == OUTCOME_CODE["crashed"] and term["uav_2"]
+    assert info["uav_2"]["crash"] == CRASH_CODE["landing"]
+    assert rew["uav_2"] == pytest.approx(-77.0)
+    assert env.agents == ["uav_0", "uav_1"]
+
+
 def test_landed_counts_as_success_in_the_rates(tmp_path):
     from fleet.collect import episode_record, flight_rates
 
@@ -280,18 +333,37 @@ def test_failures_table_says_where_a_failed_flight_ended():
         "shape": "box", "center": [20.5, 10.5, 5.0], "sizes": [2.0, 10.0, 10.0], "yaw": 0.0,
         "kind": "building",
     }  # fmt: skip
-    uav = {"outcome": "battery", "crash": None, "energy": 240.0, "assigned": [0]}
-    export = {
+    uav = {"outcome": "battery", "crash": None, "energy": 240.0}
+    export = {  # a trajectory export, as fleet.trajectory validates it
+        "format": "fleet-trajectories",
+        "version": 1,
         "episodes": [
             {
+                "episode": 0,
                 "seed": 7,
-                "scene": {"obstacles": [wall], "targets": [{"position": [30.5, 10.5, 5.0]}]},
+                "steps": 1,
+                "scene": {
+                    "bounds": [40.0, 20.0, 10.0],
+                    "obstacles": [wall],
+                    "targets": [{"position": [30.5, 10.5, 5.0]}],
+                },
                 "uavs": [
-                    {**uav, "positions": [[5.5, 10.5, 5.0], [17.5, 10.5, 5.0]]},
-                    {**uav, "outcome": "reached", "positions": [[5.5, 1.5, 5.0]]},
+                    {
+                        **uav,
+                        "agent": "uav_0",
+                        "positions": [[5.5, 10.5, 5.0], [17.5, 10.5, 5.0]],
+                        "assigned": [0, 0],
+                    },
+                    {
+                        **uav,
+                        "agent": "uav_1",
+                        "outcome": "reached",
+                        "positions": [[5.5, 1.5, 5.0]],
+                        "assigned": [0],
+                    },
                 ],
             }
-        ]
+        ],
     }
     (row,) = mod.failures(export, capacity=250.0)
     assert row["outcome"] == "battery" and row["battery_left"] == pytest.approx(10.0)

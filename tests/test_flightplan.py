@@ -14,7 +14,7 @@ from fleet.cli import main
 from fleet.envs.geo import GeoFrame
 from fleet.envs.scenario import load_scenario, scenario_path
 from fleet.envs.shapes import box
-from fleet.flightplan import (
+from fleet.field.flightplan import (
     PlantFlight,
     UavFlight,
     fly_plant,
@@ -23,7 +23,7 @@ from fleet.flightplan import (
     plan_route,
     segments_hit,
 )
-from fleet.mission import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, mission_of
+from fleet.field.mission import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, mission_of
 
 mavwp = pytest.importorskip("pymavlink.mavwp")
 
@@ -59,7 +59,8 @@ def planned(tmp_path_factory):
 def test_plan_writes_every_format(planned):
     code, out, _scn, _flight, plans, failures = planned
     assert code == 0 and not failures and len(plans) == 1
-    assert sorted(p.name for p in out.iterdir()) == ["fleet.kml", "uav_0.plan", "uav_0.waypoints"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["fleet.kml", "report.json", "uav_0.plan", "uav_0.waypoints"]
 
 
 def _loaded(path: Path):
@@ -204,7 +205,8 @@ def test_a_crashed_or_empty_uav_gets_no_plan_and_says_why():
     plant = PlantFlight(0, scenario, [], np.zeros((1, 3)), flights, None)
     plans, failures = plan_fleet(plant, 0.1)
     assert [p.agent for p in plans] == ["uav_0"]
-    assert plans[0].turns == 1 and plans[0].length_cells() == pytest.approx(3.0 + 2.0)
+    climb, leg, descent = 3.0, 2.0, 3.0
+    assert plans[0].turns == 1 and plans[0].length_cells() == pytest.approx(climb + leg + descent)
     assert [(f.agent, f.reason) for f in failures] == [
         ("uav_1", "its greedy flight did not end: crashed (obstacle)"),
         ("uav_2", "its greedy flight did not end: battery empty"),
@@ -216,5 +218,10 @@ def test_fleet_inspection_plans_all_four_uavs_and_pymavlink_loads_them(tmp_path)
     assert main(["plan", "pretrained:fleet_inspection", "--out", str(tmp_path), "--quiet"]) == 0
     for i in range(4):
         items = _loaded(tmp_path / f"uav_{i}.waypoints")
-        assert items[1].command == NAV_TAKEOFF and items[-1].command == NAV_LAND
+        assert NAV_TAKEOFF in [w.command for w in items[1:3]] and items[-1].command == NAV_LAND
         assert json.loads((tmp_path / f"uav_{i}.plan").read_text())["fileType"] == "Plan"
+    report = json.loads((tmp_path / "report.json").read_text())
+    required, total = report["required"], report["total"]
+    assert total["clearance_m"] >= required["clearance_m"]
+    assert total["separation_m"] >= required["separation_m"]
+    assert total["mission_items"] / 4 <= 36.8 / 3  # a third of the merged plans' items

@@ -83,6 +83,12 @@ def test_heading_turns_the_grid_as_a_compass_bearing():
         ({"origin": {"lat": 10.0, "lon": 0.0}, "finish": "hover"}, "geo.finish"),
         ({"origin": {"lat": "north", "lon": 0.0}}, "geo.origin.lat"),
         ({"origin": {"lat": 10.0, "lon": 0.0}, "heading": 3}, "geo.heading"),
+        ({"origin": {"lat": 10.0, "lon": 0.0}, "climb_rate": 0}, "geo.climb_rate"),
+        ({"origin": {"lat": 10.0, "lon": 0.0}, "descent_rate": -1.0}, "geo.descent_rate"),
+        ({"origin": {"lat": 10.0, "lon": 0.0}, "separation": 0.0}, "geo.separation"),
+        ({"origin": {"lat": 10.0, "lon": 0.0}, "max_altitude": 0}, "geo.max_altitude"),
+        ({"origin": {"lat": 10.0, "lon": 0.0}, "inspection_hold": -2.0}, "geo.inspection_hold"),
+        ({"origin": {"lat": 10.0, "lon": 0.0}, "max_hold": -1.0}, "geo.max_hold"),
     ],
 )
 def test_a_bad_geo_key_is_one_line_naming_it(geo, key):

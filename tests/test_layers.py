@@ -7,6 +7,11 @@
   matplotlib for drawing, trimesh for mesh files), and nothing else of fleet;
 - ``fleet`` (training, evaluation, compare, runs, the CLI) sits on both.
 
+Inside ``fleet``, the faces are sub-packages (``fleet.cli``, ``fleet.view``, ``fleet.field``).
+``fleet.field`` (flight plans, missions, deconfliction, the callable policy, ONNX) is reached
+only through the CLI's ``field`` command and ``fleet.load_policy`` (``fleet/__init__.py``), and
+imports no other face: :data:`FACE_IMPORTERS` and :func:`face_breaches`.
+
 The checker reads every import with :mod:`ast`: ``import`` statements anywhere (inside
 functions and under ``TYPE_CHECKING`` too: a lazy import is still a dependency) and calls of
 ``__import__`` and ``importlib.import_module`` with a constant name, so a contract breaks the
@@ -55,6 +60,12 @@ THIRD_PARTY: dict[str, set[str] | None] = {
     },
     "fleet": None,
 }
+
+
+#: a face sub-package of ``fleet`` -> the modules outside it that may import it
+FACE_IMPORTERS = {"fleet.field": {"fleet", "fleet.cli.field"}}
+#: the faces of ``fleet``: a face imports no other face
+FACES = ("fleet.cli", "fleet.view", "fleet.field")
 
 
 @dataclass(frozen=True)
@@ -270,6 +281,55 @@ def import_cycles(mods: dict[str, Path], found: list[Import]) -> list[list[str]]
         if state[node] == 0:
             visit(node, [node])
     return cycles
+
+
+def _in(name: str, package: str) -> bool:
+    return name == package or name.startswith(package + ".")
+
+
+def face_breaches(root: Path, layers: dict[str, str] = LAYERS) -> list[str]:
+    """Imports of a face (:data:`FACE_IMPORTERS`) from outside its importers, and imports of
+    one face by another (:data:`FACES`), one line each (``file:line: what``)."""
+    mods, found = _graph(root, layers)
+    out = []
+    for imp in found:
+        where = f"{mods[imp.source].relative_to(root)}:{imp.line}"
+        for face, importers in FACE_IMPORTERS.items():
+            if _in(imp.target, face) and not _in(imp.source, face) and imp.source not in importers:
+                out.append(f"{where}: {imp.source} imports {imp.target} (face {face})")
+        for face in FACES:
+            other = next((f for f in FACES if f != face and _in(imp.target, f)), None)
+            if _in(imp.source, face) and other is not None and face != "fleet.cli":
+                out.append(f"{where}: {imp.source} imports {imp.target} (face {other})")
+    return sorted(set(out))
+
+
+@pytest.mark.slow
+def test_the_field_face_is_reached_only_through_its_command_and_load_policy():
+    mods, _ = _graph(ROOT, LAYERS)
+    moved = {"flightplan", "mission", "deploy", "onnx_export"}
+    assert {f"fleet.field.{m}" for m in moved} <= set(mods)
+    assert not {f"fleet.{m}" for m in moved} & set(mods)  # the old places are gone
+    assert face_breaches(ROOT) == []
+
+
+@pytest.mark.parametrize(
+    ("files", "expected"),
+    [
+        (
+            {"fleet/train.py": "from fleet.field.flightplan import fly_plant\n"},
+            "fleet/train.py:1: fleet.train imports fleet.field.flightplan (face fleet.field)",
+        ),
+        (
+            {"fleet/field/__init__.py": "", "fleet/field/mission.py": "import fleet.view\n"},
+            "fleet/field/mission.py:1: fleet.field.mission imports fleet.view (face fleet.view)",
+        ),
+    ],
+    ids=["into-the-face", "face-to-face"],
+)
+def test_a_planted_face_import_is_found(tmp_path, files, expected):
+    root = _plant(tmp_path, {"fleet/view/__init__.py": "", **files})
+    assert face_breaches(root) == [expected]
 
 
 @pytest.mark.slow

@@ -20,19 +20,12 @@ from fleet.algorithms.mixing import (
 )
 from fleet.algorithms.qnet import MASKED_Q
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 D, A, S = 5, 6, 7  # observation length, actions, global state length
 
 SMALL = DQNConfig(hidden=(32,), batch_size=32, buffer_size=2_000, learning_starts=0)
 MIXERS = ["vdn", "qmix"]
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Tiny nets: one intra-op thread is as fast and does not stall on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def random_team(k: int, n: int, seed: int = 0) -> TeamTransitions:

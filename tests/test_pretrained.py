@@ -222,6 +222,22 @@ def test_make_pretrained_packs_a_run(tmp_path: Path) -> None:
     assert pretrained_run("single_uav", root=root) == root / "single_uav"
 
 
+def test_make_pretrained_reevaluates_a_packed_model_and_keeps_the_rest(tmp_path: Path) -> None:
+    make = _script("make_pretrained")
+    root = tmp_path / "models"
+    entry = make.make(pretrained_run("single_uav"), "single_uav", 2, "a" * 40, "here", root)
+    data = json.loads((root / "manifest.json").read_text())
+    data["models"]["single_uav"]["evaluation"]["rows"][0]["rates"]["reached_rate"] = -1.0
+    (root / "manifest.json").write_text(json.dumps(data))
+    again = make.reevaluate("single_uav", "there", root)
+    assert again["evaluation"]["machine"] == "there" and again["evaluation"]["episodes"] == 2
+    assert again["evaluation"]["rows"] == entry["evaluation"]["rows"]  # the damage is gone
+    assert {k: v for k, v in again.items() if k != "evaluation"} == {
+        k: v for k, v in entry.items() if k != "evaluation"
+    }
+    assert manifest(root)["models"]["single_uav"] == again
+
+
 def test_headline_write_and_check(tmp_path: Path) -> None:
     headline = _script("headline")
     readme = tmp_path / "README.md"

@@ -362,12 +362,13 @@ def test_the_vocabulary_is_one_set_of_objects():
         assert getattr(fleet.envs, name) is getattr(outcomes, name)
     codes = range(len(outcomes.OUTCOMES) + 1)
     assert [outcomes.outcome_name(c) for c in codes] == [None, *outcomes.OUTCOMES]
-    assert [outcomes.crash_name(c) for c in range(5)] == [
+    assert [outcomes.crash_name(c) for c in range(6)] == [
         None,
         "obstacle",
         "uav",
         "ground",
         "out_of_bounds",
+        "landing",  # a new kind after the old ones: saved runs keep their codes
     ]
     assert outcomes.OUTCOME_CODE == {
         "reached": REACHED,

@@ -6,6 +6,7 @@ Scenarios are ``tests/data/train_tiny.yaml`` with a section or two changed, so e
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import pytest
 import yaml
 from conftest import fails_with_one_line
 
-from fleet.cli import main
+from fleet.cli import build_parser, main
 from fleet.settings import LEGACY_RULE_KEYS, EvalSettings, GreedyRule, TrainSettings
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -187,3 +188,76 @@ def test_a_bad_scenario_or_option_is_one_line(tmp_path, capsys, training, argv, 
 
 def test_a_missing_scenario_is_one_line(tmp_path, capsys):
     fails_with_one_line(["settings", str(tmp_path / "nowhere.yaml")], capsys, "nowhere.yaml")
+
+
+# ---------------------------------------------------------------------- train and settings agree
+#: ``fleet train``'s options that say where the run goes, not how it trains; and settings' own
+RUN_FOLDER_OPTIONS = {"--out", "--resume", "--quiet"}
+SETTINGS_OWN = {"--json"}
+#: values tried on every option that takes one: words, signs, fractions, NaN, huge numbers,
+#: devices this machine lacks or torch does not know
+BAD_VALUES = ["", "x", "-1", "0", "1.5", "nan", "inf", "1e99", "2**40", "99999999999"]
+BAD_VALUES += ["true", "tpu", "cuda", "cuda:7", "cpu:x", "mps", "shared ", "qmix\n"]
+
+
+def _options(command: str) -> dict[str, argparse.Action]:
+    """Option string -> its argparse action, of ``fleet COMMAND``."""
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    parser = sub.choices[command]
+    return {s: a for a in parser._actions for s in a.option_strings if s not in ("-h", "--help")}
+
+
+def _outcome(argv: list[str], capsys) -> tuple[int, str]:
+    """Exit code and stderr of ``fleet ARGV`` (argparse's errors exit from inside)."""
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.splitlines()) <= 1, err
+    return int(code or 0), err.strip()
+
+
+def test_settings_takes_every_option_of_train():
+    train, settings = _options("train"), _options("settings")
+    assert set(train) - RUN_FOLDER_OPTIONS == set(settings) - SETTINGS_OWN
+    for name in set(train) - RUN_FOLDER_OPTIONS:
+        a, b = train[name], settings[name]
+        assert (a.dest, a.choices, a.nargs, a.default) == (b.dest, b.choices, b.nargs, b.default)
+
+
+def _agree(argv: list[str], blocked: Path, capsys) -> None:
+    """``fleet train ARGV`` and ``fleet settings ARGV``: both refuse with the same line, or both
+    accept (train then stops at its run folder, which cannot be made: nothing is trained)."""
+    code, line = _outcome(["train", *argv, "--out", str(blocked / "run"), "--quiet"], capsys)
+    accepted = code == 2 and "cannot make the run folder" in line
+    s_code, s_line = _outcome(["settings", *argv], capsys)
+    if accepted:
+        assert s_code == 0, f"train takes {argv}, settings refuses it: {s_line}"
+    else:
+        assert code == 2 and line.startswith("fleet train: error: "), (argv, code, line)
+        assert s_code == 2, f"train refuses {argv} ({line}), settings takes it"
+        assert s_line == line.replace("fleet train", "fleet settings", 1)
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    "option",
+    sorted(o for o, a in _options("train").items() if o not in RUN_FOLDER_OPTIONS and a.nargs != 0),
+)
+def test_a_value_train_refuses_settings_refuses_with_the_same_line(option, tmp_path, capsys):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    for value in BAD_VALUES:
+        _agree([str(TINY), option, value], blocked, capsys)
+
+
+@pytest.mark.parametrize(
+    "training",
+    [{"device": "tpu"}, {"device": "cuda:3"}, {"n_envs": 0}, {"seed": -1}, {"learner": "ppo"}],
+)
+def test_a_files_value_train_refuses_settings_refuses_alike(training, tmp_path, capsys):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    _agree([str(_write(tmp_path, training=training))], blocked, capsys)
+    _agree([str(tmp_path / "nowhere.yaml")], blocked, capsys)

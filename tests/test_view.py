@@ -145,7 +145,7 @@ def test_fleet_view_of_an_export(fleet_export, tmp_path, capsys):
     out = capsys.readouterr().out
     page = tmp_path / "traj.html"
     assert page.is_file() and str(page) in out and "2 episodes" in out
-    assert load_export(traj)["episodes"]
+    assert load_export(traj).episodes
 
 
 def test_fleet_view_of_a_run_flies_it(tmp_path, capsys):
@@ -175,7 +175,7 @@ def test_not_an_export_is_one_line(tmp_path, capsys):
     bad.write_text(json.dumps({"episodes": 3}))
     fails_with_one_line(["view", str(bad)], capsys, str(bad), "not a trajectory export")
     empty = tmp_path / "empty.json"
-    empty.write_text(json.dumps({"format": "fleet-trajectories", "episodes": []}))
+    empty.write_text(json.dumps({"format": "fleet-trajectories", "version": 1, "episodes": []}))
     fails_with_one_line(["view", str(empty)], capsys, "no episodes")
     fails_with_one_line(["view", str(bad), "--out", str(tmp_path)], capsys, "is a folder")
 

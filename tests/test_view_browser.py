@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -18,7 +19,8 @@ import pytest
 from view_helpers import hover_export, pretrained_export
 
 from fleet.cli import main
-from fleet.view import CHROMIUM_ARGS, write_view
+from fleet.view import CHROMIUM_ARGS, view_data, view_html, write_view
+from fleet.view.page import csp_hash
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 if not Path(CHROMIUM).is_file():
@@ -279,4 +281,105 @@ def test_a_station_fleets_legend_shows_every_uav_without_scrolling(browser, tmp_
     )
     assert in_sight == [True] * 24
     assert page.errors == [] and page.outside == []
+    page.close()
+
+
+# ---------------------------------------------------------------------- hostile exports
+def _hostile(field: str) -> str:
+    """Markup that, if it ever ran, would note ``field`` in ``window.__ran`` and retitle."""
+    note = f"window.__ran=(window.__ran||[]).concat('{field}');document.title='ran'"
+    return f'<img src=x onerror="{note}"><script>{note}</script>'
+
+
+def _nothing_ran(page: Opened) -> None:
+    assert page.js("window.__ran === undefined"), page.js("window.__ran")
+    assert page.js("document.title") != "ran"
+    assert page.js("document.images.length") == 0  # no markup of the file became an element
+    assert page.js("document.scripts.length") == 2  # the data block and the page's own script
+
+
+def _walk(page: Opened, export: dict) -> None:
+    """Every episode, every UAV picked, the clock at the start and at the end."""
+    for k, ep in enumerate(export["episodes"]):
+        page.page.select_option("#episode", str(k))
+        for i in range(len(ep["uavs"])):
+            page.page.select_option("#uav", str(i))
+            page.slide_to(0)
+            page.slide_to(ep["steps"])
+
+
+def test_a_hostile_export_runs_nothing(exports, browser, tmp_path):
+    """Markup in every string the format takes (the run's names, the scene's, every
+    obstacle's kind): the page shows it as text and runs none of it."""
+    export = json.loads(json.dumps(exports["fleet_inspection"][0]))
+    for key in ("run", "scenario", "learner", "policy"):
+        export[key] = _hostile(key)
+    for ep in export["episodes"]:
+        ep["scene"].update(scenario=_hostile("scene"), assignment=_hostile("assignment"))
+        for j, o in enumerate(ep["scene"]["obstacles"]):
+            o["kind"] = _hostile(f"kind{j}")[:200]
+    traj = tmp_path / "hostile.json"
+    traj.write_text(json.dumps(export))
+    assert main(["view", str(traj), "--quiet"]) == 0
+    page = Opened(browser, traj.with_suffix(".html"))
+    _walk(page, export)
+    _nothing_ran(page)
+    assert _hostile("scenario") in page.page.locator("#subtitle").inner_text()
+    assert (
+        export["episodes"][0]["scene"]["obstacles"][0]["kind"]
+        in page.page.locator("#legend").inner_text()
+    )
+    assert page.errors == [] and page.outside == []
+    page.close()
+
+
+def test_strings_past_the_validation_still_run_nothing(exports, browser, tmp_path):
+    """The viewer alone, without the schema: agent names, outcomes, crash kinds and kinds that
+    the validation refuses, written into the page's data directly."""
+    data = view_data(exports["fleet_inspection"][0])
+    for ep in data["episodes"]:
+        for i, u in enumerate(ep["uavs"]):
+            u.update(agent=_hostile(f"agent{i}"), outcome=_hostile(f"outcome{i}"))
+            u["crash"] = _hostile(f"crash{i}")
+    data["meta"]["title"] = _hostile("title")
+    for o in data["scenes"][0]["obstacles"]:
+        o.update(kind="__proto__", shape=_hostile("shape"))
+    path = tmp_path / "past.html"
+    path.write_text(view_html(data))
+    page = Opened(browser, path)
+    _walk(page, {"episodes": data["episodes"]})
+    _nothing_ran(page)
+    assert page.js("document.title") == _hostile("title")
+    assert _hostile("outcome0") in page.page.locator("#legend").inner_text()
+    page.page.select_option("#uav", "0")
+    assert page.page.locator("#uav-name").inner_text() == _hostile("agent0")
+    assert page.errors == [] and page.outside == []
+    page.close()
+
+
+def test_the_policy_names_the_one_script_by_hash(exports, browser):
+    """No 'unsafe-inline': the CSP's script hash is the sha256 of the page's one script; and
+    markup set as HTML or an inline handler set as an attribute, even by a script of the page,
+    is refused (Trusted Types)."""
+    text = exports["fleet_inspection"][1].read_text()
+    policy = re.search(r'http-equiv="Content-Security-Policy" content="([^"]+)"', text)[1]
+    assert "unsafe-inline" not in policy and "unsafe-eval" not in policy
+    scripts = re.findall(r"<script>(.*?)</script>", text, re.S)
+    assert len(scripts) == 1 and f"script-src {csp_hash(scripts[0])};" in policy
+    page = Opened(browser, exports["fleet_inspection"][1])
+    threw = page.js(
+        "(() => { try { document.body.innerHTML += '<b>x</b>'; return false; }"
+        " catch (e) { return e instanceof TypeError; } })()"
+    )
+    assert threw
+    refused = page.js(
+        "(() => { const i = document.createElement('img');"
+        " try { i.setAttribute('onerror', \"window.__ran = ['attribute']\"); }"
+        " catch (e) { return e instanceof TypeError; }"
+        " i.src = 'data:,not an image'; document.body.append(i); return false; })()"
+    )
+    page.page.wait_for_timeout(300)
+    assert refused and page.js("window.__ran === undefined")
+    assert len(page.errors) == 2 and all("requires 'Trusted" in e for e in page.errors)
+    assert page.outside == []
     page.close()

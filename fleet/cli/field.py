@@ -1,7 +1,9 @@
 """``fleet plan`` and ``fleet export``: from a trained fleet to files for the field.
 
 ``fleet plan`` flies a run's greedy policy on one plant and writes each UAV's mission
-(QGroundControl ``.plan``, ``QGC WPL 110`` ``.waypoints``) and the fleet's KML; ``fleet export``
+(QGroundControl ``.plan``, ``QGC WPL 110`` ``.waypoints``), the fleet's KML and the pre-flight
+report (``report.json``): smoothed legs, checked landings, a geofence, and holds that keep the
+UAVs ``geo.separation`` apart in time (:mod:`fleet.field`); ``fleet export``
 writes the run's Q-network and masks as ONNX. Registered in :func:`fleet.cli.build_parser` by
 :func:`add_field_parsers`. See docs/guide/field.md.
 """
@@ -15,10 +17,11 @@ from pathlib import Path
 
 from fleet.cli.common import CliError, seed_int
 
-#: exit code of ``fleet plan`` when some UAV gets no plan (the others' are written)
+#: exit code of ``fleet plan`` when some UAV gets no plan or a conflict is unresolved (the
+#: others' plans are written)
 EXIT_SOME_FAILED = 1
 FORMATS = ("plan", "wpl", "kml")
-DEFAULT_MARGIN_M = 0.1  # fleet.flightplan.DEFAULT_MARGIN_M (not imported: torch-free parser)
+DEFAULT_MARGIN_M = 0.1  # fleet.field.flightplan.DEFAULT_MARGIN_M (not imported: torch-free)
 DEFAULT_TOLERANCE_M = 0.5
 GEO_HINT = (
     "add a geo: section to the scenario, e.g. geo: {origin: {lat: 47.3977, lon: 8.5456, "
@@ -54,9 +57,11 @@ def add_field_parsers(sub) -> None:
         help="flight plans (QGroundControl .plan, QGC WPL, KML) of a run's greedy flight",
         description="Fly a run's greedy policy (as fleet eval does) on one plant and write, "
         "for every UAV that finishes, its mission as a QGroundControl plan and QGC WPL 110 "
-        "waypoints, and the fleet's routes as KML. Needs the scenario's geo: section. Every "
-        "segment is checked with FCL as the capsule the UAV sweeps (radius + --margin). "
-        "Exit code 1 when some UAV gets no plan.",
+        "waypoints, the fleet's routes as KML, and a pre-flight report (report.json). Needs "
+        "the scenario's geo: section. The flown path is smoothed; every leg and every landing "
+        "descent is checked with FCL as the capsule the UAV sweeps (radius + --margin); the "
+        "missions are checked in time against geo.separation and given holds where they "
+        "conflict. Exit code 1 when some UAV gets no plan or a conflict is unresolved.",
     )
     p.add_argument(
         "run_dir",
@@ -93,8 +98,8 @@ def add_field_parsers(sub) -> None:
         "--tolerance",
         type=_metres,
         default=DEFAULT_TOLERANCE_M,
-        help="metres a merged leg may stray from the flown positions (default %(default)s; "
-        "0: merge runs of one commanded move only)",
+        help="metres a merged leg of the report's 'before' route (today's merge) may stray "
+        "from the flown positions (default %(default)s)",
     )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=cmd_plan)
@@ -133,7 +138,10 @@ def _plan_scenario(args: argparse.Namespace, run, pretrained: str | None):
 def cmd_plan(args: argparse.Namespace) -> int:
     from fleet.envs.geo import GeoFrame
     from fleet.evaluate import eval_seed
-    from fleet.flightplan import fly_plant, plan_fleet
+    from fleet.field.deconflict import deconflict
+    from fleet.field.flightplan import PlanFailure, fly_plant, plan_fleet
+    from fleet.field.mission import mission_of
+    from fleet.field.report import preflight, report_table
     from fleet.pretrained import resolve_run_arg
     from fleet.runs import load_run
 
@@ -149,12 +157,29 @@ def cmd_plan(args: argparse.Namespace) -> int:
     mpc = scenario.geo.metres_per_cell
     flight = fly_plant(run.policy(None, scenario), scenario, seed)
     plans, failures = plan_fleet(flight, args.margin / mpc, args.tolerance / mpc)
+    done = deconflict(plans, scenario)
+    for c in done.unresolved:
+        where = ", ".join(f"{v:.1f}" for v in c.place)
+        failures.append(
+            PlanFailure(
+                c.a,
+                f"its mission comes within {c.distance:.2f} m of {c.b}'s at t = {c.time:.1f} s "
+                f"after take-off, at ({where}) m of the grid, and no hold within "
+                f"geo.max_hold ({scenario.geo.max_hold:g} s) resolves it",
+            )
+        )
+    missions = {p.agent: mission_of(p, frame) for p in done.plans}
+    report = preflight(flight, done, missions, args.margin)
     try:
-        written = _write_plans(args, scenario, flight, plans, frame)
+        written = _write_plans(args, scenario, flight, done.plans, missions, frame, report)
     except OSError as exc:
         raise CliError(f"--out {args.out}: cannot write there ({exc.strerror or exc})") from None
     if not args.quiet:
-        print(_summary(scenario, seed, args, plans, mpc))
+        print(
+            f"fleet plan: {scenario.name}, plant seed {seed}, margin {args.margin:g} m, "
+            f"cruise {scenario.geo.cruise_speed:g} m/s\n"
+        )
+        print(report_table(report))
         if written:
             print(f"saved: {args.out}/ ({', '.join(written)})")
     for f in failures:
@@ -162,17 +187,18 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_SOME_FAILED if failures else 0
 
 
-def _write_plans(args, scenario, flight, plans, frame) -> list[str]:
-    from fleet.mission import fence_of, fleet_kml, mission_of, qgc_plan, qgc_wpl, write_json
+def _write_plans(args, scenario, flight, plans, missions, frame, report) -> list[str]:
+    from fleet.field.geofence import ceiling_m, fence_json
+    from fleet.field.mission import fleet_kml, qgc_plan, qgc_wpl, write_json
 
     args.out.mkdir(parents=True, exist_ok=True)
-    fence = fence_of(scenario.world.bounds, frame)
+    fence, ceiling = fence_json(scenario, frame), ceiling_m(scenario)
     written = []
     for plan in plans:
-        mission = mission_of(plan, frame)
+        mission = missions[plan.agent]
         if "plan" in args.format:
             (args.out / f"{plan.agent}.plan").write_bytes(
-                write_json(qgc_plan(mission, scenario.geo, fence))
+                write_json(qgc_plan(mission, scenario.geo, fence, ceiling))
             )
             written.append(f"{plan.agent}.plan")
         if "wpl" in args.format:
@@ -184,23 +210,9 @@ def _write_plans(args, scenario, flight, plans, frame) -> list[str]:
         )
         (args.out / "fleet.kml").write_text(text)
         written.append("fleet.kml")
+    (args.out / "report.json").write_bytes(write_json(report))
+    written.append("report.json")
     return written
-
-
-def _summary(scenario, seed: int, args, plans, mpc: float) -> str:
-    lines = [
-        f"fleet plan: {scenario.name}, plant seed {seed}, margin {args.margin:g} m, "
-        f"merge tolerance {args.tolerance:g} m",
-        "",
-        "| UAV | metres | waypoints | split back | expected battery | points inspected |",
-        "|:---|---:|---:|---:|---:|---:|",
-    ]
-    for p in plans:
-        lines.append(
-            f"| {p.agent} | {p.length_cells() * mpc:.1f} | {p.turns} | {p.splits} | "
-            f"{100 * p.energy_fraction:.1f}% | {p.inspected} |"
-        )
-    return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------- export
@@ -215,7 +227,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise CliError(
             "--onnx needs onnx and onnxruntime: pip install 'fleet-inspect[field]'"
         ) from None
-    from fleet.onnx_export import export_onnx, onnx_session, parity, recorded_observations
+    from fleet.field.onnx_export import export_onnx, onnx_session, parity, recorded_observations
 
     if args.onnx.is_dir():
         raise CliError(f"--onnx {args.onnx}: is a folder")

@@ -57,7 +57,8 @@ def add_view_parser(sub) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from fleet.view import ViewError, load_export, write_view
+    from fleet.trajectory import validate_export
+    from fleet.view import TrajectoryError, ViewError, load_export, write_view
 
     t0 = time.monotonic()
     source, out = str(args.source), args.out
@@ -67,14 +68,15 @@ def cmd_view(args: argparse.Namespace) -> int:
             check_writable(out, "--out", folder=False)
             export = load_export(Path(source))
         else:
-            export, out = _fly(source, args)
+            data, out = _fly(source, args)
+            export = validate_export(data, source)
         size = write_view(out, export, args.episodes)
-    except ViewError as exc:
+    except (ViewError, TrajectoryError) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if not args.quiet:
-        n = min(len(export["episodes"]), args.episodes or len(export["episodes"]))
+        n = min(len(export.episodes), args.episodes or len(export.episodes))
         print(
             f"fleet view: {out} ({size / 1e6:.2f} MB, {n} episode{'s' if n != 1 else ''}, "
             f"{time.monotonic() - t0:.1f} s); open it in a browser"

@@ -43,6 +43,8 @@ def manifest(root: Path | None = None) -> dict[str, Any]:
         raise RunError(f"{path}: no manifest of pretrained models") from None
     except json.JSONDecodeError:
         raise RunError(f"{path}: unreadable (not JSON)") from None
+    if not isinstance(data, dict):
+        raise RunError(f"{path}: not a manifest of pretrained models")
     if data.get("format") != MANIFEST_FORMAT:
         raise RunError(f"{path}: manifest format {data.get('format')!r}, not {MANIFEST_FORMAT}")
     return data
@@ -99,16 +101,32 @@ def as_read_today(scenario_json: dict[str, Any]) -> dict[str, Any]:
         return scenario_json
 
 
+def _checked_entry(entry: Any, label: str) -> dict[str, Any]:
+    """A model's manifest entry, with the keys :func:`pretrained_run` reads, of their types;
+    else a one-line :class:`RunError`."""
+    files = entry.get("files") if isinstance(entry, dict) else None
+    ok = isinstance(files, dict) and all(
+        isinstance(k, str) and isinstance(v, str) and "/" not in k and k not in ("", ".", "..")
+        for k, v in files.items()
+    )
+    for key in ("scenario", "scenario_sha256"):
+        ok = ok and isinstance(entry.get(key), str)
+    if not ok:
+        raise RunError(f"{label}: its manifest entry is damaged (reinstall fleet)")
+    return entry
+
+
 def pretrained_run(name: str, root: Path | None = None) -> Path:
     """The run folder of the pretrained model ``name``, checked: its files match the
     manifest's sha256s and the shipped scenario it was trained on has not changed since;
     else a one-line :class:`RunError`."""
     root = root or package_root()
-    models = manifest(root)["models"]
+    models = manifest(root).get("models")
     label = f"{PREFIX}{name}"
-    if name not in models:
-        raise RunError(f"{label}: no such pretrained model (known: {', '.join(sorted(models))})")
-    entry = models[name]
+    if not isinstance(models, dict) or name not in models:
+        known = ", ".join(sorted(models)) if isinstance(models, dict) else "none"
+        raise RunError(f"{label}: no such pretrained model (known: {known})")
+    entry = _checked_entry(models[name], label)
     folder = root / name
     for file, want in entry["files"].items():
         path = folder / file

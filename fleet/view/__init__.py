@@ -5,7 +5,7 @@ trajectory export (:func:`fleet.runs.trajectories`): the plant, the points, ever
 and marker at the step of a time slider, its line to its assigned point, where and how its
 flight ended, the wind, and the picked UAV's battery and numbers.
 
-- :func:`load_export`: a ``fleet eval --export`` file, checked;
+- :func:`load_export`: a ``fleet eval --export`` file, validated (:mod:`fleet.trajectory`);
 - :func:`write_view`: the page of an export;
 - :func:`write_result_view`: the page of an evaluation's kept episodes (``fleet eval --view``,
   ``fleet train``), replayed for their battery and inspections.
@@ -13,11 +13,11 @@ flight ended, the wind, and the picked UAV's battery and numbers.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fleet.trajectory import TrajectoryError, TrajectoryExport, read_export
 from fleet.view.page import ViewError, view_data, view_html
 
 if TYPE_CHECKING:
@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CHROMIUM_ARGS",
+    "TrajectoryError",
     "ViewError",
     "load_export",
     "view_data",
@@ -35,7 +36,6 @@ __all__ = [
 ]
 
 VIEW_EPISODES = 10  # the most episodes fleet eval --view and fleet train put in view.html
-EXPORT_FORMAT = "fleet-trajectories"  # fleet.runs.EXPORT_FORMAT (not imported: no torch here)
 #: how the tests and scripts/view_screenshot.py start Debian's Chromium: headless, software
 #: WebGL, and none of Chromium's own calls home (the network is closed)
 CHROMIUM_ARGS = (
@@ -50,30 +50,20 @@ CHROMIUM_ARGS = (
 )
 
 
-def load_export(path: Path) -> dict[str, Any]:
-    """The trajectory export in ``path``; :class:`ViewError` (one line) when it is none."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ViewError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ViewError(f"{path}: cannot read it ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise ViewError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
-        raise ViewError(
-            f'{path}: not a trajectory export (no "format": "{EXPORT_FORMAT}"; '
-            "write one with fleet eval RUN --export FILE)"
-        )
-    return data
+def load_export(path: Path) -> TrajectoryExport:
+    """The trajectory export in ``path``, validated; :class:`TrajectoryError` (one line) when it
+    is none or is damaged."""
+    return read_export(path)
 
 
 def write_view(
-    path: Path, export: dict[str, Any], episodes: int | None = None, title: str | None = None
+    path: Path,
+    export: TrajectoryExport | dict[str, Any],
+    episodes: int | None = None,
+    title: str | None = None,
 ) -> int:
-    """Write the page of the first ``episodes`` (default all) episodes of ``export`` to
-    ``path``; returns its size in bytes."""
+    """Write the page of the first ``episodes`` (default all) episodes of ``export`` (validated
+    if a dict) to ``path``; returns its size in bytes."""
     page = view_html(view_data(export, episodes, title)).encode()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

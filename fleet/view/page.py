@@ -1,25 +1,35 @@
 """The viewer's page: a trajectory export made compact, inlined with three.js into one HTML file.
 
 The page needs nothing but itself: the three.js bundle (``assets/three.min.js``, the global
-``THREE`` with ``OrbitControls``), the viewer (``assets/viewer.js``) and the data are inlined,
-and its Content-Security-Policy forbids every fetch. The data (:func:`view_data`) keeps
-positions and battery to 6 decimals (errors below 5e-7 cells), drops integral floats' ``.0``,
-stores each run of coordinates as one flat list and stores an episode's plant once for all the
-episodes that share it.
+``THREE`` with ``OrbitControls``) and the viewer (``assets/viewer.js``) are its one inline
+script, and the data sits beside it as a JSON block (never run). Its Content-Security-Policy
+forbids every fetch, and names that script and the page's style by their sha256: no other
+script runs, an inline event handler included, even if a string of the export reached the
+page as markup (the viewer writes every string as text). The export is validated first
+(:func:`fleet.trajectory.validate_export`).
+
+The data (:func:`view_data`) keeps positions and battery to 6 decimals (errors below 5e-7
+cells), drops integral floats' ``.0``, stores each run of coordinates as one flat list and
+stores an episode's plant once for all the episodes that share it.
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import html
 import json
 import re
+from collections.abc import Iterable
 from importlib import resources
 from typing import Any
 
+from fleet.trajectory import Episode, Obstacle, TrajectoryExport, Uav, validate_export
+
 DIGITS = 6  # decimals kept of positions and battery fractions
 MESH_DIGITS = 4  # decimals kept of mesh vertices
-
-_OBSTACLE_KEYS = ("shape", "kind", "center", "sizes", "yaw", "axis")
+#: the page's one style element
+STYLE_RE = re.compile(r"<style>(.*?)</style>", re.S)
 
 
 class ViewError(ValueError):
@@ -36,61 +46,72 @@ def _num(x: float, digits: int = DIGITS) -> float | int:
     return int(r) if r.is_integer() else r
 
 
-def _flat(rows: Any, digits: int = DIGITS) -> list[float | int]:
+def _flat(rows: Iterable[Iterable[float]], digits: int = DIGITS) -> list[float | int]:
     """Rows of numbers (T, 3) as one flat list, rounded."""
     return [_num(v, digits) for row in rows for v in row]
 
 
-def _obstacle(d: dict[str, Any]) -> dict[str, Any]:
-    out = {k: d[k] for k in _OBSTACLE_KEYS if k in d}
-    out["kind"] = d.get("kind") or d.get("shape", "")
-    if "vertices" in d and "faces" in d:
-        out["vertices"] = _flat(d["vertices"], MESH_DIGITS)
-        out["faces"] = [int(v) for f in d["faces"] for v in f]
+def _obstacle(o: Obstacle) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "shape": o.shape,
+        "kind": o.kind or o.shape,
+        "center": list(o.center),
+        "sizes": list(o.sizes),
+        "yaw": o.yaw,
+    }
+    if o.axis is not None:
+        out["axis"] = list(o.axis)
+    if o.vertices is not None and o.faces is not None:
+        out["vertices"] = _flat(o.vertices, MESH_DIGITS)
+        out["faces"] = [v for f in o.faces for v in f]
     return out
 
 
-def _uav(u: dict[str, Any]) -> dict[str, Any]:
-    battery = u.get("battery")
+def _uav(u: Uav) -> dict[str, Any]:
     return {
-        "agent": u["agent"],
-        "outcome": u.get("outcome"),
-        "crash": u.get("crash"),
-        "positions": _flat(u["positions"]),
-        "actions": [int(a) for a in u.get("actions") or []],
-        "assigned": [int(g) for g in u.get("assigned") or []],
-        "battery": [_num(b) for b in battery] if battery is not None else None,
+        "agent": u.agent,
+        "outcome": u.outcome,
+        "crash": u.crash,
+        "positions": _flat(u.positions),
+        "actions": list(u.actions),
+        "assigned": list(u.assigned),
+        "battery": [_num(b) for b in u.battery] if u.battery is not None else None,
     }
 
 
-def _episode(e: dict[str, Any], scene_index: int) -> dict[str, Any]:
-    scene = e["scene"]
-    uavs = [_uav(u) for u in e["uavs"]]
-    targets = scene.get("targets", [])
+def _episode(e: Episode, scene_index: int) -> dict[str, Any]:
+    scene = e.scene
     return {
-        "episode": e.get("episode"),
-        "seed": e.get("seed"),
-        "steps": max(len(u["positions"]) // 3 - 1 for u in uavs),
+        "episode": e.episode,
+        "seed": e.seed,
+        "steps": max(len(u.positions) - 1 for u in e.uavs),
         "scene": scene_index,
-        "targets": [[_num(v) for v in t["position"]] for t in targets],
-        "targets_inspected": e.get("targets_inspected"),
-        "targets_inspected_end": [bool(t.get("inspected")) for t in targets],
-        "target_radius": scene.get("target_radius", 1.0),
-        "target_mode": scene.get("target_mode"),
-        "uav_radius": (scene.get("uavs") or {}).get("radius", 0.4),
-        "wind": [_num(v, 3) for v in scene.get("wind_kmh") or (0, 0, 0)],
-        "inspected_at": e.get("inspected_at"),
-        "uavs": uavs,
+        "targets": [[_num(v) for v in t.position] for t in scene.targets],
+        "targets_inspected": e.targets_inspected,
+        "targets_inspected_end": [t.inspected for t in scene.targets],
+        "target_radius": scene.target_radius,
+        "target_mode": scene.target_mode,
+        "uav_radius": scene.uavs.radius if scene.uavs else 0.4,
+        "wind": [_num(v, 3) for v in scene.wind_kmh or (0, 0, 0)],
+        "inspected_at": [list(x) if x else None for x in e.inspected_at]
+        if e.inspected_at is not None
+        else None,
+        "uavs": [_uav(u) for u in e.uavs],
     }
 
 
 def view_data(
-    export: dict[str, Any], episodes: int | None = None, title: str | None = None
+    export: TrajectoryExport | dict[str, Any],
+    episodes: int | None = None,
+    title: str | None = None,
 ) -> dict[str, Any]:
     """What the page draws: the first ``episodes`` (default all) episodes of ``export`` (the
-    trajectory export, :func:`fleet.runs.trajectories`), compact; ``title`` heads the page."""
-    eps = export.get("episodes")
-    if not isinstance(eps, list) or not eps:
+    trajectory export, :func:`fleet.runs.trajectories`, validated here if it is a dict),
+    compact; ``title`` heads the page."""
+    if not isinstance(export, TrajectoryExport):
+        export = validate_export(export, "export")
+    eps = export.episodes
+    if not eps:
         raise ViewError("no episodes with flights in it (export with fleet eval --export)")
     if episodes is not None:
         eps = eps[:episodes]
@@ -98,10 +119,9 @@ def view_data(
     index: dict[str, int] = {}
     out = []
     for e in eps:
-        scene = e.get("scene") or {}
         plant = {
-            "bounds": [_num(b) for b in scene.get("bounds", (1, 1, 1))],
-            "obstacles": [_obstacle(o) for o in scene.get("obstacles", [])],
+            "bounds": [_num(b) for b in e.scene.bounds],
+            "obstacles": [_obstacle(o) for o in e.scene.obstacles],
         }
         key = json.dumps(plant, sort_keys=True)
         if key not in index:
@@ -109,12 +129,16 @@ def view_data(
             scenes.append(plant)
         out.append(_episode(e, index[key]))
     meta = {
-        k: export[k] for k in ("run", "scenario", "learner", "policy", "eval_seed") if k in export
+        k: getattr(export, k)
+        for k in ("run", "scenario", "learner", "policy", "eval_seed")
+        if getattr(export, k) is not None
     }
-    meta["title"] = title or f"fleet view — {export.get('scenario', 'flights')}"
+    meta["title"] = title or f"fleet view — {export.scenario or 'flights'}"
     return {
         "meta": meta,
-        "action_offsets": export.get("action_offsets"),
+        "action_offsets": [list(o) for o in export.action_offsets]
+        if export.action_offsets
+        else None,
         "scenes": scenes,
         "episodes": out,
     }
@@ -125,13 +149,25 @@ def _script_json(data: Any) -> str:
     return json.dumps(data, separators=(",", ":")).replace("<", "\\u003c")
 
 
+def csp_hash(text: str) -> str:
+    """The Content-Security-Policy source of an inline element whose text is ``text``."""
+    digest = hashlib.sha256(text.encode("utf-8")).digest()
+    return f"'sha256-{base64.b64encode(digest).decode()}'"
+
+
 def view_html(data: dict[str, Any]) -> str:
     """The self-contained page of ``data`` (:func:`view_data`)."""
+    script = asset("three.min.js") + "\n" + asset("viewer.js")
+    if "</script" in script.lower():
+        raise ViewError("the viewer's script holds </script>: it cannot be inlined")
+    template = asset("page.html")
+    style = STYLE_RE.search(template)[1]
     parts = {
         "TITLE": html.escape(data["meta"]["title"]),
         "DATA": _script_json(data),
-        "THREE": asset("three.min.js"),
-        "VIEWER": asset("viewer.js"),
+        "SCRIPT": script,
+        "SCRIPT_HASH": csp_hash(script),
+        "STYLE_HASH": csp_hash(style),
     }
     # one pass, so that nothing inserted is read again as a marker
-    return re.sub(r"@@(TITLE|DATA|THREE|VIEWER)@@", lambda m: parts[m[1]], asset("page.html"))
+    return re.sub(r"@@([A-Z_]+)@@", lambda m: parts[m[1]], template)

@@ -23,6 +23,9 @@
   };
 
   const el = (id) => document.getElementById(id);
+  // a table's own entry for a key read from the export (never Object.prototype's, "__proto__")
+  const own = (table, key) =>
+    (Object.prototype.hasOwnProperty.call(table, key) ? table[key] : undefined);
   const state = {episode: 0, step: 0, picked: 0, playing: false, timer: null};
   const errors = [];
   window.addEventListener("error", (e) => errors.push(String(e.message)));
@@ -67,7 +70,7 @@
 
   // ------------------------------------------------------------------ helpers
   function kindColor(kind) {
-    if (KIND_COLORS[kind]) return KIND_COLORS[kind];
+    if (own(KIND_COLORS, kind)) return own(KIND_COLORS, kind);
     let h = 0;
     for (const c of String(kind)) h = (h * 31 + c.charCodeAt(0)) >>> 0;
     return SPARE_KIND_COLORS[h % SPARE_KIND_COLORS.length];
@@ -200,7 +203,7 @@
 
   // ------------------------------------------------------------------ outcome markers
   function outcomeMarker(u, i, size) {
-    const look = OUTCOME_LOOK[u.outcome] || {color: "#ffffff"};
+    const look = own(OUTCOME_LOOK, u.outcome) || {color: "#ffffff"};
     const g = new THREE.Group();
     const mat = new THREE.MeshBasicMaterial({color: look.color});
     if (u.outcome === "crashed") {
@@ -428,7 +431,7 @@
   // ------------------------------------------------------------------ controls and legend
   function fillUavPicker() {
     const sel = el("uav");
-    sel.innerHTML = "";
+    sel.replaceChildren();
     ep().uavs.forEach((u, i) => {
       const o = document.createElement("option");
       o.value = String(i);
@@ -438,24 +441,43 @@
     sel.value = String(state.picked);
   }
 
+  // every string of the export reaches the page as text (textContent), never as markup
+  function node(tag, text, cls) {
+    const n = document.createElement(tag);
+    if (text !== undefined) n.textContent = String(text);
+    if (cls) n.className = cls;
+    return n;
+  }
+
+  function legendRow(color, text, round) {
+    const row = node("div");
+    const sw = node("span", undefined, round ? "sw round" : "sw");
+    sw.style.background = color;  // CSSOM, not markup: a colour this script chose
+    row.append(sw, document.createTextNode(String(text)));
+    return row;
+  }
+
   function legend() {
     const e = ep();
     const kinds = [...new Set(sceneOf(e).obstacles.map((o) => o.kind || o.shape))];
-    const row = (color, text, round) =>
-      `<div><span class="sw${round ? " round" : ""}" style="background:${color}"></span>${text}</div>`;
-    let html = "<b>plant</b>" + kinds.map((k) => row(kindColor(k), k)).join("");
+    const parts = [node("b", "plant"), ...kinds.map((k) => legendRow(kindColor(k), k))];
     // a big fleet's UAVs in three columns, so the legend fits without scrolling
-    const uavs = e.uavs.map((u, i) => row(uavColor(i), u.agent, true)).join("");
-    html += `<b>UAVs</b><div class="uavs${e.uavs.length > 8 ? " grid" : ""}">${uavs}</div>`;
-    html += row("#8fa3bf", "◆ now · trail flown / ahead · line to its point");
-    html += "<b>points</b>" + row(POINT_COLOR, "not yet inspected", true)
-      + row("linear-gradient(90deg,#1f77b4,#ff7f0e,#2ca02c)", "inspected (by UAV colour)", true)
-      + (e.inspected_at ? "" : row("#ffd60a", "inspected by the end (export without steps)", true));
+    const uavs = node("div", undefined, e.uavs.length > 8 ? "uavs grid" : "uavs");
+    uavs.append(...e.uavs.map((u, i) => legendRow(uavColor(i), u.agent, true)));
+    parts.push(node("b", "UAVs"), uavs,
+      legendRow("#8fa3bf", "◆ now · trail flown / ahead · line to its point"),
+      node("b", "points"), legendRow(POINT_COLOR, "not yet inspected", true),
+      legendRow("linear-gradient(90deg,#1f77b4,#ff7f0e,#2ca02c)", "inspected (by UAV colour)",
+        true));
+    if (!e.inspected_at) {
+      parts.push(legendRow("#ffd60a", "inspected by the end (export without steps)", true));
+    }
     const outs = [...new Set(e.uavs.map((u) => u.outcome).filter(Boolean))];
-    html += "<b>flight ends</b>" + outs.map((o) =>
-      row((OUTCOME_LOOK[o] || {color: "#fff"}).color, (OUTCOME_LOOK[o] || {label: o}).label))
-      .join("");
-    el("legend").innerHTML = html;
+    parts.push(node("b", "flight ends"), ...outs.map((o) => {
+      const look = own(OUTCOME_LOOK, o);
+      return legendRow(look ? look.color : "#fff", look ? look.label : o);
+    }));
+    el("legend").replaceChildren(...parts);
   }
 
   function play(on) {

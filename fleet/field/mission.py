@@ -1,12 +1,15 @@
 """Mission files of a fleet's plans: QGroundControl ``.plan``, ``QGC WPL 110`` and KML.
 
 Every position goes through the scenario's ``geo:`` projection (:class:`fleet.envs.geo.
-GeoFrame`). Each UAV's mission is, in order: a take-off (``MAV_CMD_NAV_TAKEOFF``) to its start,
-one ``MAV_CMD_NAV_WAYPOINT`` at every turn of its checked route, and ``MAV_CMD_NAV_LAND`` at
-the route's end or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (``geo.finish``). The planned home position
-is the ground below the UAV's start; altitudes are relative to it (MAVLink frame
-``MAV_FRAME_GLOBAL_RELATIVE_ALT``, 3), the home's own is the projection's (``geo.origin.alt``
-at the grid's ground).
+GeoFrame`). Each UAV's mission is, in order: a ``MAV_CMD_NAV_DELAY`` on the ground when the 4D
+deconfliction staggered its take-off, a take-off (``MAV_CMD_NAV_TAKEOFF``) to its start, one
+``MAV_CMD_NAV_WAYPOINT`` at every waypoint of its checked route (param 1, the hold time: the
+inspection hold at an inspection point), a ``MAV_CMD_NAV_LOITER_TIME`` after a waypoint where
+the deconfliction holds, and ``MAV_CMD_NAV_LAND`` at the route's end (after a clear spot, when
+the column below the end was blocked) or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (``geo.finish``).
+The planned home position is the ground below the UAV's start; altitudes are relative to it
+(MAVLink frame ``MAV_FRAME_GLOBAL_RELATIVE_ALT``, 3), the home's own is the projection's
+(``geo.origin.alt`` at the grid's ground).
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ import numpy as np
 
 from fleet.envs.geo import PROJECTION, Geo, GeoFrame
 from fleet.envs.shapes import Obstacle
-from fleet.flightplan import UavPlan
+from fleet.field.flightplan import UavPlan
 
 # MAVLink commands and frames
-NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 20, 21, 22
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
+NAV_DELAY = 93
 FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT = 0, 2, 3
 #: QGroundControl's plan: MAV_AUTOPILOT_GENERIC (any firmware), MAV_TYPE_QUADROTOR
 FIRMWARE_GENERIC, VEHICLE_QUADROTOR = 0, 2
@@ -59,15 +63,22 @@ def mission_of(plan: UavPlan, frame: GeoFrame) -> Mission:
     home = frame.to_wgs84(plan.home[None])[0]
     points = frame.to_wgs84(plan.waypoints)
     rel = points[:, 2] - home[2]
-    start, rest = points[0], points[1:]
-    items = [MissionItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0, 0, 0, 0), *start[:2], rel[0])]
-    items += [
-        MissionItem(NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT, (0, ACCEPT_RADIUS_M, 0, 0), *p[:2], a)
-        for p, a in zip(rest, rel[1:], strict=True)
-    ]
-    if frame.geo.finish == "land":
+    rel_alt = FRAME_GLOBAL_RELATIVE_ALT
+    items = []
+    if plan.takeoff_delay > 0:
+        items.append(MissionItem(NAV_DELAY, FRAME_MISSION, (plan.takeoff_delay, 0, 0, 0), 0, 0, 0))
+    for k, (p, alt) in enumerate(zip(points, rel, strict=True)):
+        if k == 0:
+            items.append(MissionItem(NAV_TAKEOFF, rel_alt, (0, 0, 0, 0), *p[:2], alt))
+        else:
+            params = (plan.dwell[k], ACCEPT_RADIUS_M, 0, 0)
+            items.append(MissionItem(NAV_WAYPOINT, rel_alt, params, *p[:2], alt))
+        if plan.holds[k] > 0:
+            hold = (plan.holds[k], 0, 0, 0)
+            items.append(MissionItem(NAV_LOITER_TIME, rel_alt, hold, *p[:2], alt))
+    if plan.lands:
         end = points[-1]
-        items.append(MissionItem(NAV_LAND, FRAME_GLOBAL_RELATIVE_ALT, (0, 0, 0, 0), *end[:2], 0))
+        items.append(MissionItem(NAV_LAND, rel_alt, (0, 0, 0, 0), *end[:2], 0))
     else:
         items.append(MissionItem(NAV_RETURN_TO_LAUNCH, FRAME_MISSION, (0, 0, 0, 0), 0, 0, 0))
     return Mission(plan.agent, (float(home[0]), float(home[1]), float(home[2])), items)
@@ -78,9 +89,10 @@ def _number(value: float) -> float | int:
 
 
 # ---------------------------------------------------------------------- QGroundControl
-def qgc_plan(mission: Mission, geo: Geo, fence: list[tuple[float, float]]) -> dict[str, Any]:
+def qgc_plan(mission: Mission, geo: Geo, fence: dict[str, Any], ceiling_m: float) -> dict[str, Any]:
     """QGroundControl's plan (file format version 1, mission version 2) of ``mission``, with
-    ``fence`` (lat, lon corners) as an inclusion geofence: the world's ground footprint."""
+    ``fence`` as its ``geoFence`` (:func:`fleet.field.geofence.fence_json`) and the fence's
+    ``ceiling_m`` (metres above home) under ``fleet``, a key QGroundControl ignores."""
     items = []
     for k, item in enumerate(mission.items):
         yaw: float | None = None  # QGroundControl writes NaN params as null
@@ -102,11 +114,8 @@ def qgc_plan(mission: Mission, geo: Geo, fence: list[tuple[float, float]]) -> di
         "fileType": "Plan",
         "version": 1,
         "groundStation": "QGroundControl",
-        "geoFence": {
-            "circles": [],
-            "polygons": [{"inclusion": True, "polygon": [list(c) for c in fence], "version": 1}],
-            "version": 2,
-        },
+        "geoFence": fence,
+        "fleet": {"fenceCeiling": ceiling_m, "maxAltitude": geo.max_altitude},
         "mission": {
             "cruiseSpeed": geo.cruise_speed,
             "firmwareType": FIRMWARE_GENERIC,
@@ -141,13 +150,6 @@ def qgc_wpl(mission: Mission) -> str:
         ]
         lines.append("\t".join(fields))
     return "\n".join(lines) + "\n"
-
-
-def fence_of(bounds: tuple[float, float, float], frame: GeoFrame) -> list[tuple[float, float]]:
-    """The world's ground rectangle ``[0, bx] × [0, by]`` as (lat, lon) corners."""
-    bx, by = bounds[0], bounds[1]
-    corners = np.array([[0, 0, 0], [bx, 0, 0], [bx, by, 0], [0, by, 0]], dtype=float)
-    return [(float(p[0]), float(p[1])) for p in frame.to_wgs84(corners)]
 
 
 # ---------------------------------------------------------------------- KML
@@ -210,7 +212,7 @@ def fleet_kml(
         )
     out.append("<Folder><name>routes</name>")
     for k, plan in enumerate(plans):
-        route = np.vstack([plan.home[None], plan.waypoints])
+        route = plan.path()
         out.append(
             f"<Placemark><name>{plan.agent}</name><styleUrl>#uav{k % len(KML_COLORS)}"
             "</styleUrl><LineString><altitudeMode>relativeToGround</altitudeMode>"
