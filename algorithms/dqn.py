@@ -281,9 +281,13 @@ class DQNLearner:
         """Add the action-gap operator's correction (``cfg.action_gap``, from the target
         network: :mod:`fleet.algorithms.action_gap`) to the batch's rewards, so that TorchRL's
         TD target becomes the operator's."""
+        obs = batch["observation"]
+        q_next = None
         with self.target_weights():
-            q_here = self.qnet(batch["observation"])
-            q_next = self.qnet(batch["next", "observation"]) if self._persistent else None
+            if self._persistent:  # one forward pass over s and s' (the batch twice as long)
+                q_here, q_next = self.qnet(torch.cat([obs, batch["next", "observation"]])).chunk(2)
+            else:
+                q_here = self.qnet(obs)
         term = action_gap.agent_correction(
             q_here,
             q_here if q_next is None else q_next,

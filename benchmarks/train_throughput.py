@@ -32,6 +32,7 @@ Usage::
     python benchmarks/train_throughput.py            # 1600 measured env steps per (learner, N)
     python benchmarks/train_throughput.py --quick    # 320
     python benchmarks/train_throughput.py --learners vdn qmix --sizes 4 16
+    python benchmarks/train_throughput.py --learners shared --sizes 1 --action-gap pal  # its cost
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ def make_settings(args: argparse.Namespace, steps: int, learner: str):
             ("batch_size", args.batch_size),
             ("train_every", args.train_every),
             ("learning_starts", args.learning_starts),
+            ("action_gap", args.action_gap),
         )
         if v is not None
     }
@@ -239,6 +241,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-every", type=int, dest="train_every")
     parser.add_argument("--learning-starts", type=int, dest="learning_starts")
     parser.add_argument("--updates", type=int, help="updates timed alone (default 200, quick 50)")
+    parser.add_argument(
+        "--action-gap",
+        dest="action_gap",
+        choices=("none", "al", "pal"),
+        help="dqn.action_gap (default: the scenario's)",
+    )
     args = parser.parse_args(argv)
     measure = args.steps or (320 if args.quick else 1600)
     n_updates = args.updates or (50 if args.quick else 200)
@@ -291,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
         f"settings: n_envs {s.n_envs}, train_every {cfg.train_every}, updates_per_step "
         f"{cfg.updates_per_step}, batch_size {cfg.batch_size}, hidden {list(cfg.hidden)}, "
         f"learning_starts {cfg.learning_starts}, n_step {cfg.n_step}, torch threads "
-        f"{s.threads}, qmix mixing_embed_dim {cfg.mixing_embed_dim}"
+        f"{s.threads}, qmix mixing_embed_dim {cfg.mixing_embed_dim}, action_gap "
+        f"{cfg.action_gap}"
     )
     print(
         f"measured: {measure} env steps of the loop after learning_starts, the same number "

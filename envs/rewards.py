@@ -3,8 +3,8 @@
 Per UAV, in this order::
 
       climb_weight · |z − z_goal|
-    + target_weight · (d_prev − d)    (× min(d0 / max(d, targets.radius), proximity_cap)
-                                       with proximity_scaling)
+    + target_weight · (d_prev − γ_p d)  (× min(d0 / max(d, targets.radius), proximity_cap)
+                                         with proximity_scaling; γ_p: progress_discount)
     + step + idle (when hovering) + energy · battery used
     + turn (when the commanded move differs from the last one; the first move is free)
     + length · cells of the commanded move (1, √2 or √3 times ``uavs.step``; 0 hovering)
@@ -40,6 +40,7 @@ class StepReward:
         # 0-d constants: faster than Python floats in ufuncs on small arrays
         self._climb, self._progress = np.array(rw.climb_weight), np.array(rw.target_weight)
         self._step = np.array(rw.step)
+        self._potential_discount = np.array(rw.progress_discount)
         self._idle = np.where(np.arange(N_ACTIONS) == HOVER, rw.idle, 0.0)  # by action
         cells = np.linalg.norm(ACTION_OFFSETS, axis=1) * step_length
         self._by_action = self._idle + rw.length * cells  # idle and length: by action
@@ -75,7 +76,7 @@ class StepReward:
         outcome code of each flight that ended in the step, 0 elsewhere (None: none ended);
         ``turned`` (N,) bool: the commanded move differs from the last one (None: no turn)."""
         rw = self.settings
-        progress = self._progress * (d_old - d_new)
+        progress = self._progress * (d_old - self._potential_discount * d_new)
         if rw.proximity_scaling:
             scale = d_start / np.maximum(d_new, self.target_radius)
             progress *= np.minimum(scale, rw.proximity_cap)

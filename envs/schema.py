@@ -421,30 +421,41 @@ class Battery(_Strict):
 
 
 class Rewards(_Strict):
-    """Rewards of the paper's Algorithm 2. Each step: ``climb_weight * |z - z_target|``
-    (a penalty when negative) + ``target_weight * (d_prev - d)`` (times ``d0 / d``, capped at
-    ``proximity_cap``, when ``proximity_scaling``), ``idle`` when the UAV did not move, and
-    ``step`` on every step (a time cost; 0 in the paper), ``energy`` per unit of battery
-    used in the step (0 in the paper), ``turn`` each step whose commanded move differs from
-    the last one (0 in the paper, which counts these rotations; the first move is free),
-    ``length`` per cell of the commanded move (0 in the paper; a diagonal move covers √2 or √3
-    cells, so the shortest flight pays least),
-    ``separation * sum_j max(0, 1 - d_j / separation_radius)``
-    over the flying teammates j within ``separation_radius`` (0 in the paper; a penalty for
-    flying close to a teammate); then
-    ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team: true`` gives every
-    UAV the fleet's mean reward. ``distance``: ``euclidean`` (the paper) measures ``d`` in a
-    straight line; ``geodesic`` counts the moves around the obstacles
-    (:mod:`fleet.envs.navigation`); ``octile`` is the length of the shortest flight on the
-    UAV's 26-move lattice through free space (:func:`fleet.envs.kinematics.octile`): a move
-    along such a flight gains its full length, a sideways one loses at once (the straight line
-    barely notices a sideways move far from the goal)."""
+    """Rewards of the paper's Algorithm 2. Each step: ``climb_weight * |z - z_target|`` (a penalty
+    when negative) + ``target_weight * (d_prev - progress_discount * d)`` (times ``d0 / d``, capped
+    at ``proximity_cap``, when ``proximity_scaling``; ``progress_discount`` 1 is the paper's term,
+    the learner's γ makes it potential-based shaping), ``idle`` when the UAV did not move, and
+    ``step`` on every step (a time cost; 0 in the paper), ``energy`` per unit of battery used in the
+    step (0 in the paper), ``turn`` each step whose commanded move differs from the last one (0 in
+    the paper, which counts these rotations; the first move is free), ``length`` per cell of the
+    commanded move (0 in the paper; a diagonal move covers √2 or √3 cells, so the shortest flight
+    pays least), ``separation * sum_j max(0, 1 - d_j / separation_radius)`` over the flying
+    teammates j within ``separation_radius`` (0 in the paper; a penalty for flying close to a
+    teammate); then ``reach``, ``crash``, ``timeout`` or ``battery_empty`` at the end. ``team:
+    true`` gives every UAV the fleet's mean reward. ``distance``: ``euclidean`` (the paper) measures
+    ``d`` in a straight line; ``geodesic`` counts the moves around the obstacles
+    (:mod:`fleet.envs.navigation`); ``octile`` is the length of the shortest flight on the UAV's
+    26-move lattice through free space (:func:`fleet.envs.kinematics.octile`): a move along such a
+    flight gains its full length, a sideways one loses at once (the straight line barely notices a
+    sideways move far from the goal)."""
 
     climb_weight: Reward = -0.07
     target_weight: Reward = 2.0
     distance: Literal["euclidean", "geodesic", "octile"] = "euclidean"
     proximity_scaling: StrictBool = False
     proximity_cap: Real = Field(5.0, ge=1, le=MAX_REWARD)
+    progress_discount: Real = Field(
+        1.0,
+        ge=0,
+        le=1,
+        description=(
+            "γ_p in the progress term ``target_weight · (d_prev − γ_p d)``: 1 is the paper's "
+            "term. Set to the learner's ``dqn.gamma`` it is potential-based shaping (Ng, Harada "
+            "& Russell, ICML 1999, with the potential ``−target_weight · d``): it still pays "
+            "every cell of progress, but no longer decides which flight is best, so a diagonal "
+            "that gains more straight-line distance now is no longer worth a detour."
+        ),
+    )
     reach: Reward = 500.0
     crash: Reward = -500.0
     timeout: Reward = -30.0

@@ -378,3 +378,27 @@ def test_the_vocabulary_is_one_set_of_objects():
         "landed": outcomes.LANDED,
     }
     assert outcomes.LANDED == 5  # a new code after the old ones: saved runs keep theirs
+
+
+def _discounted_progress(moves: list[tuple[int, int, int]], gamma: float, discount: float) -> float:
+    """``Σ γ^t r_t`` of the progress term alone along ``moves`` from make_env's start."""
+    rewards = {**NO_SHAPING, "target_weight": 1.0, "progress_discount": discount}
+    env, _, _ = make_env(rewards=rewards)  # at (5.5, 5.5, 5.5), goal (35.5, 35.5, 5.5)
+    rs = [env.step({"uav_0": action_of(m)})[1]["uav_0"] for m in moves]
+    return float(np.polynomial.polynomial.polyval(gamma, rs))
+
+
+def test_progress_with_the_learners_discount_is_potential_based_shaping():
+    """``progress_discount: γ`` makes the progress term ``γ Φ(s') − Φ(s)`` with ``Φ = −d``:
+    its discounted sum telescopes to ``d_0 − γ^T d_T``, so two flights of the same steps to the
+    same cell earn the same, in any order of their moves (Ng, Harada & Russell 1999). With the
+    paper's term (1) the flight that gains straight-line distance first earns more."""
+    gamma = 0.75  # a binary fraction
+    first = [(1, 1, 0), (1, 1, 0), (1, 0, 0), (1, 0, 0)]
+    last = [(1, 0, 0), (1, 0, 0), (1, 1, 0), (1, 1, 0)]
+    start, end = np.array([30.0, 30.0, 0.0]), np.array([26.0, 28.0, 0.0])  # goal - position
+    telescoped = np.linalg.norm(start) - gamma**4 * np.linalg.norm(end)
+    for moves in (first, last):
+        assert _discounted_progress(moves, gamma, gamma) == pytest.approx(telescoped, abs=1e-9)
+    paper = [_discounted_progress(m, gamma, 1.0) for m in (first, last)]
+    assert paper[0] > paper[1] + 0.1
