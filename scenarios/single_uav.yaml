@@ -56,7 +56,7 @@ battery:
 rewards:                          # the paper's Algorithm 2
   climb_weight: -0.07             # x |z - z_target| each step
   target_weight: 8.0              # x distance gained towards the target each step (default 2; README "Training")
-  distance: euclidean             # euclidean (the paper): straight line; geodesic: moves around the obstacles
+  distance: octile                # shortest flight on the 26-move lattice (euclidean: the paper's straight line)
   proximity_scaling: false        # multiply the target term by d0 / d (the paper's code), capped
   proximity_cap: 5.0
   reach: 500.0
@@ -117,6 +117,8 @@ training:                         # settings for `fleet train` (README "Training
     tau: 0.005
     eps_anneal_steps: 15000
     reward_scale: 0.01            # rewards enter the replay buffer as reward x 0.01
+    action_gap: pal               # persistent advantage learning (Bellemare et al. 2016): near-ties of Q made felt
+    action_gap_alpha: 0.9
   greedy:                         # how the greedy policy breaks near-ties of Q (evaluation, rendering; README "How it flies")
     direct_q: 0.16                # among moves within 0.16 (Q) of the best, the one ending nearest the target (drift included)
     hold_q: 0.32                  # keep the last move while within 0.32 (Q) of the best ...
