@@ -46,7 +46,8 @@ from fleet.settings import LEGACY_RULE_KEYS, resolve_settings
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "runs_tiny.yaml"
-#: the tie-breaks single_uav.yaml flies its evaluation with
+#: the tie-breaks tuned in 2026 (``fleet.settings.TIE_BREAKS``); single_uav.yaml flies them with
+#: Q thresholds five times wider (its model learns with PAL, whose gaps are wider)
 SINGLE_UAV_RULE = GreedyRule(
     direct_q=0.16,
     hold_q=0.32,
@@ -245,7 +246,7 @@ def test_the_rule_names_itself():
 
 def test_single_uav_flies_its_evaluation_with_the_tie_breaks():
     settings = resolve_settings(load_scenario(SCENARIO_DIR / "single_uav.yaml"), {})
-    assert settings.greedy_rule() == SINGLE_UAV_RULE
+    assert settings.greedy_rule() == SINGLE_UAV_RULE.with_overrides(direct_q=0.8, hold_q=1.6)
     assert "hold" not in settings.dqn_config().to_dict()
 
 
