@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fleet.algorithms.qnet import MASKED_Q
 from fleet.envs import InspectionEnv
 from fleet.envs.kinematics import action_of
 from fleet.envs.scenario import ScenarioError, load_scenario
@@ -37,8 +38,6 @@ from fleet.errors import RunError
 from fleet.evaluate import eval_seed
 from fleet.pretrained import resolve_run_arg
 from fleet.runs import LoadedRun, load_run
-
-MASKED = -1e6  # masked actions sit far below this (MASKED_Q)
 
 
 @dataclass
@@ -86,7 +85,7 @@ class Replayer:
         while self.env.agents:
             q = self.q(obs[agent])
             best, hold = int(q.argmax()), self.held(obs[agent])
-            if moves and best != hold and q[hold] > MASKED:
+            if moves and best != hold and q[hold] > MASKED_Q:
                 turns.append((list(moves), best, hold, float(q[best] - q[hold]) / self.scale))
             obs, _, term, trunc, _ = self.env.step({agent: best})
             moves.append(best)
