@@ -409,6 +409,8 @@ class InspectionEnv(ParallelEnv):
         after = (goal[rows] - pos) * off
         stop = ((off != 0) & (before >= half) & (after < half)).any(axis=1)
         ahead = np.einsum("nc,nc->n", st.clearance_dir[rows], off) > 0
+        if flight.stop_drift:  # an obstacle beside the move that the drift closes on
+            ahead |= np.einsum("nc,nc->n", st.clearance_dir[rows], pos - old[rows]) > 0
         stop |= ahead & (st.clearance[rows] < flight.stop_clearance)
         room = np.where(off > 0, self._high - pos, np.where(off < 0, pos - self._low, np.inf))
         stop |= (room < flight.stop_clearance).any(axis=1)
@@ -423,7 +425,8 @@ class InspectionEnv(ParallelEnv):
         (both (N, 3)) along ``offsets`` (N, 3), for the whole fleet: some UAV came level with
         its goal on an axis it was closing (one more cell would overshoot), came within
         ``flight.stop_clearance`` of an obstacle, the ground or the world's edge it flies
-        towards, or two came within ``flight.stop_separation`` of each other, closing (with
+        towards (``flight.stop_drift``: or of an obstacle its drifted cell closed on), or two
+        came within ``flight.stop_separation`` of each other, closing (with
         ``uavs.mutual_collisions`` only): :meth:`_own_stops` of any UAV."""
         return bool(self._own_stops(old, goal, offsets).any())
 

@@ -510,7 +510,8 @@ class Flight(_Strict):
     UAV came level with its goal's coordinate on an axis it was closing (one more cell would
     overshoot);
     where a UAV came within ``stop_clearance`` cells of an obstacle, the ground or the world's
-    edge it flies towards; or where
+    edge it flies towards (with ``stop_drift``, also of an obstacle that the cell it actually
+    flew, wind drift included, closed on); or where
     two UAVs came within ``stop_separation`` cells of each other, closing (where
     ``uavs.mutual_collisions`` is on). ``infos[agent]["cells"]`` is
     the number of cells the step flew; the learners discount a transition by γ^cells.
@@ -535,6 +536,12 @@ class Flight(_Strict):
         le=32,
         description="A macro-move stops where a UAV's clearance to an obstacle ahead of it "
         "falls below this (cells).",
+    )
+    stop_drift: bool = Field(
+        False,
+        description="A macro-move also stops where the cell it actually flew (wind drift "
+        "included) closed on an obstacle within `stop_clearance` (false: only an obstacle ahead "
+        "of the commanded move stops it).",
     )
     stop_separation: Real = Field(
         3.0,
