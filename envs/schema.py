@@ -520,9 +520,10 @@ class Flight(_Strict):
     setting of Xiao, Hoffman & Amato, CoRL 2019): every env step flies one cell for everybody,
     a UAV's macro-move ends on its own events only (it inspected a point, its goal changed, it
     came level with its goal on an axis, an obstacle, the ground or the edge ahead within
-    ``stop_clearance``, a teammate closing within ``stop_separation``, or ``macro_cells`` cells
-    flown) and the others fly on. ``infos[agent]["decides"]`` says whether the UAV's next
-    action is read; the actions of the others are ignored (they fly their move on)."""
+    ``stop_clearance`` (with ``stop_drift``, an obstacle the drift closes on), a teammate
+    closing within ``stop_separation``, or ``macro_cells`` cells flown) and the others fly on.
+    ``infos[agent]["decides"]`` says whether the UAV's next action is read; the actions of the
+    others are ignored (they fly their move on)."""
 
     macro_cells: Int = Field(
         1,

@@ -371,9 +371,10 @@ def test_failures_table_says_where_a_failed_flight_ended():
     assert row["nearest"] == "building" and row["nearest_d"] == pytest.approx(2.0)
 
 
-def _beside_a_wall_in_a_crosswind(stop_drift: bool):
+def _beside_a_wall_in_a_crosswind(stop_drift: bool, asynchronous: bool = False):
     """Flying east along a wall north of the UAV (y in [8, 10]), in a wind blowing north that
-    drifts it about 0.28 cells per cell towards the wall: nothing lies ahead of the move."""
+    drifts it about 0.28 cells per cell towards the wall: nothing lies ahead of the move.
+    Returns the env, whether the flight ended and the info of the move's last cell."""
     wall = {"fixed": [box_spec((20.0, 9.0, 5.0), (36.0, 2.0, 10.0))]}  # x in [2, 38]
     crosswind = {"speed_kmh": 30.0, "speed_jitter_kmh": 0.0, "direction_deg": 90.0}
     crosswind["gusts"] = {"sigma_kmh": 0.0, "tau_steps": 20.0}
@@ -382,16 +383,22 @@ def _beside_a_wall_in_a_crosswind(stop_drift: bool):
         targets={"points": [[38.5, 1.5, 5.5]]},
         obstacles=wall,
         wind=crosswind,
-        flight=_macro(20, stop_drift=stop_drift),
+        flight=_macro(20, stop_drift=stop_drift, asynchronous=asynchronous),
     )
     _, _, term, _, info = env.step({"uav_0": EAST})
-    return env, term["uav_0"], info["uav_0"]
+    cells = info["uav_0"]["cells"]  # asynchronous: 1 per env step
+    while asynchronous and not (term["uav_0"] or info["uav_0"]["decides"]):
+        _, _, term, _, info = env.step({"uav_0": HOVER})  # ignored: the move flies on
+        cells += 1
+    return env, term["uav_0"], {**info["uav_0"], "cells": cells}
 
 
-def test_a_macro_move_beside_a_wall_drifts_into_it_unless_it_stops_on_drift():
-    _, ended, info = _beside_a_wall_in_a_crosswind(stop_drift=False)
+@pytest.mark.parametrize("asynchronous", [False, True], ids=["synchronous", "asynchronous"])
+def test_a_macro_move_beside_a_wall_drifts_into_it_unless_it_stops_on_drift(asynchronous):
+    _, ended, info = _beside_a_wall_in_a_crosswind(False, asynchronous)
     assert ended and info["crash"] == CRASH_CODE["obstacle"]  # nothing ahead: it flew on
-    env, ended, info = _beside_a_wall_in_a_crosswind(stop_drift=True)
+    assert info["cells"] == 15
+    env, ended, info = _beside_a_wall_in_a_crosswind(True, asynchronous)
     assert not ended and info["outcome"] == 0  # still flying
     assert 1 < info["cells"] < 20
     assert info["clearance"] < Flight().stop_clearance  # stopped where the drift closed in
