@@ -16,6 +16,7 @@ from conftest import NO_SHAPING, box_spec, make_env, make_scenario
 from fleet.algorithms.mixing import TeamNStepAccumulator
 from fleet.algorithms.nstep import MAX_MACRO_CELLS, NStepAccumulator
 from fleet.envs import CRASH_CODE, HOVER, OUTCOME_CODE, action_of
+from fleet.envs.outcomes import FLYING
 from fleet.envs.scenario import ScenarioError
 from fleet.envs.schema import Flight
 
@@ -399,7 +400,7 @@ def test_a_macro_move_beside_a_wall_drifts_into_it_unless_it_stops_on_drift(asyn
     assert ended and info["crash"] == CRASH_CODE["obstacle"]  # nothing ahead: it flew on
     assert info["cells"] == 15
     env, ended, info = _beside_a_wall_in_a_crosswind(True, asynchronous)
-    assert not ended and info["outcome"] == 0  # still flying
+    assert not ended and info["outcome"] == FLYING
     assert 1 < info["cells"] < 20
     assert info["clearance"] < Flight().stop_clearance  # stopped where the drift closed in
     assert env.positions[0][1] + 0.4 < 8.0  # still clear of the wall
