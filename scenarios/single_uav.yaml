@@ -67,11 +67,15 @@ rewards:                          # the paper's Algorithm 2
   step: -1.0                      # a cost on every step (not in the paper): dithering behind a building costs
   energy: 0.0                     # a cost per unit of battery used (not in the paper)
   turn: -2.0                      # a cost per change of the commanded move (not in the paper; README)
-  length: 0.0                     # a cost per cell of the commanded move (not in the paper)
+  length: -2.0                    # a cost per cell of the commanded move (not in the paper): a diagonal costs its length
   team: false                     # true: every UAV gets the fleet's mean reward
 
 episode:
   max_steps: 200
+
+flight:                           # docs/guide/environment.md "Macro-moves"
+  macro_cells: 8                  # a decision flies its move for up to 8 cells, each its own physics step
+  stop_drift: true                # a move also stops where the wind's drift closes on an obstacle beside it
 
 sensing:
   neighbors: 3                    # nearest other UAVs in each observation
@@ -97,19 +101,18 @@ curriculum:                       # each stage = this file + its overrides; the 
 
 training:                         # settings for `fleet train` (README "Training"); the command line wins
   learner: shared
-  steps: 150000                   # env steps (about 5-8 minutes on 2 cores)
+  steps: 150000                   # env steps = decisions (macro-moves of up to 8 cells; about 20 minutes on 2 cores)
   n_envs: 8
   eval_episodes: 200
   validate_episodes: 100          # greedy episodes per validation (held-out plants)
-  validate_tie_breaks: false      # validations pick the kept model by the plain argmax; the tie-breaks below fly the evaluation
   dqn:
     hidden: [256, 256]
-    gamma: 0.95
+    gamma: 0.98                   # per cell (a macro-move of k cells is discounted by gamma^k): a horizon of ~50 cells
     lr: 0.0005
     batch_size: 256
     buffer_size: 100000
     learning_starts: 2000
-    train_every: 4                # env steps per gradient step
+    train_every: 2                # env steps (decisions) per gradient step
     n_step: 1
     double_dqn: true
     dueling: true                 # value + advantage head: no collapse on the seeds tried (README)
@@ -119,10 +122,3 @@ training:                         # settings for `fleet train` (README "Training
     reward_scale: 0.01            # rewards enter the replay buffer as reward x 0.01
     action_gap: pal               # persistent advantage learning (Bellemare et al. 2016): near-ties of Q made felt
     action_gap_alpha: 0.9
-  greedy:                         # how the greedy policy breaks near-ties of Q (evaluation, rendering; README "How it flies")
-    direct_q: 0.8                 # among moves within 0.8 (Q) of the best, the one ending nearest the target (drift included)
-    hold_q: 1.6                   # keep the last move while within 1.6 (Q) of the best (5x 2026's: PAL widens the gaps) ...
-    hold_angle_deg: 45.0          # ... and flying within 45 degrees of the target ...
-    hold_ahead_cells: 0.5         # ... and the target still 0.5 cells ahead on each of its axes (no overshoot) ...
-    hold_clear_cells: 8.0         # ... and its ray clear for 8 cells (a direct move too) ...
-    hold_side_cells: 3.0          # ... and, in a crosswind, its diagonal towards the drift's side clear for 3
