@@ -220,10 +220,11 @@ def test_a_route_above_max_altitude_gets_no_plan():
 
 # ---------------------------------------------------------------------- battery
 def test_the_reports_battery_is_the_envs_on_a_straight_leg():
-    """An env UAV flies 6 steps east in a steady wind (no gusts, no drift): the report's energy
-    of the same leg at cruise speed is the env's to rounding."""
+    """An env UAV flies 6 one-cell steps east in a steady wind (no gusts, no drift): the
+    report's energy of the same leg at cruise speed is the env's to rounding."""
     scn = _scenario(
         obstacles={"fixed": [], "random": []},
+        flight={"macro_cells": 1},  # one cell per step (single_uav flies macro-moves of 8)
         wind={"speed_kmh": 30.0, "gusts": {"sigma_kmh": 0.0, "tau_steps": 20.0}, "drift_gain": 0.0},
     )
     env = InspectionEnv(scn)

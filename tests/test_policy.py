@@ -46,8 +46,9 @@ from fleet.settings import LEGACY_RULE_KEYS, resolve_settings
 
 DATA = Path(__file__).resolve().parent / "data"
 TINY = DATA / "runs_tiny.yaml"
-#: the tie-breaks tuned in 2026 (``fleet.settings.TIE_BREAKS``); single_uav.yaml flies them with
-#: Q thresholds five times wider (its model learns with PAL, whose gaps are wider)
+#: the tie-breaks tuned in 2026 (``fleet.settings.TIE_BREAKS``), as single_uav.yaml flew them
+#: until 2026-12-25 with Q thresholds five times wider (its model learns with PAL, whose gaps
+#: are wider); an option now, which no shipped scenario flies
 SINGLE_UAV_RULE = GreedyRule(
     direct_q=0.16,
     hold_q=0.32,
@@ -244,10 +245,12 @@ def test_the_rule_names_itself():
     )
 
 
-def test_single_uav_flies_its_evaluation_with_the_tie_breaks():
-    settings = resolve_settings(load_scenario(SCENARIO_DIR / "single_uav.yaml"), {})
-    assert settings.greedy_rule() == SINGLE_UAV_RULE.with_overrides(direct_q=0.8, hold_q=1.6)
-    assert "hold" not in settings.dqn_config().to_dict()
+def test_every_shipped_scenario_flies_the_plain_argmax(scenario_path):
+    """No shipped scenario needs the tie-break rules: its evaluation, validations and renders
+    fly the plain argmax, and no rule key hides among its DQN settings."""
+    settings = resolve_settings(load_scenario(scenario_path), {})
+    assert settings.greedy_rule().is_plain, settings.greedy_rule().label()
+    assert not set(settings.dqn_config().to_dict()) & set(GreedyRule.names())
 
 
 @pytest.mark.parametrize(("old", "new"), sorted(LEGACY_RULE_KEYS.items()))

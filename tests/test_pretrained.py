@@ -90,7 +90,7 @@ def test_every_model_loads_and_matches_its_manifest(name: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "policy"),
-    [("single_uav", "argmax + tie-breaks"), ("fleet_inspection", "plain argmax")],
+    [("single_uav", "plain argmax"), ("fleet_inspection", "plain argmax")],
 )
 def test_a_shipped_model_flies_its_manifests_evaluation_again(name, policy, tmp_path) -> None:
     """``fleet eval pretrained:NAME`` on the manifest's 200 plants gives its rates to the last

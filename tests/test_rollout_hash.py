@@ -21,14 +21,15 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "rollout_hash.py"
 #: ``python scripts/rollout_hash.py`` (3 episodes, seed 0) on commit 70946cb; fleet_inspection
 #: again on edb669e, where it took macro-moves of up to 8 cells (``flight.macro_cells``) and its
 #: spares land (``targets.spares``); power_station added on the commit that ships it;
-#: single_uav again where its distance term became ``octile`` (``rewards.distance``)
+#: single_uav again where its distance term became ``octile`` (``rewards.distance``), and on the
+#: commit where it took macro-moves of 8 that stop on drift and a length cost (issue 33)
 DIGESTS = {
     "fleet_inspection": "e62823438f0cbc41d7e8be57560cc3ed4f850b13c690febbad56701b88b9fb73",
     "mesh_plant": "39517a128996688dfb4162ef323f1bafc0756b15ceaf8f6fc569e8ae3a045ded",
     "paper_fleet15": "146d9c4a2c8e6e49c8ebe0551f070d36409d42fef77151a48317bb318bf12e3c",
     "paper_single_uav": "f181a1e7b168b5f467effa3ed2cf89239069b3fe257752615e4ff8f39169a1d1",
     "power_station": "0a24181800b6478b5a3a9412cdddb9e46079c2213f3aae98905df0029e773a38",
-    "single_uav": "007c11939bcfb22826a08d72a766412a3f046f7a7c75359fede3b180a9cb33bb",
+    "single_uav": "0045faf1478507a19052c4e9193be9d12d3b71a7690c1c427868e9d47aeac1f9",
     "substation": "50fb272f675a64b58d2dc29128af2f7fc67d22d6d9d4d897a77a545486dcb46c",
     "wind_field": "5b89c6ce17505ab87aa0e3ed37fe7021aedfdfd47ca575540b9006b260468214",
 }
