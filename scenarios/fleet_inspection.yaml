@@ -26,7 +26,7 @@ uavs:
   step: 1.0
   start: {low: [5, 5, 2], high: [15, 95, 4]}
   separation: 4.0
-flight: {macro_cells: 8}          # a decision flies up to 8 cells (docs/guide/environment.md "Macro-moves")
+flight: {macro_cells: 8, stop_drift: true}   # up to 8 cells a decision, stopping where the drift closes on an obstacle (docs/guide/environment.md "Macro-moves")
 targets:
   mode: shared                    # the fleet covers the points together
   assignment: matching            # each flying UAV to its own point (README "Fleets")
@@ -46,6 +46,9 @@ battery: {capacity: 500.0}
 rewards:
   target_weight: 8.0              # as single_uav: one step of progress stands out of the TD noise
   step: -1.0                      # a time cost (not in the paper)
+  distance: octile                # progress on the 26-move lattice, as single_uav
+  turn: -2.0                      # a cost per change of the commanded move, as single_uav
+  length: -2.0                    # a cost per commanded cell: a diagonal costs its length, as single_uav
   separation: -2.0                # per step, x sum over teammates of max(0, 1 - d / radius)
   separation_radius: 3.0
   team: false
@@ -78,7 +81,7 @@ training:
   validate_episodes: 50
   dqn:
     hidden: [256, 256]
-    gamma: 0.95
+    gamma: 0.98                   # per cell (a macro-move of k cells: 0.98^k), as single_uav
     lr: 0.0005
     batch_size: 64                # joint steps: 64 x 4 UAVs = 256 UAV transitions per update
     buffer_size: 100000
@@ -92,3 +95,5 @@ training:
     tau: 0.005
     eps_anneal_steps: 20000
     reward_scale: 0.01
+    action_gap: pal               # persistent advantage learning (Bellemare et al. 2016), as single_uav
+    action_gap_alpha: 0.9
