@@ -296,16 +296,25 @@ class InspectionEnv(ParallelEnv):
         flight = self.scenario.flight
         if flight.asynchronous:
             return self._pack(live, self._async_cell(idx))
-        reward, stop = self._cell(idx, flight.macro_cells > 1)
+        reward, stop = self._landings(*self._cell(idx, flight.macro_cells > 1))
         cells = 1
         while cells < flight.macro_cells and not stop:
-            more, stop = self._cell(idx, True)
+            more, stop = self._landings(*self._cell(idx, True))
             reward = reward + more
             cells += 1
-        if self.scenario.targets.spares == "land" and st.cache.spares:
-            reward = self._land_spares(reward)
         st.cells = cells
         return self._pack(live, reward)
+
+    def _landings(self, reward: np.ndarray, stop: bool) -> tuple[np.ndarray, bool]:
+        """``targets.spares: land``: after every cell (of a macro-move too, so that a
+        macro-move is exactly its cells flown one by one), the spares whose column is clear
+        land (:meth:`_land_spares`); a landing ends a flight, so the macro-move stops."""
+        st = self._st
+        if self.scenario.targets.spares != "land" or not st.cache.spares:
+            return reward, stop
+        flying = len(st.cache.live)
+        reward = self._land_spares(reward)
+        return reward, stop or len(st.cache.live) != flying
 
     def _cell(self, idx: np.ndarray, macro: bool) -> tuple[np.ndarray, bool]:
         """One physics step of one cell for every flying UAV with actions ``idx`` (N,): drift,

@@ -272,6 +272,31 @@ def test_a_spare_above_a_roof_flies_clear_before_it_lands():
     assert flown == 3 and env.positions[2][0] == pytest.approx(8.5)
 
 
+def test_a_spare_lands_in_the_middle_of_a_macro_move_as_cell_by_cell():
+    """A spare flying a macro-move off a roof lands at the first cell whose column is clear,
+    and the move stops there: the cells, positions and landing of one-cell steps (what a
+    replay of the record flies)."""
+    setup = {
+        "uavs": {"count": 3, "positions": ABOVE_ROOF},
+        "obstacles": {"fixed": [ROOF]},
+        "targets": {"mode": "shared", "count": 2, "points": TWO_POINTS, "spares": "land"},
+    }
+    actions = {"uav_0": HOVER, "uav_1": HOVER, "uav_2": EAST}
+    one, _, _ = make_env(**setup)
+    flown = 0
+    while "uav_2" in one.agents:
+        _, _, _, _, info = one.step(actions)
+        flown += 1
+    assert info["uav_2"]["outcome"] == OUTCOME_CODE["landed"] and flown == 3
+    macro, _, _ = make_env(flight=_macro(8, stop_clearance=0.0), **setup)
+    _, _, _, _, info = macro.step(actions)
+    assert info["uav_2"]["outcome"] == OUTCOME_CODE["landed"]
+    assert info["uav_2"]["cells"] == flown  # not the 8 cells the move asked for
+    assert "uav_2" not in macro.agents
+    np.testing.assert_array_equal(macro.paths()[2], one.paths()[2])
+    assert macro.positions[2][0] == pytest.approx(8.5)
+
+
 def test_a_spare_with_nowhere_clear_to_land_is_a_landing_crash():
     """A roof over the whole floor (the UAVs fly above it): no column is clear, so the spare's
     flight ends as a ``landing`` crash, with the crash penalty, not as a landing."""
