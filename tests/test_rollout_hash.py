@@ -22,9 +22,10 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "rollout_hash.py"
 #: again on edb669e, where it took macro-moves of up to 8 cells (``flight.macro_cells``) and its
 #: spares land (``targets.spares``); power_station added on the commit that ships it;
 #: single_uav again where its distance term became ``octile`` (``rewards.distance``), and on the
-#: commit where it took macro-moves of 8 that stop on drift and a length cost (issue 33)
+#: commit where it took macro-moves of 8 that stop on drift and a length cost (issue 33), and
+#: fleet_inspection again where it took the same recipe
 DIGESTS = {
-    "fleet_inspection": "e62823438f0cbc41d7e8be57560cc3ed4f850b13c690febbad56701b88b9fb73",
+    "fleet_inspection": "9e5e8297aa388549e0b01ad1bf32f50c87539ab8071d79c26ae4865df014c7d3",
     "mesh_plant": "39517a128996688dfb4162ef323f1bafc0756b15ceaf8f6fc569e8ae3a045ded",
     "paper_fleet15": "146d9c4a2c8e6e49c8ebe0551f070d36409d42fef77151a48317bb318bf12e3c",
     "paper_single_uav": "f181a1e7b168b5f467effa3ed2cf89239069b3fe257752615e4ff8f39169a1d1",

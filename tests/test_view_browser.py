@@ -194,7 +194,9 @@ def test_picking_a_uav_shows_its_battery_at_the_step(opened):
         for i, (u, seen) in enumerate(zip(ep["uavs"], row, strict=True)):
             want = _at(u["battery"], t)
             assert abs(float(seen["value"]) - want) <= TOL
-            assert seen["text"] == f"{100 * want:.1f} %"
+            # the number shown is the page's value (the export's to TOL), rounded: at a
+            # rounding edge such as 64.35 % the two may round apart
+            assert seen["text"] == f"{100 * float(seen['value']):.1f} %"
             info = seen["info"]
             assert info["uav"] == i and info["step"] == min(t, len(u["positions"]) - 1)
             assert info["point"] == _at(u["assigned"], t)
