@@ -373,8 +373,9 @@ def write_report(
     by_learner = {}
     for learner in spec.learners:
         runs = [results[run_name(learner, s)] for s in spec.seeds]
-        by_learner[learner] = {
-            key: over_seeds([r["metrics"][key]["value"] for r in runs]) for key in METRICS
+        by_learner[learner] = {  # a run an older fleet evaluated lacks the newer metrics
+            key: over_seeds([r["metrics"].get(key, {}).get("value") for r in runs])
+            for key in METRICS
         }
     x_key = (
         "episodes"

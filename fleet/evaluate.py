@@ -9,8 +9,11 @@ Besides outcomes, every UAV's flight is measured (:class:`FlightStats`): path le
 flown, wind drift included), turns (changes of commanded direction), and its *first leg* (the
 flight up to its first inspection: in ``common`` mode the whole flight to the target). With
 ``oracle=True`` each first leg is set beside the oracle's shortest, fewest-turn flight from the
-same start to the nearest target (:mod:`fleet.oracle`). :meth:`EvalResult.metrics` gives every
-number with a 95 % bootstrap confidence interval over episodes.
+same start to the nearest target (:mod:`fleet.oracle`), and beside its flight to the point the UAV
+inspected first (the *point* ratios: with shared points the fleet's assignment may send a UAV to
+another point than its nearest, which the first ratios count against the flight).
+:meth:`EvalResult.metrics` gives every number with a 95 % bootstrap confidence interval over
+episodes.
 """
 
 from __future__ import annotations
@@ -62,10 +65,14 @@ class FlightStats:
     oracle_length: float | None = None
     """Length of the oracle's shortest flight from the same start to the nearest target."""
     oracle_turns: int | None = None
+    point_oracle_length: float | None = None
+    """Length of the oracle's shortest flight from the same start to the point this UAV
+    inspected first (the nearest target's flight where that is the point)."""
+    point_oracle_turns: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
-        for key in ("length", "first_leg_length", "oracle_length"):
+        for key in ("length", "first_leg_length", "oracle_length", "point_oracle_length"):
             if out[key] is not None:
                 out[key] = round(out[key], 4)
         return out
@@ -147,6 +154,8 @@ METRICS: dict[str, str] = {
     "first_leg_turns": "first leg: turns",
     "oracle_turns": "oracle: fewest turns",
     "turns_ratio": "first leg / oracle: turns",
+    "point_length_ratio": "first leg / oracle to the same point: length",
+    "point_turns_ratio": "first leg / oracle to the same point: turns",
 }
 
 
@@ -199,6 +208,17 @@ class EvalResult:
                 "turns_ratio",
                 sum(f.first_leg_turns for f in compared),
                 sum(f.oracle_turns for f in compared),
+            )
+            same = [f for f in compared if f.point_oracle_length is not None]
+            add(
+                "point_length_ratio",
+                sum(f.first_leg_length for f in same),
+                sum(f.point_oracle_length for f in same),
+            )
+            add(
+                "point_turns_ratio",
+                sum(f.first_leg_turns for f in same),
+                sum(f.point_oracle_turns for f in same),
             )
         return {k: (np.array(a), np.array(b)) for k, (a, b) in rows.items()}
 
@@ -313,7 +333,7 @@ def _finish(
         flight_stats(p, a, f) for p, a, f in zip(paths, fl.actions, fl.first_leg, strict=True)
     ]
     if oracle:
-        _add_oracle(env, flights)
+        _add_oracle(env, paths, flights)
     return EvalEpisode(
         seed=seed,
         record=record,
@@ -337,8 +357,9 @@ def flight_stats(path: np.ndarray, actions: list[int], first_leg: int | None) ->
     return stats
 
 
-def _add_oracle(env: InspectionEnv, flights: list[FlightStats]) -> None:
-    """The oracle's flight for every UAV that flew a first leg (from its start)."""
+def _add_oracle(env: InspectionEnv, paths: list[np.ndarray], flights: list[FlightStats]) -> None:
+    """The oracle's flights for every UAV that flew a first leg (from its start): to the
+    nearest target, and to the point it inspected first."""
     from fleet.oracle import Oracle
 
     scn, layout = env.scenario, env.layout
@@ -350,9 +371,21 @@ def _add_oracle(env: InspectionEnv, flights: list[FlightStats]) -> None:
         layout.targets,
         scn.targets.radius,
     )
-    for start, fl in zip(layout.starts, flights, strict=True):
+    for start, path, fl in zip(layout.starts, paths, flights, strict=True):
         if fl.first_leg_steps is None:
             continue
         best = oracle.flight(start)
-        if best is not None:
-            fl.oracle_length, fl.oracle_turns = best.length, best.turns
+        if best is None:
+            continue
+        fl.oracle_length, fl.oracle_turns = best.length, best.turns
+        point = first_point(path, fl.first_leg_steps, oracle.targets)
+        own = best if point == best.target else oracle.flight(start, point)
+        if own is not None:
+            fl.point_oracle_length, fl.point_oracle_turns = own.length, own.turns
+
+
+def first_point(path: np.ndarray, first_leg: int, targets: np.ndarray) -> int:
+    """The point a UAV inspected first: the nearest target to where it was when it did (an
+    inspection stops every move, a macro-move's too, at its cell)."""
+    where = np.asarray(path, dtype=float)[first_leg]
+    return int(np.argmin(np.linalg.norm(targets - where, axis=1)))

@@ -411,7 +411,12 @@ class Oracle:
             )
         return self._lattices[key]
 
-    def flight(self, start: np.ndarray) -> OraclePath | None:
-        """The shortest, fewest-turn flight from ``start`` to its nearest target."""
+    def flight(self, start: np.ndarray, target: int | None = None) -> OraclePath | None:
+        """The shortest, fewest-turn flight from ``start`` to its nearest target, or to the
+        target of index ``target`` (its ``target`` is then that index too)."""
         start = np.asarray(start, dtype=float)
-        return shortest_flight(self.lattice(start), start, self.targets, self.target_radius)
+        targets = self.targets if target is None else self.targets[target : target + 1]
+        best = shortest_flight(self.lattice(start), start, targets, self.target_radius)
+        if best is not None and target is not None:
+            best.target = target
+        return best

@@ -26,7 +26,7 @@ DIRECTION: dict[str, int] = {
     "inspected_rate": 1,
     "mean_return": 1, "path_length": 0, "turns": 0, "energy": 0, "first_leg_length": 0,
     "oracle_length": 0, "length_ratio": -1, "first_leg_turns": 0, "oracle_turns": 0,
-    "turns_ratio": -1,
+    "turns_ratio": -1, "point_length_ratio": -1, "point_turns_ratio": -1,
 }  # fmt: skip
 _LEARNER_COLORS = ["#08519c", "#d94801", "#238b45", "#6a51a3", "#cb181d", "#525252"]
 

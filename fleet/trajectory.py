@@ -17,7 +17,8 @@ positions[12][0]``, the episode and the UAV by their place in the file), like a 
 
 Readable versions: :data:`EXPORT_VERSION` (1, every export fleet has written). Keys added since
 the first export (``assigned``, ``battery``, ``inspected_at``, a mesh's ``vertices`` and
-``faces``, ``action_offsets``) are optional, so an older export still opens.
+``faces``, ``action_offsets``, a UAV's ``point_oracle_length`` and ``point_oracle_turns``) are
+optional, so an older export still opens.
 """
 
 from __future__ import annotations
@@ -174,6 +175,9 @@ class Uav(_Strict):
     first_leg_turns: Count | None = None
     oracle_length: Num | None = None
     oracle_turns: Count | None = None
+    point_oracle_length: Num | None = None
+    """The oracle's shortest flight from the start to the point this UAV inspected first."""
+    point_oracle_turns: Count | None = None
 
     model_config = ConfigDict(populate_by_name=True)
 

@@ -286,3 +286,25 @@ def test_one_seed_names_no_winner():
     one = {name: {k: over_seeds([v]) for k in METRICS} for name, v in (("a", 0.9), ("b", 0.5))}
     lines = verdicts(one, shared=False)
     assert lines and all("not decided" in v and "wins" not in v for v in lines), lines
+
+
+@pytest.mark.slow
+def test_a_run_an_older_fleet_evaluated_still_reports(report):
+    """Its eval/metrics.json lacks the metrics added since (the point ratios): a rerun still
+    writes the report, averaging those over the runs that have them."""
+    path = report / "runs" / "shared__1" / "eval" / "metrics.json"
+    saved = path.read_text()
+    older = json.loads(saved)
+    for key in ("point_length_ratio", "point_turns_ratio"):
+        del older["metrics"][key]
+    path.write_text(json.dumps(older))
+    try:
+        assert main([*BASE, "--seeds", "2", "--out", str(report)]) == 0
+        over = json.loads((report / "results.json").read_text())["over_seeds"]["shared"]
+        only = _metrics(report)["shared__0"]["point_length_ratio"]
+        assert over["point_length_ratio"]["value"] == (
+            None if only is None else pytest.approx(only)
+        )
+        assert over["point_length_ratio"]["low"] is None  # one seed: no interval
+    finally:
+        path.write_text(saved)

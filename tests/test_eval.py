@@ -19,7 +19,7 @@ from conftest import fails_with_one_line
 
 from fleet.cli import main
 from fleet.collect import Collector
-from fleet.envs import N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
+from fleet.envs import ACTION_OFFSETS, N_ACTIONS, OUTCOMES, InspectionEnv, outcome_name
 from fleet.envs import geometry as geo
 from fleet.envs.collision import CollisionWorld
 from fleet.envs.kinematics import octile
@@ -266,6 +266,39 @@ def test_oracle_length_is_octile_with_fewest_turns_in_an_empty_world():
     assert best.length == pytest.approx(2 * math.sqrt(3) + 3 * math.sqrt(2) + 7)
     assert best.turns == 2
     assert count_turns(best.moves) == best.turns
+
+
+def test_the_point_ratios_set_a_leg_beside_the_oracle_to_the_point_it_flew_to(tmp_path):
+    """One UAV flies straight to the far one of two points: against the nearest point its leg is
+    2.2 times the oracle's; against the point it reached it is exactly the oracle's."""
+    path = _write_scenario(
+        tmp_path / "two_points.yaml",
+        obstacles={"fixed": [], "random": []},
+        uavs={"count": 1, "start": {"low": [15.5, 15.5, 5.5], "high": [15.5, 15.5, 5.5]}},
+        targets={
+            "mode": "shared",
+            "count": 2,
+            "points": [[21.5, 15.5, 5.5], [3.5, 15.5, 5.5]],  # 6 cells east, 12 cells west
+            "region": {"low": [2.0, 2.0, 2.0], "high": [28.0, 28.0, 10.0]},
+            "radius": 1.0,
+            "clearance": 0.0,
+            "min_start_distance": 0.0,
+        },
+        wind={"speed_kmh": 0.0, "gusts": {"sigma_kmh": 0.0, "tau_steps": 20.0}},
+    )
+    west = int(np.flatnonzero((ACTION_OFFSETS == (-1, 0, 0)).all(axis=1))[0])
+    result = evaluate(
+        lambda obs: np.full(obs.shape[:2], west), load_scenario(path), 2, 0, 1, oracle=True
+    )
+    for ep in result.episodes:
+        (fl,) = ep.flights
+        assert fl.first_leg_length == pytest.approx(11.0)  # into the west point's radius
+        assert fl.oracle_length == pytest.approx(5.0)  # into the east point's
+        assert fl.point_oracle_length == pytest.approx(11.0)
+    m = result.metrics()
+    assert m["length_ratio"].value == pytest.approx(2.2)
+    assert m["point_length_ratio"].value == pytest.approx(1.0)
+    assert m["point_turns_ratio"].value is None  # no turns on either side: 0 / 0
 
 
 def _assert_clear(path: np.ndarray, obstacles) -> None:
