@@ -430,15 +430,17 @@ def _runs_table(results: dict[str, dict[str, Any]]) -> list[str]:
     validations first met the quality bar (time to quality) and how long it trained."""
     rows = [
         "| run | reached | crashed | battery | return/UAV | length / oracle | turns / oracle "
-        "| time to quality (steps, s) | env steps | episodes | train s |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| length / oracle, same point | time to quality (steps, s) | env steps | episodes "
+        "| train s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for run, r in results.items():
         m, s = {k: v["value"] for k, v in r["metrics"].items()}, r["summary"]
         rates = " | ".join(
             f"{100 * m[k]:.1f}%" for k in ("reached_rate", "crashed_rate", "battery_rate")
         )
-        ratios = " | ".join(_ratio(m.get(k)) for k in ("length_ratio", "turns_ratio"))
+        keys = ("length_ratio", "turns_ratio", "point_length_ratio")
+        ratios = " | ".join(_ratio(m.get(k)) for k in keys)
         rows.append(
             f"| {run} | {rates} | {m['mean_return']:.1f} | {ratios} | {_quality(s)} | "
             f"{s['env_steps']} | {s['episodes']} | {s['wall_seconds']:.0f} |"
@@ -500,7 +502,8 @@ grid, averaged over the seeds; the band is a 95% bootstrap confidence band over 
 
 Mean over {n} seed{"s" if n > 1 else ""} [95% bootstrap interval over seeds]. Rates are per UAV;
 "first leg" is each UAV's flight to its first inspected target, set against the oracle's
-shortest collision-free flight to its nearest target (ratios of sums; 1.00× is the limit).
+shortest collision-free flight to its nearest target, and ("same point") to the point it
+inspected (ratios of sums; 1.00× is the limit).
 {
         'With so few seeds the intervals are rough: read overlaps as "not shown to differ".'
         if n < 5
