@@ -199,27 +199,14 @@ class EvalResult:
             compared = [f for f in legs if f.oracle_length is not None]
             add("oracle_length", sum(f.oracle_length for f in compared), len(compared))
             add("oracle_turns", sum(f.oracle_turns for f in compared), len(compared))
-            add(
-                "length_ratio",
-                sum(f.first_leg_length for f in compared),
-                sum(f.oracle_length for f in compared),
-            )
-            add(
-                "turns_ratio",
-                sum(f.first_leg_turns for f in compared),
-                sum(f.oracle_turns for f in compared),
-            )
-            same = [f for f in compared if f.point_oracle_length is not None]
-            add(
-                "point_length_ratio",
-                sum(f.first_leg_length for f in same),
-                sum(f.point_oracle_length for f in same),
-            )
-            add(
-                "point_turns_ratio",
-                sum(f.first_leg_turns for f in same),
-                sum(f.point_oracle_turns for f in same),
-            )
+            for prefix in ("", "point_"):  # to the nearest target, to the point flown to
+                flown = [f for f in legs if getattr(f, f"{prefix}oracle_length") is not None]
+                for what in ("length", "turns"):
+                    add(
+                        f"{prefix}{what}_ratio",
+                        sum(getattr(f, f"first_leg_{what}") for f in flown),
+                        sum(getattr(f, f"{prefix}oracle_{what}") for f in flown),
+                    )
         return {k: (np.array(a), np.array(b)) for k, (a, b) in rows.items()}
 
     def metrics(self, n_boot: int = 2000, seed: int = 0) -> dict[str, Metric]:
