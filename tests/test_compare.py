@@ -96,7 +96,9 @@ def test_compare_writes_the_report(report):
         ]
         q = s["time_to_quality"]
         when = "never" if q["env_steps"] is None else f"{q['env_steps']:,}, {q['wall_seconds']:.0f}"
-        assert cells[7] == (when if s["validations"] else "-")
+        point = m["point_length_ratio"]  # the first leg against the oracle to the same point
+        assert cells[7] == ("-" if point is None else f"{point:.2f}×")
+        assert cells[8] == (when if s["validations"] else "-")
         assert cells[-3:] == [str(s["env_steps"]), str(s["episodes"]), f"{s['wall_seconds']:.0f}"]
 
 

@@ -99,7 +99,9 @@ def damaged(draw, export: dict) -> dict:
             if action == "remove" and isinstance(parent, dict):
                 parent.pop(path[-1], None)
             elif action == "grow" and isinstance(parent[path[-1]], list) and parent[path[-1]]:
-                parent[path[-1]] = parent[path[-1]] * 20_000
+                items = parent[path[-1]]  # 20,000 times, or as often as ~20 MB of JSON allows
+                times = min(20_000, 20_000_000 // len(json.dumps(items)))
+                parent[path[-1]] = items * max(2, times)
             else:
                 parent[path[-1]] = draw(NASTY)
         except (KeyError, IndexError, TypeError):
